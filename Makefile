@@ -1,0 +1,46 @@
+# Quick start: `make demo` and `make test`. Both build .venv from pyproject.toml + requirements.lock
+# when it is missing or older than those files.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+OUT    ?= out/demo
+
+.PHONY: setup demo test lint typecheck unit bench lock clean
+
+$(STAMP): pyproject.toml requirements.lock
+	$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "Python 3.11+ is required"'
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements.lock
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+demo: setup
+	$(BIN)/canopycorr demo --out $(OUT)
+
+lint: setup
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+typecheck: setup
+	$(BIN)/mypy
+
+unit: setup
+	$(BIN)/pytest -n 2
+
+test: lint typecheck unit
+
+bench: setup
+	$(BIN)/python -m benchmarks
+
+# Re-resolve the pinned environment (needs the package registry).
+lock:
+	rm -rf .lockenv && $(PYTHON) -m venv .lockenv
+	.lockenv/bin/python -m pip install --quiet --disable-pip-version-check -e '.[dev]' setuptools
+	.lockenv/bin/python -m pip freeze --exclude-editable --all | grep -v '^canopycorr' > requirements.lock
+	rm -rf .lockenv
+
+clean:
+	rm -rf $(VENV) out .mypy_cache .ruff_cache
