@@ -23,6 +23,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\n=== benchmarks.bench_{name} ===", flush=True)
         start = time.perf_counter()
         module = importlib.import_module(f"benchmarks.bench_{name}")
+        sys.argv = [f"benchmarks.bench_{name}"]  # each module parses its own options
         module.main()
         print(f"(bench_{name} took {time.perf_counter() - start:.1f} s)", flush=True)
     return 0
