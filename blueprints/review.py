@@ -1,0 +1,121 @@
+"""The review layout of a replay: raw vs corrected in 3D, attitude, density, off-target, results.
+
+``build_blueprint()`` is the one definition; the replay embeds it as the recording's default
+blueprint and ``review.rbl`` beside this module is the same layout saved for ``rerun X.rrd
+review.rbl`` (regenerate it with ``python -m blueprints.review``).
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import rerun.blueprint as rrb
+
+from blueprints import paths
+
+DEFAULT_DISTANCES_M = (2.44, 4.88, 7.32)
+SHIPPED_BLUEPRINT = Path(__file__).with_name("review.rbl")
+
+
+def _density_tab(distance_m: float) -> rrb.Horizontal:
+    key = paths.distance_key(distance_m)
+    return rrb.Horizontal(
+        rrb.Spatial2DView(
+            name=f"Density before {distance_m:.2f} m",
+            origin=f"{paths.TREE_2D}/{key}/density_before",
+            contents="$origin/**",
+        ),
+        rrb.Spatial2DView(
+            name=f"Density after {distance_m:.2f} m",
+            origin=f"{paths.TREE_2D}/{key}/density_after",
+            contents="$origin/**",
+        ),
+        rrb.Spatial2DView(
+            name=f"Boundaries {distance_m:.2f} m",
+            origin=f"{paths.TREE_2D}/{key}/boundary",
+            contents="$origin/**",
+        ),
+        name=f"{distance_m:.2f} m",
+    )
+
+
+def build_blueprint(distances_m: Sequence[float] = DEFAULT_DISTANCES_M) -> rrb.Blueprint:
+    """The review layout for the given sensor-to-nozzle distances (one density tab per distance)."""
+    if not distances_m:
+        raise ValueError("build_blueprint needs at least one sensor-to-nozzle distance")
+    row_view = rrb.Spatial3DView(
+        name="Row: raw scans vs corrected canopies",
+        origin=paths.WORLD,
+        contents="$origin/**",
+        eye_controls=rrb.EyeControls3D(tracking_entity=paths.VEHICLE),
+    )
+    trees_view = rrb.Spatial3DView(
+        name="Trees: scanned vs corrected",
+        origin=paths.WORLD,
+        contents=[f"+ {paths.TREES}/**", f"- {paths.LIDAR_SCAN}"],
+    )
+    attitude_view = rrb.TimeSeriesView(name="Attitude (deg)", origin=paths.ATTITUDE, contents="$origin/**")
+    offtarget_view = rrb.TimeSeriesView(
+        name="Off-target per tree (%)", origin=paths.OFFTARGET, contents="$origin/**"
+    )
+    error_view = rrb.TimeSeriesView(name="Error against truth (m)", origin=paths.ERROR, contents="$origin/**")
+    results_view = rrb.TextDocumentView(name="Results", origin=paths.RESULTS)
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Tabs(row_view, trees_view),
+                rrb.Tabs(*[_density_tab(d) for d in distances_m]),
+                row_shares=[3, 2],
+            ),
+            rrb.Vertical(
+                attitude_view,
+                rrb.Tabs(offtarget_view, error_view),
+                results_view,
+                row_shares=[1, 1, 1],
+            ),
+            column_shares=[3, 2],
+        ),
+        rrb.TimePanel(timeline=paths.TIMELINE_CLOCK, state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        auto_views=False,
+        collapse_panels=False,
+    )
+
+
+def save_blueprint(path: str | Path, distances_m: Sequence[float] = DEFAULT_DISTANCES_M) -> Path:
+    """Write the layout as an ``.rbl`` tagged with :data:`blueprints.paths.APP_ID`."""
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    build_blueprint(distances_m).save(paths.APP_ID, out)
+    return out
+
+
+def blueprint_views(path: str | Path) -> list[tuple[str, str, str]]:
+    """(view class, name, origin) of every view in the blueprint store of an ``.rbl``/``.rrd``, sorted.
+
+    Views carry random ids, so two saves of one layout differ byte for byte; this is what stays.
+    """
+    import rerun.chunk as rc
+
+    reader = rc.RrdReader(str(path))
+    views: list[tuple[str, str, str]] = []
+    for entry in reader.blueprints():
+        for chunk in reader.store(store=entry).stream().to_chunks():
+            if not chunk.entity_path.startswith("/view/"):
+                continue
+            batch = chunk.to_record_batch()
+            names = batch.schema.names
+            if "ViewBlueprint:class_identifier" not in names:
+                continue
+            cls = batch.column("ViewBlueprint:class_identifier").to_pylist()
+            name = batch.column("ViewBlueprint:display_name").to_pylist()
+            origin = batch.column("ViewBlueprint:space_origin").to_pylist()
+            views.extend((c[0], n[0], o[0]) for c, n, o in zip(cls, name, origin, strict=True))
+    return sorted(views)
+
+
+if __name__ == "__main__":
+    target = Path(sys.argv[1]) if len(sys.argv) > 1 else SHIPPED_BLUEPRINT
+    print(save_blueprint(target))
