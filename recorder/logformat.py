@@ -1,0 +1,798 @@
+"""The canopycorr drive log format: topics, ROS 2 message definitions, CDR codecs, metadata keys.
+
+Every channel is a ROS 2 message (schema encoding ``ros2msg``, message encoding ``cdr``) so that
+rosbags, Foxglove, Rerun's MCAP importer and ROS 2 tools read a drive without help. The encoders
+here are hand-packed for speed; their bytes are identical to those of the generic ROS 2 CDR
+serializer (little-endian CDR, alignment counted from the end of the 4-byte encapsulation header).
+
+Stamps: MCAP ``log_time`` is the host receive time on the recorder clock; ``publish_time`` and
+header stamps are device time mapped to UTC (see ``docs/log-format.md``).
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from canopycorr.frames import BODY_FRAME, INS_FRAME, LIDAR_FRAME, WORLD_FRAME, attitude_to_matrix
+from recorder.records import InsSolution
+
+LOG_FORMAT_VERSION = "1.0"
+"""Version of this format; bumped on any change to topics, message definitions or metadata keys."""
+
+PROFILE = "ros2"
+SCHEMA_ENCODING = "ros2msg"
+MESSAGE_ENCODING = "cdr"
+
+# --- topics ---------------------------------------------------------------------------------------
+TOPIC_VELODYNE_PACKETS = "/velodyne_packets"
+TOPIC_VELODYNE_POSITION = "/velodyne_position"
+TOPIC_INS_RAW = "/ins/raw"
+TOPIC_INS_SOLUTION = "/ins/solution"
+TOPIC_INS_IMU = "/ins/imu"
+TOPIC_INS_FIX = "/ins/fix"
+TOPIC_RECORDER_STATS = "/recorder/stats"
+TOPIC_RECORDER_MALFORMED = "/recorder/malformed"
+TOPIC_TRUTH_POSE = "/truth/pose"
+
+# --- schema names ---------------------------------------------------------------------------------
+SCHEMA_VELODYNE_SCAN = "velodyne_msgs/msg/VelodyneScan"
+SCHEMA_VELODYNE_PACKET = "velodyne_msgs/msg/VelodynePacket"
+SCHEMA_IMU = "sensor_msgs/msg/Imu"
+SCHEMA_NAVSATFIX = "sensor_msgs/msg/NavSatFix"
+SCHEMA_POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+SCHEMA_RAW_PACKET = "canopycorr_msgs/msg/RawPacket"
+SCHEMA_INS_SOLUTION = "canopycorr_msgs/msg/InsSolution"
+SCHEMA_RECORDER_STATS = "canopycorr_msgs/msg/RecorderStats"
+
+# --- raw stream / protocol names (RawPacket.protocol) ------------------------------------------------
+PROTOCOL_VLP16_POSITION = "vlp16_position"
+PROTOCOL_VLP16_DATA = "vlp16_data"
+PROTOCOL_INERTIALLABS = "inertiallabs"
+PROTOCOL_NMEA = "nmea"
+INS_PROTOCOLS = (PROTOCOL_INERTIALLABS, PROTOCOL_NMEA)
+
+# --- VLP-16 packet geometry -----------------------------------------------------------------------
+VLP16_DATA_SIZE = 1206
+VLP16_POSITION_SIZE = 512
+VLP16_BLOCK_FLAG = b"\xff\xee"
+
+# --- metadata record names and keys ---------------------------------------------------------------
+METADATA_RECORDING = "canopycorr.recording"
+"""Keys: log_format_version, software_version, source, site, created_utc, config (JSON)."""
+METADATA_LIDAR = "canopycorr.lidar"
+"""Keys: model, frame_id, return_mode, rpm (when known)."""
+METADATA_INS = "canopycorr.ins"
+"""Keys: protocol, frame_id, attitude_convention."""
+METADATA_MOUNT = "canopycorr.mount"
+"""Keys: base_link_T_velodyne (JSON 4x4 row-major), nozzle_distances_m (JSON list)."""
+METADATA_SIMULATION = "canopycorr.simulation"
+METADATA_TRUTH = "canopycorr.truth"
+METADATA_CLOSE = "canopycorr.close"
+"""Written by ``DriveWriter.close``: counts per topic, clock offsets, write errors (JSON values)."""
+
+KEY_LOG_FORMAT_VERSION = "log_format_version"
+KEY_SOFTWARE_VERSION = "software_version"
+KEY_SOURCE = "source"
+KEY_SITE = "site"
+KEY_CREATED_UTC = "created_utc"
+KEY_CONFIG = "config"
+KEY_MODEL = "model"
+KEY_FRAME_ID = "frame_id"
+KEY_RETURN_MODE = "return_mode"
+KEY_RPM = "rpm"
+KEY_PROTOCOL = "protocol"
+KEY_ATTITUDE_CONVENTION = "attitude_convention"
+KEY_BASE_LINK_T_VELODYNE = "base_link_T_velodyne"
+KEY_NOZZLE_DISTANCES_M = "nozzle_distances_m"
+KEY_MESSAGE_COUNTS = "message_counts"
+KEY_CLOCK_OFFSETS = "clock_offsets"
+KEY_WRITE_ERRORS = "write_errors"
+KEY_LAST_ERROR = "last_error"
+
+ATTITUDE_CONVENTION = (
+    "yaw deg clockwise from true north 0..360, pitch deg positive nose up, roll deg positive right "
+    "side down; R_world_body = Rz(90-yaw) Ry(-pitch) Rx(roll), world ENU, body FLU"
+)
+
+# --- message definitions (ROS 2 concatenated msgdef) ----------------------------------------------
+_SEP = "=" * 80 + "\n"
+_TIME = "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"
+_HEADER = "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n"
+_QUATERNION = "MSG: geometry_msgs/Quaternion\nfloat64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n"
+_VECTOR3 = "MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n"
+_POINT = "MSG: geometry_msgs/Point\nfloat64 x\nfloat64 y\nfloat64 z\n"
+_VPACKET_BODY = "builtin_interfaces/Time stamp\nuint8[1206] data\n"
+
+MSGDEF_VELODYNE_PACKET = _VPACKET_BODY + _SEP + _TIME
+MSGDEF_VELODYNE_SCAN = (
+    "std_msgs/Header header\nVelodynePacket[] packets\n"
+    + _SEP
+    + _HEADER
+    + _SEP
+    + _TIME
+    + _SEP
+    + "MSG: velodyne_msgs/VelodynePacket\n"
+    + _VPACKET_BODY
+)
+MSGDEF_IMU = (
+    "std_msgs/Header header\ngeometry_msgs/Quaternion orientation\nfloat64[9] orientation_covariance\n"
+    "geometry_msgs/Vector3 angular_velocity\nfloat64[9] angular_velocity_covariance\n"
+    "geometry_msgs/Vector3 linear_acceleration\nfloat64[9] linear_acceleration_covariance\n"
+    + _SEP
+    + _HEADER
+    + _SEP
+    + _TIME
+    + _SEP
+    + _QUATERNION
+    + _SEP
+    + _VECTOR3
+)
+MSGDEF_NAVSATFIX = (
+    "uint8 COVARIANCE_TYPE_UNKNOWN=0\nuint8 COVARIANCE_TYPE_APPROXIMATED=1\n"
+    "uint8 COVARIANCE_TYPE_DIAGONAL_KNOWN=2\nuint8 COVARIANCE_TYPE_KNOWN=3\n"
+    "std_msgs/Header header\nsensor_msgs/NavSatStatus status\nfloat64 latitude\nfloat64 longitude\n"
+    "float64 altitude\nfloat64[9] position_covariance\nuint8 position_covariance_type\n"
+    + _SEP
+    + _HEADER
+    + _SEP
+    + _TIME
+    + _SEP
+    + "MSG: sensor_msgs/NavSatStatus\n"
+    "int8 STATUS_NO_FIX=-1\nint8 STATUS_FIX=0\nint8 STATUS_SBAS_FIX=1\nint8 STATUS_GBAS_FIX=2\n"
+    "uint16 SERVICE_GPS=1\nuint16 SERVICE_GLONASS=2\nuint16 SERVICE_COMPASS=4\nuint16 SERVICE_GALILEO=8\n"
+    "int8 status\nuint16 service\n"
+)
+MSGDEF_POSE_STAMPED = (
+    "std_msgs/Header header\ngeometry_msgs/Pose pose\n"
+    + _SEP
+    + _HEADER
+    + _SEP
+    + _TIME
+    + _SEP
+    + "MSG: geometry_msgs/Pose\ngeometry_msgs/Point position\ngeometry_msgs/Quaternion orientation\n"
+    + _SEP
+    + _POINT
+    + _SEP
+    + _QUATERNION
+)
+MSGDEF_RAW_PACKET = (
+    "std_msgs/Header header\nbuiltin_interfaces/Time receive_stamp\nstring protocol\nuint8[] data\n"
+    + _SEP
+    + _HEADER
+    + _SEP
+    + _TIME
+)
+MSGDEF_INS_SOLUTION = (
+    "std_msgs/Header header\nint64 device_time_ns\nint64 gps_ms_of_week\nfloat64 roll_deg\n"
+    "float64 pitch_deg\nfloat64 yaw_deg\nfloat64 latitude_deg\nfloat64 longitude_deg\nfloat64 altitude_m\n"
+    "float64[3] velocity_enu_mps\nint32 status\nfloat64 roll_std_deg\nfloat64 pitch_std_deg\n"
+    "float64 yaw_std_deg\nfloat64[3] position_std_m\n" + _SEP + _HEADER + _SEP + _TIME
+)
+MSGDEF_RECORDER_STATS = (
+    "std_msgs/Header header\nfloat64 uptime_s\nuint64 bytes_written\nuint64 rotations_written\n"
+    "uint64 write_errors\nStreamStats[] streams\n"
+    + _SEP
+    + _HEADER
+    + _SEP
+    + _TIME
+    + _SEP
+    + "MSG: canopycorr_msgs/StreamStats\n"
+    "string name\nuint64 received\nuint64 written\nuint64 malformed\nuint64 dropped\nfloat64 rate_hz\n"
+    "bool offset_valid\nfloat64 clock_offset_s\nfloat64 clock_offset_jitter_s\n"
+)
+
+MSGDEFS: dict[str, str] = {
+    SCHEMA_VELODYNE_SCAN: MSGDEF_VELODYNE_SCAN,
+    SCHEMA_VELODYNE_PACKET: MSGDEF_VELODYNE_PACKET,
+    SCHEMA_IMU: MSGDEF_IMU,
+    SCHEMA_NAVSATFIX: MSGDEF_NAVSATFIX,
+    SCHEMA_POSE_STAMPED: MSGDEF_POSE_STAMPED,
+    SCHEMA_RAW_PACKET: MSGDEF_RAW_PACKET,
+    SCHEMA_INS_SOLUTION: MSGDEF_INS_SOLUTION,
+    SCHEMA_RECORDER_STATS: MSGDEF_RECORDER_STATS,
+}
+
+TOPIC_SCHEMAS: dict[str, str] = {
+    TOPIC_VELODYNE_PACKETS: SCHEMA_VELODYNE_SCAN,
+    TOPIC_VELODYNE_POSITION: SCHEMA_RAW_PACKET,
+    TOPIC_INS_RAW: SCHEMA_RAW_PACKET,
+    TOPIC_INS_SOLUTION: SCHEMA_INS_SOLUTION,
+    TOPIC_INS_IMU: SCHEMA_IMU,
+    TOPIC_INS_FIX: SCHEMA_NAVSATFIX,
+    TOPIC_RECORDER_STATS: SCHEMA_RECORDER_STATS,
+    TOPIC_RECORDER_MALFORMED: SCHEMA_RAW_PACKET,
+    TOPIC_TRUTH_POSE: SCHEMA_POSE_STAMPED,
+}
+"""The schema each topic of the format carries."""
+
+NAVSAT_STATUS_NO_FIX = -1
+NAVSAT_STATUS_FIX = 0
+NAVSAT_SERVICE_GPS = 1
+COVARIANCE_TYPE_UNKNOWN = 0
+COVARIANCE_TYPE_DIAGONAL_KNOWN = 2
+
+
+class LogFormatError(ValueError):
+    """A message that does not decode as its schema says (names the field and offset)."""
+
+
+# --- records for decoded messages ------------------------------------------------------------------
+IntArray = NDArray[np.int64]
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class VelodyneScanMsg:
+    """One rotation: header stamp (device time of the first packet, UTC ns), per-packet receive stamps."""
+
+    stamp_ns: int
+    frame_id: str
+    packet_stamps_ns: IntArray
+    packets: list[bytes]
+
+
+@dataclass(frozen=True)
+class RawPacketMsg:
+    """A raw packet or byte chunk as received (position packet, INS frame or NMEA sentence)."""
+
+    stamp_ns: int
+    frame_id: str
+    receive_ns: int
+    protocol: str
+    data: bytes
+
+
+@dataclass(frozen=True)
+class ImuMsg:
+    stamp_ns: int
+    frame_id: str
+    orientation_xyzw: tuple[float, float, float, float]
+    orientation_covariance: tuple[float, ...]
+    angular_velocity: tuple[float, float, float]
+    angular_velocity_covariance: tuple[float, ...]
+    linear_acceleration: tuple[float, float, float]
+    linear_acceleration_covariance: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class NavSatFixMsg:
+    stamp_ns: int
+    frame_id: str
+    status: int
+    service: int
+    latitude_deg: float
+    longitude_deg: float
+    altitude_m: float
+    position_covariance: tuple[float, ...]
+    position_covariance_type: int
+
+
+@dataclass(frozen=True)
+class PoseMsg:
+    """``geometry_msgs/PoseStamped``: the pose of base_link in ``frame_id`` (``R_frame_body``, position)."""
+
+    stamp_ns: int
+    frame_id: str
+    translation: FloatArray
+    quaternion_xyzw: FloatArray
+
+    @property
+    def rotation(self) -> FloatArray:
+        return np.asarray(Rotation.from_quat(self.quaternion_xyzw).as_matrix(), dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class StreamStats:
+    """Counters of one input stream, as written once a second to ``/recorder/stats``."""
+
+    name: str
+    received: int = 0
+    written: int = 0
+    malformed: int = 0
+    dropped: int = 0
+    rate_hz: float = 0.0
+    offset_valid: bool = False
+    clock_offset_s: float = 0.0
+    clock_offset_jitter_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class RecorderStats:
+    """One ``/recorder/stats`` message."""
+
+    stamp_ns: int
+    uptime_s: float
+    bytes_written: int
+    rotations_written: int
+    write_errors: int
+    streams: tuple[StreamStats, ...] = field(default_factory=tuple)
+
+    def stream(self, name: str) -> StreamStats:
+        for s in self.streams:
+            if s.name == name:
+                return s
+        raise KeyError(f"no stream {name!r} in recorder stats (have {[s.name for s in self.streams]})")
+
+
+# --- low-level CDR helpers -------------------------------------------------------------------------
+_CDR_HEADER = b"\x00\x01\x00\x00"
+_STAMP = struct.Struct("<iI")
+_U32 = struct.Struct("<I")
+_NS = 1_000_000_000
+
+
+def split_ns(t_ns: int) -> tuple[int, int]:
+    """Integer nanoseconds -> (sec, nanosec) with 0 <= nanosec < 1e9 (builtin_interfaces/Time)."""
+    sec, nsec = divmod(int(t_ns), _NS)
+    if not -(2**31) <= sec < 2**31:
+        raise ValueError(f"time {t_ns} ns does not fit builtin_interfaces/Time (int32 seconds)")
+    return sec, nsec
+
+
+def join_ns(sec: int, nsec: int) -> int:
+    return sec * _NS + nsec
+
+
+class _CdrOut:
+    """Little-endian CDR writer with alignment from the end of the encapsulation header."""
+
+    __slots__ = ("buf",)
+
+    def __init__(self) -> None:
+        self.buf = bytearray(_CDR_HEADER)
+
+    def align(self, n: int) -> None:
+        pad = (-(len(self.buf) - 4)) % n
+        if pad:
+            self.buf += b"\x00" * pad
+
+    def pack(self, fmt: struct.Struct, align: int, *values: Any) -> None:
+        self.align(align)
+        self.buf += fmt.pack(*values)
+
+    def time(self, t_ns: int) -> None:
+        self.pack(_STAMP, 4, *split_ns(t_ns))
+
+    def string(self, s: str) -> None:
+        raw = s.encode("utf-8") + b"\x00"
+        self.pack(_U32, 4, len(raw))
+        self.buf += raw
+
+    def header(self, t_ns: int, frame_id: str) -> None:
+        self.time(t_ns)
+        self.string(frame_id)
+
+    def f64s(self, values: Sequence[float]) -> None:
+        self.align(8)
+        self.buf += struct.pack(f"<{len(values)}d", *values)
+
+    def bytes_seq(self, data: bytes) -> None:
+        self.pack(_U32, 4, len(data))
+        self.buf += data
+
+    def done(self) -> bytes:
+        return bytes(self.buf)
+
+
+class _CdrIn:
+    """Little-endian CDR reader that names the field and offset when the data runs short."""
+
+    __slots__ = ("data", "pos", "what")
+
+    def __init__(self, data: bytes, what: str) -> None:
+        if len(data) < 4 or data[1] != 1:
+            raise LogFormatError(f"{what}: not little-endian CDR (header {bytes(data[:4])!r})")
+        self.data = data
+        self.pos = 4
+        self.what = what
+
+    def _need(self, n: int, field_name: str) -> None:
+        if self.pos + n > len(self.data):
+            raise LogFormatError(
+                f"{self.what}: message ends at byte {len(self.data)} while reading {field_name} "
+                f"({n} bytes at offset {self.pos})"
+            )
+
+    def align(self, n: int) -> None:
+        self.pos += (-(self.pos - 4)) % n
+
+    def unpack(self, fmt: struct.Struct, align: int, field_name: str) -> tuple[Any, ...]:
+        self.align(align)
+        self._need(fmt.size, field_name)
+        values = fmt.unpack_from(self.data, self.pos)
+        self.pos += fmt.size
+        return values
+
+    def time(self, field_name: str) -> int:
+        sec, nsec = self.unpack(_STAMP, 4, field_name)
+        return join_ns(sec, nsec)
+
+    def string(self, field_name: str) -> str:
+        (n,) = self.unpack(_U32, 4, field_name)
+        self._need(n, field_name)
+        raw = self.data[self.pos : self.pos + n]
+        self.pos += n
+        return bytes(raw).rstrip(b"\x00").decode("utf-8", errors="replace")
+
+    def header(self, field_name: str = "header") -> tuple[int, str]:
+        return self.time(field_name + ".stamp"), self.string(field_name + ".frame_id")
+
+    def f64s(self, n: int, field_name: str) -> tuple[float, ...]:
+        self.align(8)
+        self._need(8 * n, field_name)
+        values = struct.unpack_from(f"<{n}d", self.data, self.pos)
+        self.pos += 8 * n
+        return values
+
+    def bytes_seq(self, field_name: str) -> bytes:
+        (n,) = self.unpack(_U32, 4, field_name)
+        self._need(n, field_name)
+        raw = bytes(self.data[self.pos : self.pos + n])
+        self.pos += n
+        return raw
+
+
+# --- velodyne_msgs ---------------------------------------------------------------------------------
+def encode_velodyne_scan(
+    stamp_ns: int, packet_stamps_ns: Sequence[int], packets: Sequence[bytes], frame_id: str = LIDAR_FRAME
+) -> bytes:
+    """``velodyne_msgs/msg/VelodyneScan``: header + one VelodynePacket (receive stamp, 1206 bytes) each."""
+    if len(packet_stamps_ns) != len(packets):
+        raise ValueError(f"{len(packets)} packets but {len(packet_stamps_ns)} stamps")
+    out = _CdrOut()
+    out.header(stamp_ns, frame_id)
+    out.pack(_U32, 4, len(packets))
+    buf = out.buf
+    pack_time = _STAMP.pack
+    for i, (t, data) in enumerate(zip(packet_stamps_ns, packets, strict=True)):
+        if len(data) != VLP16_DATA_SIZE:
+            raise ValueError(
+                f"packet {i}: {len(data)} bytes, a VelodynePacket holds exactly {VLP16_DATA_SIZE}"
+            )
+        pad = (-(len(buf) - 4)) % 4
+        if pad:
+            buf += b"\x00" * pad
+        sec, nsec = divmod(int(t), _NS)
+        buf += pack_time(sec, nsec)
+        buf += data
+    return bytes(buf)
+
+
+def decode_velodyne_scan(data: bytes) -> VelodyneScanMsg:
+    """Inverse of :func:`encode_velodyne_scan` (also reads scans written by the ROS velodyne driver)."""
+    r = _CdrIn(data, SCHEMA_VELODYNE_SCAN)
+    stamp_ns, frame_id = r.header()
+    (count,) = r.unpack(_U32, 4, "packets.length")
+    stamps = np.empty(count, dtype=np.int64)
+    packets: list[bytes] = []
+    mv = memoryview(data)
+    unpack_time = _STAMP.unpack_from
+    pos = r.pos
+    end = len(data)
+    for i in range(count):
+        pos += (-(pos - 4)) % 4
+        if pos + 8 + VLP16_DATA_SIZE > end:
+            raise LogFormatError(
+                f"{SCHEMA_VELODYNE_SCAN}: packet {i} of {count} truncated at offset {pos} "
+                f"(message {end} bytes)"
+            )
+        sec, nsec = unpack_time(data, pos)
+        stamps[i] = sec * _NS + nsec
+        packets.append(bytes(mv[pos + 8 : pos + 8 + VLP16_DATA_SIZE]))
+        pos += 8 + VLP16_DATA_SIZE
+    return VelodyneScanMsg(stamp_ns, frame_id, stamps, packets)
+
+
+# --- canopycorr_msgs/RawPacket ---------------------------------------------------------------------
+def encode_raw_packet(
+    stamp_ns: int, receive_ns: int, protocol: str, payload: bytes, frame_id: str = ""
+) -> bytes:
+    out = _CdrOut()
+    out.header(stamp_ns, frame_id)
+    out.time(receive_ns)
+    out.string(protocol)
+    out.bytes_seq(bytes(payload))
+    return out.done()
+
+
+def decode_raw_packet(data: bytes) -> RawPacketMsg:
+    r = _CdrIn(data, SCHEMA_RAW_PACKET)
+    stamp_ns, frame_id = r.header()
+    receive_ns = r.time("receive_stamp")
+    protocol = r.string("protocol")
+    payload = r.bytes_seq("data")
+    return RawPacketMsg(stamp_ns, frame_id, receive_ns, protocol, payload)
+
+
+# --- canopycorr_msgs/InsSolution -------------------------------------------------------------------
+_I64 = struct.Struct("<q")
+_I32 = struct.Struct("<i")
+
+
+def encode_ins_solution(sol: InsSolution, frame_id: str = INS_FRAME) -> bytes:
+    out = _CdrOut()
+    out.header(sol.device_time_ns, frame_id)
+    out.pack(_I64, 8, int(sol.device_time_ns))
+    out.pack(_I64, 8, int(sol.gps_ms_of_week))
+    out.f64s(
+        (
+            sol.roll_deg,
+            sol.pitch_deg,
+            sol.yaw_deg,
+            sol.latitude_deg,
+            sol.longitude_deg,
+            sol.altitude_m,
+            *tuple(sol.velocity_enu_mps),
+        )
+    )
+    out.pack(_I32, 4, int(sol.status))
+    out.f64s((sol.roll_std_deg, sol.pitch_std_deg, sol.yaw_std_deg, *sol.position_std_m))
+    return out.done()
+
+
+def decode_ins_solution(data: bytes) -> InsSolution:
+    r = _CdrIn(data, SCHEMA_INS_SOLUTION)
+    r.header()
+    (device_ns,) = r.unpack(_I64, 8, "device_time_ns")
+    (ms_of_week,) = r.unpack(_I64, 8, "gps_ms_of_week")
+    roll, pitch, yaw, lat, lon, alt, ve, vn, vu = r.f64s(9, "attitude/position/velocity")
+    (status,) = r.unpack(_I32, 4, "status")
+    rs, ps, ys, sx, sy, sz = r.f64s(6, "standard deviations")
+    return InsSolution(
+        device_time_ns=device_ns,
+        roll_deg=roll,
+        pitch_deg=pitch,
+        yaw_deg=yaw,
+        latitude_deg=lat,
+        longitude_deg=lon,
+        altitude_m=alt,
+        velocity_enu_mps=(ve, vn, vu),
+        gps_ms_of_week=ms_of_week,
+        status=status,
+        roll_std_deg=rs,
+        pitch_std_deg=ps,
+        yaw_std_deg=ys,
+        position_std_m=(sx, sy, sz),
+    )
+
+
+# --- sensor_msgs -----------------------------------------------------------------------------------
+_UNKNOWN_COV = (-1.0,) + (0.0,) * 8
+
+
+def _diag_cov(std: Sequence[float] | NDArray[np.float64]) -> tuple[float, ...]:
+    c = [0.0] * 9
+    for i, s in enumerate(std):
+        c[4 * i] = float(s) ** 2
+    return tuple(c)
+
+
+def ins_orientation_xyzw(sol: InsSolution) -> tuple[float, float, float, float]:
+    """Quaternion (x, y, z, w) of ``R_world_body`` (ENU <- FLU) for the solution's attitude."""
+    m = attitude_to_matrix(sol.roll_deg, sol.pitch_deg, sol.yaw_deg)
+    q = Rotation.from_matrix(m).as_quat()
+    return float(q[0]), float(q[1]), float(q[2]), float(q[3])
+
+
+def encode_imu_from_solution(sol: InsSolution, frame_id: str = BODY_FRAME) -> bytes:
+    """``sensor_msgs/msg/Imu`` with the orientation only (rates and accelerations flagged unknown)."""
+    stds = (sol.roll_std_deg, sol.pitch_std_deg, sol.yaw_std_deg)
+    ocov = _diag_cov(np.deg2rad(stds)) if all(np.isfinite(stds)) else (0.0,) * 9
+    return encode_imu(
+        sol.device_time_ns,
+        ins_orientation_xyzw(sol),
+        orientation_covariance=ocov,
+        frame_id=frame_id,
+    )
+
+
+def encode_imu(
+    stamp_ns: int,
+    orientation_xyzw: Sequence[float],
+    *,
+    orientation_covariance: Sequence[float] = (0.0,) * 9,
+    angular_velocity: Sequence[float] = (0.0, 0.0, 0.0),
+    angular_velocity_covariance: Sequence[float] = _UNKNOWN_COV,
+    linear_acceleration: Sequence[float] = (0.0, 0.0, 0.0),
+    linear_acceleration_covariance: Sequence[float] = _UNKNOWN_COV,
+    frame_id: str = BODY_FRAME,
+) -> bytes:
+    out = _CdrOut()
+    out.header(stamp_ns, frame_id)
+    out.f64s(
+        tuple(orientation_xyzw)
+        + tuple(orientation_covariance)
+        + tuple(angular_velocity)
+        + tuple(angular_velocity_covariance)
+        + tuple(linear_acceleration)
+        + tuple(linear_acceleration_covariance)
+    )
+    return out.done()
+
+
+def decode_imu(data: bytes) -> ImuMsg:
+    r = _CdrIn(data, SCHEMA_IMU)
+    stamp_ns, frame_id = r.header()
+    v = r.f64s(4 + 9 + 3 + 9 + 3 + 9, "imu body")
+    return ImuMsg(
+        stamp_ns,
+        frame_id,
+        (v[0], v[1], v[2], v[3]),
+        v[4:13],
+        (v[13], v[14], v[15]),
+        v[16:25],
+        (v[25], v[26], v[27]),
+        v[28:37],
+    )
+
+
+_I8 = struct.Struct("<b")
+_U16 = struct.Struct("<H")
+
+
+def encode_navsatfix_from_solution(sol: InsSolution, frame_id: str = INS_FRAME) -> bytes:
+    """``sensor_msgs/msg/NavSatFix``: position, diagonal covariance when the device gives std devs."""
+    finite = bool(np.isfinite([sol.latitude_deg, sol.longitude_deg, sol.altitude_m]).all())
+    known = bool(np.isfinite(sol.position_std_m).all())
+    return encode_navsatfix(
+        sol.device_time_ns,
+        sol.latitude_deg,
+        sol.longitude_deg,
+        sol.altitude_m,
+        status=NAVSAT_STATUS_FIX if finite else NAVSAT_STATUS_NO_FIX,
+        position_covariance=_diag_cov(sol.position_std_m) if known else (0.0,) * 9,
+        position_covariance_type=COVARIANCE_TYPE_DIAGONAL_KNOWN if known else COVARIANCE_TYPE_UNKNOWN,
+        frame_id=frame_id,
+    )
+
+
+def encode_navsatfix(
+    stamp_ns: int,
+    latitude_deg: float,
+    longitude_deg: float,
+    altitude_m: float,
+    *,
+    status: int = NAVSAT_STATUS_FIX,
+    service: int = NAVSAT_SERVICE_GPS,
+    position_covariance: Sequence[float] = (0.0,) * 9,
+    position_covariance_type: int = COVARIANCE_TYPE_UNKNOWN,
+    frame_id: str = INS_FRAME,
+) -> bytes:
+    out = _CdrOut()
+    out.header(stamp_ns, frame_id)
+    out.pack(_I8, 1, status)
+    out.pack(_U16, 2, service)
+    out.f64s((latitude_deg, longitude_deg, altitude_m, *position_covariance))
+    out.buf.append(position_covariance_type & 0xFF)
+    return out.done()
+
+
+def decode_navsatfix(data: bytes) -> NavSatFixMsg:
+    r = _CdrIn(data, SCHEMA_NAVSATFIX)
+    stamp_ns, frame_id = r.header()
+    (status,) = r.unpack(_I8, 1, "status.status")
+    (service,) = r.unpack(_U16, 2, "status.service")
+    v = r.f64s(12, "position")
+    r._need(1, "position_covariance_type")
+    cov_type = r.data[r.pos]
+    return NavSatFixMsg(stamp_ns, frame_id, status, service, v[0], v[1], v[2], v[3:12], cov_type)
+
+
+# --- geometry_msgs/PoseStamped ---------------------------------------------------------------------
+def encode_pose_stamped(
+    stamp_ns: int,
+    rotation: NDArray[np.float64],
+    translation: Sequence[float] | NDArray[np.float64],
+    frame_id: str = WORLD_FRAME,
+) -> bytes:
+    """Pose of base_link in ``frame_id``: ``rotation`` is ``R_frame_body`` (3, 3), ``translation`` (3,)."""
+    q = Rotation.from_matrix(np.asarray(rotation, dtype=np.float64)).as_quat()
+    t = np.asarray(translation, dtype=np.float64).reshape(3)
+    out = _CdrOut()
+    out.header(stamp_ns, frame_id)
+    out.f64s((float(t[0]), float(t[1]), float(t[2]), float(q[0]), float(q[1]), float(q[2]), float(q[3])))
+    return out.done()
+
+
+def decode_pose_stamped(data: bytes) -> PoseMsg:
+    r = _CdrIn(data, SCHEMA_POSE_STAMPED)
+    stamp_ns, frame_id = r.header()
+    v = r.f64s(7, "pose")
+    return PoseMsg(stamp_ns, frame_id, np.array(v[:3]), np.array(v[3:]))
+
+
+# --- canopycorr_msgs/RecorderStats -----------------------------------------------------------------
+_U64 = struct.Struct("<Q")
+_F64 = struct.Struct("<d")
+
+
+def encode_recorder_stats(stats: RecorderStats, frame_id: str = "") -> bytes:
+    out = _CdrOut()
+    out.header(stats.stamp_ns, frame_id)
+    out.pack(_F64, 8, float(stats.uptime_s))
+    for v in (stats.bytes_written, stats.rotations_written, stats.write_errors):
+        out.pack(_U64, 8, int(v))
+    out.pack(_U32, 4, len(stats.streams))
+    for s in stats.streams:
+        out.string(s.name)
+        for v in (s.received, s.written, s.malformed, s.dropped):
+            out.pack(_U64, 8, int(v))
+        out.pack(_F64, 8, float(s.rate_hz))
+        out.buf.append(1 if s.offset_valid else 0)
+        out.pack(_F64, 8, float(s.clock_offset_s))
+        out.pack(_F64, 8, float(s.clock_offset_jitter_s))
+    return out.done()
+
+
+def decode_recorder_stats(data: bytes) -> RecorderStats:
+    r = _CdrIn(data, SCHEMA_RECORDER_STATS)
+    stamp_ns, _ = r.header()
+    (uptime,) = r.unpack(_F64, 8, "uptime_s")
+    (nbytes,) = r.unpack(_U64, 8, "bytes_written")
+    (rotations,) = r.unpack(_U64, 8, "rotations_written")
+    (errors,) = r.unpack(_U64, 8, "write_errors")
+    (n,) = r.unpack(_U32, 4, "streams.length")
+    streams = []
+    for i in range(n):
+        name = r.string(f"streams[{i}].name")
+        counts = [r.unpack(_U64, 8, f"streams[{i}] counters")[0] for _ in range(4)]
+        (rate,) = r.unpack(_F64, 8, f"streams[{i}].rate_hz")
+        r._need(1, f"streams[{i}].offset_valid")
+        valid = bool(r.data[r.pos])
+        r.pos += 1
+        (offset,) = r.unpack(_F64, 8, f"streams[{i}].clock_offset_s")
+        (jitter,) = r.unpack(_F64, 8, f"streams[{i}].clock_offset_jitter_s")
+        received, written, malformed, dropped = counts
+        streams.append(StreamStats(name, received, written, malformed, dropped, rate, valid, offset, jitter))
+    return RecorderStats(stamp_ns, uptime, nbytes, rotations, errors, tuple(streams))
+
+
+DECODERS: dict[str, Callable[[bytes], Any]] = {
+    SCHEMA_VELODYNE_SCAN: decode_velodyne_scan,
+    SCHEMA_RAW_PACKET: decode_raw_packet,
+    SCHEMA_INS_SOLUTION: decode_ins_solution,
+    SCHEMA_IMU: decode_imu,
+    SCHEMA_NAVSATFIX: decode_navsatfix,
+    SCHEMA_POSE_STAMPED: decode_pose_stamped,
+    SCHEMA_RECORDER_STATS: decode_recorder_stats,
+}
+"""Decoder per schema name; replay and info decode through this table."""
+
+
+# --- VLP-16 packet fields ---------------------------------------------------------------------------
+def vlp16_top_of_hour_us(packet: bytes) -> int:
+    """The packet's timestamp: microseconds since the top of the hour (offset 1200, uint32 LE)."""
+    return int(_U32.unpack_from(packet, 1200)[0])
+
+
+def vlp16_first_azimuth(packet: bytes) -> int:
+    """Azimuth of block 0 in 0.01 degree (offset 2, uint16 LE)."""
+    return packet[2] | (packet[3] << 8)
+
+
+def check_vlp16_data_packet(packet: bytes) -> str | None:
+    """Why ``packet`` is not a VLP-16 data packet (size, block flags), or None if it is.
+
+    Azimuths are not checked: real sensors write 36000 now and then (a wrap inside a packet).
+    """
+    if len(packet) != VLP16_DATA_SIZE:
+        return f"size {len(packet)} bytes, expected {VLP16_DATA_SIZE}"
+    for b in range(12):
+        o = 100 * b
+        if packet[o : o + 2] != VLP16_BLOCK_FLAG:
+            return f"block {b}: flag {packet[o : o + 2].hex()} at offset {o}, expected ffee"
+    return None
+
+
+def check_vlp16_position_packet(packet: bytes) -> str | None:
+    """Why ``packet`` is not a VLP-16 position packet (size), or None if it is."""
+    if len(packet) != VLP16_POSITION_SIZE:
+        return f"size {len(packet)} bytes, expected {VLP16_POSITION_SIZE}"
+    return None

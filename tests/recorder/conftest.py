@@ -1,0 +1,70 @@
+"""Shared fixtures for the recorder tests: the real captures and an independent pcap reader."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import dpkt
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+SHARED_DATA = REPO_ROOT.parent / "shared" / "data"
+VELODYNE = SHARED_DATA / "velodyne"
+
+VELOVIEW_PCAP = VELODYNE / "veloview-vlp16" / "vlp-16-test-90deg-1-50-frames.pcap"
+RUST_EXAMPLE_PCAP = VELODYNE / "rust-lidar-utils" / "velodyne_example.pcap"
+RUST_VLP16_PCAP = VELODYNE / "rust-lidar-utils" / "velodyne_vlp16.pcap"
+NEBULA_BAG = VELODYNE / "nebula-vlp16-dual" / "bag"
+
+
+@dataclass(frozen=True)
+class UdpPacket:
+    """One UDP datagram of a capture, read independently of the recorder (dpkt only)."""
+
+    time_ns: int
+    dport: int
+    payload: bytes
+
+
+def read_udp(path: Path) -> list[UdpPacket]:
+    """Every UDP datagram of a pcap with its capture time, in file order."""
+    out = []
+    with open(path, "rb") as f:
+        for ts, buf in dpkt.pcap.Reader(f):
+            ip = dpkt.ethernet.Ethernet(buf).data
+            udp = ip.data
+            out.append(UdpPacket(round(ts * 1e9), int(udp.dport), bytes(udp.data)))
+    return out
+
+
+def _require(path: Path) -> Path:
+    if not path.exists():
+        pytest.skip(f"real capture not available: {path.name} (expected under ../shared/data)")
+    return path
+
+
+@pytest.fixture
+def veloview_pcap() -> Path:
+    return _require(VELOVIEW_PCAP)
+
+
+@pytest.fixture
+def rust_example_pcap() -> Path:
+    return _require(RUST_EXAMPLE_PCAP)
+
+
+@pytest.fixture
+def rust_vlp16_pcap() -> Path:
+    return _require(RUST_VLP16_PCAP)
+
+
+@pytest.fixture
+def nebula_bag() -> Path:
+    return _require(NEBULA_BAG)
+
+
+@pytest.fixture
+def udp_reader() -> Callable[[Path], list[UdpPacket]]:
+    return read_udp

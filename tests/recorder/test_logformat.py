@@ -1,0 +1,345 @@
+"""The hand-packed CDR codecs: byte-identical to mcap-ros2-support, readable by rosbags, round trips."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from mcap_ros2._dynamic import serialize_dynamic
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+from recorder import logformat as lf
+from recorder.records import InsSolution
+
+_ENCODERS: dict[str, object] = {}
+
+
+def ros2_serialize(schema: str, msg: dict) -> bytes:
+    """The generic ROS 2 serializer of mcap-ros2-support: the reference for byte identity."""
+    if schema not in _ENCODERS:
+        _ENCODERS[schema] = serialize_dynamic(schema, lf.MSGDEFS[schema])[schema]
+    return _ENCODERS[schema](msg)  # type: ignore[operator]
+
+
+def stamp(ns: int) -> dict[str, int]:
+    s, n = divmod(ns, 1_000_000_000)
+    return {"sec": s, "nanosec": n}
+
+
+stamps = st.integers(min_value=0, max_value=2**31 * 10**9 - 1)
+frame_ids = st.text(alphabet=st.characters(min_codepoint=32, max_codepoint=126), max_size=12)
+finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
+packet_bytes = st.binary(min_size=lf.VLP16_DATA_SIZE, max_size=lf.VLP16_DATA_SIZE)
+
+
+@settings(max_examples=40, deadline=None)
+@given(stamps, frame_ids, st.lists(st.tuples(stamps, packet_bytes), max_size=4))
+def test_velodyne_scan_bytes_identical_and_round_trip(t, frame_id, pkts):
+    data = lf.encode_velodyne_scan(t, [p[0] for p in pkts], [p[1] for p in pkts], frame_id)
+    ref = ros2_serialize(
+        lf.SCHEMA_VELODYNE_SCAN,
+        {
+            "header": {"stamp": stamp(t), "frame_id": frame_id},
+            "packets": [{"stamp": stamp(s), "data": d} for s, d in pkts],
+        },
+    )
+    assert data == ref
+    msg = lf.decode_velodyne_scan(data)
+    assert msg.stamp_ns == t and msg.frame_id == frame_id
+    assert msg.packet_stamps_ns.tolist() == [p[0] for p in pkts]
+    assert msg.packets == [p[1] for p in pkts]
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    stamps,
+    stamps,
+    frame_ids,
+    st.sampled_from(["nmea", "inertiallabs", "vlp16_position", ""]),
+    st.binary(max_size=600),
+)
+def test_raw_packet_bytes_identical_and_round_trip(t, rx, frame_id, protocol, payload):
+    data = lf.encode_raw_packet(t, rx, protocol, payload, frame_id)
+    ref = ros2_serialize(
+        lf.SCHEMA_RAW_PACKET,
+        {
+            "header": {"stamp": stamp(t), "frame_id": frame_id},
+            "receive_stamp": stamp(rx),
+            "protocol": protocol,
+            "data": payload,
+        },
+    )
+    assert data == ref
+    assert lf.decode_raw_packet(data) == lf.RawPacketMsg(t, frame_id, rx, protocol, payload)
+
+
+solutions = st.builds(
+    InsSolution,
+    device_time_ns=stamps,
+    roll_deg=finite,
+    pitch_deg=finite,
+    yaw_deg=finite,
+    latitude_deg=finite,
+    longitude_deg=finite,
+    altitude_m=finite,
+    velocity_enu_mps=st.tuples(finite, finite, finite),
+    gps_ms_of_week=st.integers(-1, 604_799_999),
+    status=st.integers(-(2**31), 2**31 - 1),
+    roll_std_deg=finite,
+    pitch_std_deg=finite,
+    yaw_std_deg=finite,
+    position_std_m=st.tuples(finite, finite, finite),
+)
+
+
+@settings(max_examples=40, deadline=None)
+@given(solutions)
+def test_ins_solution_bytes_identical_and_round_trip(sol):
+    data = lf.encode_ins_solution(sol)
+    ref = ros2_serialize(
+        lf.SCHEMA_INS_SOLUTION,
+        {
+            "header": {"stamp": stamp(sol.device_time_ns), "frame_id": "ins"},
+            "device_time_ns": sol.device_time_ns,
+            "gps_ms_of_week": sol.gps_ms_of_week,
+            "roll_deg": sol.roll_deg,
+            "pitch_deg": sol.pitch_deg,
+            "yaw_deg": sol.yaw_deg,
+            "latitude_deg": sol.latitude_deg,
+            "longitude_deg": sol.longitude_deg,
+            "altitude_m": sol.altitude_m,
+            "velocity_enu_mps": list(sol.velocity_enu_mps),
+            "status": sol.status,
+            "roll_std_deg": sol.roll_std_deg,
+            "pitch_std_deg": sol.pitch_std_deg,
+            "yaw_std_deg": sol.yaw_std_deg,
+            "position_std_m": list(sol.position_std_m),
+        },
+    )
+    assert data == ref
+    assert lf.decode_ins_solution(data) == sol
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    stamps,
+    frame_ids,
+    st.integers(-1, 2),
+    finite,
+    finite,
+    finite,
+    st.lists(finite, min_size=9, max_size=9),
+    st.integers(0, 3),
+)
+def test_navsatfix_bytes_identical(t, frame_id, status, lat, lon, alt, cov, cov_type):
+    data = lf.encode_navsatfix(
+        t,
+        lat,
+        lon,
+        alt,
+        status=status,
+        position_covariance=cov,
+        position_covariance_type=cov_type,
+        frame_id=frame_id,
+    )
+    ref = ros2_serialize(
+        lf.SCHEMA_NAVSATFIX,
+        {
+            "header": {"stamp": stamp(t), "frame_id": frame_id},
+            "status": {"status": status, "service": 1},
+            "latitude": lat,
+            "longitude": lon,
+            "altitude": alt,
+            "position_covariance": cov,
+            "position_covariance_type": cov_type,
+        },
+    )
+    assert data == ref
+    m = lf.decode_navsatfix(data)
+    assert (m.status, m.latitude_deg, m.longitude_deg, m.altitude_m, m.position_covariance_type) == (
+        status,
+        lat,
+        lon,
+        alt,
+        cov_type,
+    )
+
+
+@settings(max_examples=30, deadline=None)
+@given(stamps, frame_ids, st.lists(finite, min_size=37, max_size=37))
+def test_imu_bytes_identical(t, frame_id, v):
+    data = lf.encode_imu(
+        t,
+        v[0:4],
+        orientation_covariance=v[4:13],
+        angular_velocity=v[13:16],
+        angular_velocity_covariance=v[16:25],
+        linear_acceleration=v[25:28],
+        linear_acceleration_covariance=v[28:37],
+        frame_id=frame_id,
+    )
+    ref = ros2_serialize(
+        lf.SCHEMA_IMU,
+        {
+            "header": {"stamp": stamp(t), "frame_id": frame_id},
+            "orientation": dict(zip("xyzw", v[0:4], strict=True)),
+            "orientation_covariance": v[4:13],
+            "angular_velocity": dict(zip("xyz", v[13:16], strict=True)),
+            "angular_velocity_covariance": v[16:25],
+            "linear_acceleration": dict(zip("xyz", v[25:28], strict=True)),
+            "linear_acceleration_covariance": v[28:37],
+        },
+    )
+    assert data == ref
+    m = lf.decode_imu(data)
+    assert m.orientation_xyzw == tuple(v[0:4]) and m.linear_acceleration_covariance == tuple(v[28:37])
+
+
+def test_pose_stamped_bytes_identical_and_rotation_round_trip():
+    rng = np.random.default_rng(3)
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    from scipy.spatial.transform import Rotation
+
+    r = Rotation.from_quat(q).as_matrix()
+    t = 1_700_000_000_123_456_789
+    data = lf.encode_pose_stamped(t, r, [1.5, -2.5, 3.25])
+    qq = Rotation.from_matrix(r).as_quat()
+    ref = ros2_serialize(
+        lf.SCHEMA_POSE_STAMPED,
+        {
+            "header": {"stamp": stamp(t), "frame_id": "world"},
+            "pose": {
+                "position": {"x": 1.5, "y": -2.5, "z": 3.25},
+                "orientation": dict(zip("xyzw", qq.tolist(), strict=True)),
+            },
+        },
+    )
+    assert data == ref
+    m = lf.decode_pose_stamped(data)
+    assert m.stamp_ns == t and m.frame_id == "world"
+    np.testing.assert_allclose(m.rotation, r, atol=1e-12)
+    assert m.translation.tolist() == [1.5, -2.5, 3.25]
+
+
+def test_recorder_stats_bytes_identical_and_round_trip():
+    stats = lf.RecorderStats(
+        5_000_000_001,
+        12.5,
+        123456,
+        7,
+        1,
+        (
+            lf.StreamStats("lidar", 100, 99, 1, 0, 754.0, True, -0.002, 0.0001),
+            lf.StreamStats("ins", 50, 50, 0, 2, 50.0, False, 0.0, 0.0),
+        ),
+    )
+    data = lf.encode_recorder_stats(stats)
+    fields = (
+        "name",
+        "received",
+        "written",
+        "malformed",
+        "dropped",
+        "rate_hz",
+        "offset_valid",
+        "clock_offset_s",
+    )
+    ref = ros2_serialize(
+        lf.SCHEMA_RECORDER_STATS,
+        {
+            "header": {"stamp": stamp(stats.stamp_ns), "frame_id": ""},
+            "uptime_s": 12.5,
+            "bytes_written": 123456,
+            "rotations_written": 7,
+            "write_errors": 1,
+            "streams": [
+                {**{f: getattr(s, f) for f in fields}, "clock_offset_jitter_s": s.clock_offset_jitter_s}
+                for s in stats.streams
+            ],
+        },
+    )
+    assert data == ref
+    back = lf.decode_recorder_stats(data)
+    assert back == stats
+    assert back.stream("ins").dropped == 2
+    with pytest.raises(KeyError, match="no stream 'gps'"):
+        back.stream("gps")
+
+
+def test_every_msgdef_parses_in_rosbags_and_deserialises_our_bytes():
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    for schema in (
+        lf.SCHEMA_RAW_PACKET,
+        lf.SCHEMA_INS_SOLUTION,
+        lf.SCHEMA_RECORDER_STATS,
+        lf.SCHEMA_VELODYNE_SCAN,
+    ):
+        store.register(get_types_from_msg(lf.MSGDEFS[schema], schema))
+    sol = InsSolution(1_700_000_000_000_000_000, 1.0, -2.0, 136.0, 39.9, -77.2, 210.0, status=3)
+    back = store.deserialize_cdr(lf.encode_ins_solution(sol), lf.SCHEMA_INS_SOLUTION)
+    assert (back.roll_deg, back.yaw_deg, back.status, back.device_time_ns) == (
+        1.0,
+        136.0,
+        3,
+        sol.device_time_ns,
+    )
+    assert math.isnan(back.roll_std_deg)
+    fix = store.deserialize_cdr(lf.encode_navsatfix_from_solution(sol), lf.SCHEMA_NAVSATFIX)
+    assert (fix.latitude, fix.status.status, fix.position_covariance_type) == (39.9, 0, 0)
+
+
+def test_imu_orientation_follows_the_frame_convention():
+    # yaw 90 (heading east) with level attitude: body x (forward) points east = world x: identity.
+    sol = InsSolution(0, 0.0, 0.0, 90.0, 0.0, 0.0, 0.0)
+    x, y, z, w = lf.ins_orientation_xyzw(sol)
+    assert abs(abs(w) - 1.0) < 1e-12 and max(abs(x), abs(y), abs(z)) < 1e-12
+    # yaw 0 (north): body forward = world +y: a +90 deg rotation about z.
+    x, y, z, w = lf.ins_orientation_xyzw(InsSolution(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    assert np.allclose(np.abs([x, y, z, w]), [0, 0, math.sqrt(0.5), math.sqrt(0.5)])
+    assert z * w > 0
+
+
+def test_truncated_scan_names_the_packet_and_offset():
+    pkts = [bytes(1206)] * 3
+    data = lf.encode_velodyne_scan(1, [1, 2, 3], pkts)
+    with pytest.raises(lf.LogFormatError, match=r"packet 2 of 3 truncated at offset"):
+        lf.decode_velodyne_scan(data[:-10])
+    with pytest.raises(lf.LogFormatError, match="not little-endian CDR"):
+        lf.decode_velodyne_scan(b"\x00\x00\x00\x00" + data[4:])
+    with pytest.raises(lf.LogFormatError, match="while reading protocol"):
+        lf.decode_raw_packet(lf.encode_raw_packet(1, 2, "nmea", b"x")[:30])
+
+
+def test_scan_rejects_wrong_packet_size():
+    with pytest.raises(ValueError, match="packet 1: 1205 bytes"):
+        lf.encode_velodyne_scan(0, [0, 0], [bytes(1206), bytes(1205)])
+
+
+def test_time_outside_int32_seconds_is_refused():
+    with pytest.raises(ValueError, match="int32 seconds"):
+        lf.split_ns(2**31 * 10**9)
+    assert lf.split_ns(-1) == (-1, 999_999_999)
+
+
+def test_real_packets_validate_and_corruptions_are_named(veloview_pcap: Path, udp_reader):
+    packets = udp_reader(veloview_pcap)
+    data = [p.payload for p in packets if p.dport == 2368]
+    pos = [p.payload for p in packets if p.dport == 8308]
+    assert len(data) == 1902 and len(pos) == 367
+    assert all(lf.check_vlp16_data_packet(d) is None for d in data)
+    assert all(lf.check_vlp16_position_packet(p) is None for p in pos)
+    bad = bytearray(data[0])
+    bad[300:302] = b"\xff\xdd"
+    assert lf.check_vlp16_data_packet(bytes(bad)) == "block 3: flag ffdd at offset 300, expected ffee"
+    assert lf.check_vlp16_data_packet(data[0][:1000]) == "size 1000 bytes, expected 1206"
+
+
+def test_every_topic_has_a_msgdef():
+    for topic, schema in lf.TOPIC_SCHEMAS.items():
+        assert schema in lf.MSGDEFS, topic
+        assert schema in lf.DECODERS, topic
