@@ -146,8 +146,6 @@ class Pose:
             raise ConfigError(f"Pose at t={self.time_s!r}: {exc}") from None
         if not np.isfinite(self.time_s):
             raise ConfigError(f"Pose.time_s must be finite, got {self.time_s!r}")
-        if not np.isfinite(t.translation).all():
-            raise ConfigError(f"Pose.translation must be finite, got {t.translation.tolist()}")
         object.__setattr__(self, "time_s", float(self.time_s))
         object.__setattr__(self, "rotation", t.rotation)
         object.__setattr__(self, "translation", t.translation)

@@ -94,9 +94,11 @@ def wrap_deg(angle_deg: ArrayLike) -> FloatArray:
 
 
 def _as_matrix(rotation: ArrayLike) -> FloatArray:
-    m = np.asarray(rotation, dtype=np.float64)
+    m = np.array(rotation, dtype=np.float64)  # a private copy, made read-only by Transform
     if m.shape != (3, 3):
         raise ValueError(f"rotation must be a 3x3 matrix, got shape {m.shape}")
+    if not np.isfinite(m).all():
+        raise ValueError("rotation holds NaN or inf")
     if not np.allclose(m @ m.T, np.eye(3), atol=1e-9) or np.linalg.det(m) < 0:
         raise ValueError("rotation must be orthonormal with determinant +1")
     return m
@@ -112,11 +114,30 @@ class Transform:
     translation: FloatArray = field(default_factory=lambda: np.zeros(3))
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "rotation", _as_matrix(self.rotation))
-        t = np.asarray(self.translation, dtype=np.float64).reshape(-1)
+        r = _as_matrix(self.rotation)
+        t = np.array(self.translation, dtype=np.float64).reshape(-1)
         if t.shape != (3,):
             raise ValueError(f"translation must have 3 elements, got {t.shape}")
+        if not np.isfinite(t).all():
+            raise ValueError(f"translation holds NaN or inf: {t.tolist()}")
+        r.setflags(write=False)
+        t.setflags(write=False)
+        object.__setattr__(self, "rotation", r)
         object.__setattr__(self, "translation", t)
+
+    def __eq__(self, other: object) -> bool:
+        """Exact equality of frame names and values (the generated one cannot compare arrays)."""
+        if not isinstance(other, Transform):
+            return NotImplemented
+        return (
+            self.parent == other.parent
+            and self.child == other.child
+            and bool(np.array_equal(self.rotation, other.rotation))
+            and bool(np.array_equal(self.translation, other.translation))
+        )
+
+    def __hash__(self) -> int:
+        return hash((self.parent, self.child, self.rotation.tobytes(), self.translation.tobytes()))
 
     @property
     def name(self) -> str:
@@ -163,4 +184,6 @@ def study_mount(height_m: float = 0.0) -> Transform:
 
 def nozzle_lever_arm(distance_m: float, lateral_m: float = 0.0, vertical_m: float = 0.0) -> Transform:
     """``base_link_T_nozzle``: a nozzle ``distance_m`` behind the body origin, axes parallel to it."""
-    return Transform(BODY_FRAME, nozzle_frame(distance_m), np.eye(3), np.array([-distance_m, lateral_m, vertical_m]))
+    return Transform(
+        BODY_FRAME, nozzle_frame(distance_m), np.eye(3), np.array([-distance_m, lateral_m, vertical_m])
+    )

@@ -41,10 +41,10 @@ def ecef_to_lla(ecef: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
     lat = np.arctan2(z + ep2 * b * np.sin(theta) ** 3, r - WGS84_E2 * WGS84_A * np.cos(theta) ** 3)
     for _ in range(2):  # two Newton-like refinements bring it to machine precision
         n = WGS84_A / np.sqrt(1.0 - WGS84_E2 * np.sin(lat) ** 2)
-        alt = r / np.cos(lat) - n
+        alt = r * np.cos(lat) + z * np.sin(lat) - WGS84_A**2 / n  # valid on the polar axis too
         lat = np.arctan2(z, r * (1.0 - WGS84_E2 * n / (n + alt)))
     n = WGS84_A / np.sqrt(1.0 - WGS84_E2 * np.sin(lat) ** 2)
-    alt = r / np.cos(lat) - n
+    alt = r * np.cos(lat) + z * np.sin(lat) - WGS84_A**2 / n  # valid on the polar axis too
     lon = np.arctan2(y, x)
     return np.rad2deg(lat), np.rad2deg(lon), alt
 

@@ -355,7 +355,7 @@ def test_bad_pose_and_lever_arm_raise() -> None:
         Pose(0.0, np.eye(3), np.zeros(2))
     with pytest.raises(ConfigError, match="time_s"):
         Pose(np.nan, np.eye(3), np.zeros(3))
-    with pytest.raises(ConfigError, match="translation must be finite"):
+    with pytest.raises(ConfigError, match="translation holds NaN or inf"):
         Pose(0.0, np.eye(3), np.array([0.0, np.inf, 0.0]))
     p = Pose.from_attitude(0.0, 0.0, 0.0, 0.0)
     wrong = Transform("velodyne", "nozzle")
