@@ -1,0 +1,6 @@
+"""Replay a recorded drive: MCAP in, corrected canopies to Rerun, results tables, golden checks.
+
+Modules: :mod:`replay.reader` (streaming MCAP reader), :mod:`replay.engine` (per-tree processing),
+:mod:`replay.truth` (scoring against a simulated drive's truth), :mod:`replay.rerun_log`,
+:mod:`replay.results`, :mod:`replay.check`, :mod:`replay.run` and :mod:`replay.cli`.
+"""

@@ -1,0 +1,5 @@
+"""``python -m replay`` is the ``canopycorr`` command."""
+
+from replay.cli import main
+
+raise SystemExit(main())

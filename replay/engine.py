@@ -1,0 +1,453 @@
+"""Per-tree processing over a whole drive, in one streaming pass.
+
+Each decoded rotation goes to the logger (raw points) and is cut down to the target-row band in
+base_link. The band points' along-row coordinates (track distance at their time plus their x)
+feed an incremental tree finder: once the vehicle is a few tree spacings past a tree, the tree is
+final, its reference scan (the buffered scan centred nearest on it) becomes a ``TreeFrame`` and
+goes to a worker process that runs :func:`canopycorr.pipeline.process_tree` and, on simulated
+drives, scores every prediction against the truth. Only a few metres of band points are buffered,
+so memory does not grow with the drive's length; tree work overlaps decoding on the second core.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import Future, ProcessPoolExecutor
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from canopycorr.correction import MODEL_NAMES
+from canopycorr.errors import CanopycorrError
+from canopycorr.frames import Transform
+from canopycorr.ground import Roi
+from canopycorr.pipeline import STUDY_DISTANCES_M, PipelineConfig, TreeFrame, TreeResult, process_tree
+from canopycorr.timeline import VLP16_FIRING_SEQUENCE_S, InsTimeline
+from canopycorr.trees import find_trees
+from replay.reader import (
+    DriveInfo,
+    NoInsError,
+    ReplayInputError,
+    Scan,
+    TimeRange,
+    build_timeline,
+    iter_scans,
+    read_drive_info,
+    read_ins,
+    read_truth,
+    window_ns,
+)
+from replay.truth import TruthCoverageError, TruthPoses, mean_error, true_nozzle_points
+
+FloatArray = NDArray[np.float64]
+DEFAULT_SPACING_M = 1.22
+_NS = 1_000_000_000
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    """What to replay and how. Bands are in base_link metres (target row on the right, y < 0)."""
+
+    models: tuple[str, ...] = ("paper",)
+    distances_m: tuple[float, ...] = STUDY_DISTANCES_M
+    window: TimeRange = field(default_factory=TimeRange)
+    recover: bool = False
+    lidar_model: str | None = None
+    deskew: bool = False
+    nominal_spacing_m: float | None = None
+    row_band_y: tuple[float, float] = (-3.75, -1.75)
+    band_z: tuple[float, float] = (-2.5, 2.5)
+    canopy_min_z: float = -1.0
+    distance_method: str = "track"
+    seed: int = 0
+    workers: int = 1
+    lookahead_spacings: float = 3.0
+
+    def __post_init__(self) -> None:
+        bad = [m for m in self.models if m not in MODEL_NAMES]
+        if not self.models or bad:
+            raise ReplayInputError(f"--model must be among {', '.join(MODEL_NAMES)} or 'all', got {bad}")
+        if not self.distances_m or any(not (d > 0 and math.isfinite(d)) for d in self.distances_m):
+            raise ReplayInputError(f"--distances must be positive metres, got {self.distances_m}")
+        if self.workers < 0:
+            raise ReplayInputError(f"workers must be >= 0, got {self.workers}")
+
+
+@dataclass(frozen=True, eq=False)
+class TreeOutcome:
+    """One pipeline result plus, on simulated drives, its mean error against the truth (m)."""
+
+    result: TreeResult
+    error_uncorrected_m: float | None
+    error_corrected_m: float | None
+
+
+@dataclass(frozen=True, eq=False)
+class TreeJob:
+    """A tree ready for the pipeline: the frame, the raw (not deskewed) body points and times."""
+
+    frame: TreeFrame
+    raw_body: FloatArray
+    times_s: FloatArray
+    row_position_m: float
+
+
+@dataclass(frozen=True)
+class ReplayStats:
+    scans: int
+    points: int
+    trees_found: int
+    trees_processed: int
+    skipped: tuple[str, ...]
+    ins_source: str
+    simulated: bool
+
+
+@dataclass(frozen=True, eq=False)
+class ReplayOutput:
+    outcomes: list[TreeOutcome]
+    stats: ReplayStats
+    info: DriveInfo
+    timeline: InsTimeline | None
+
+
+class ReplaySink(Protocol):
+    """Where the replay's stages go (the Rerun logger, or nothing for headless checks)."""
+
+    def begin(self, info: DriveInfo, timeline: InsTimeline | None, config: ReplayConfig) -> None: ...
+
+    def scan(self, scan: Scan, distance_m: float) -> None: ...
+
+    def tree(self, job: TreeJob, outcomes: list[TreeOutcome], timeline: InsTimeline) -> None: ...
+
+    def end(self, outcomes: list[TreeOutcome]) -> None: ...
+
+
+# ------------------------------------------------------------------------------------------ worker
+_WORKER: dict[str, object] = {}
+
+
+def _init_worker(timeline: InsTimeline, truth: TruthPoses | None, config: PipelineConfig) -> None:
+    _WORKER["timeline"] = timeline
+    _WORKER["truth"] = truth
+    _WORKER["config"] = config
+
+
+def _work(job: TreeJob) -> list[TreeOutcome] | str:
+    timeline = _WORKER["timeline"]
+    truth = _WORKER["truth"]
+    config = _WORKER["config"]
+    assert isinstance(timeline, InsTimeline) and isinstance(config, PipelineConfig)
+    assert truth is None or isinstance(truth, TruthPoses)
+    return run_tree(job, timeline, truth, config)
+
+
+def run_tree(
+    job: TreeJob, timeline: InsTimeline, truth: TruthPoses | None, config: PipelineConfig
+) -> list[TreeOutcome] | str:
+    """Pipeline + truth scoring for one tree; a one-line reason instead when it cannot be done."""
+    try:
+        results = process_tree(job.frame, timeline, config)
+    except CanopycorrError as exc:
+        return f"tree {job.frame.tree_id}: {exc}"
+    if truth is None or not results:
+        return [TreeOutcome(r, None, None) for r in results]
+    # Canopy points are rows of the frame: find them to recover their raw points and times.
+    index = cKDTree(job.frame.points_body).query(results[0].scanned_points, k=1)[1]
+    raw, times = job.raw_body[index], job.times_s[index]
+    out: list[TreeOutcome] = []
+    for k, r in enumerate(results):
+        try:
+            nozzle = config.nozzle(config.distances_m.index(r.distance_m))
+            true = true_nozzle_points(truth, raw, times, r.t_ref_s, r.distance_m, nozzle)
+        except TruthCoverageError:
+            out.append(TreeOutcome(r, None, None))
+            continue
+        out.append(TreeOutcome(r, mean_error(r.scanned_points, true), mean_error(r.corrected_points, true)))
+        del k
+    return out
+
+
+# ------------------------------------------------------------------------------------ tree finder
+@dataclass(frozen=True, eq=False)
+class _BandScan:
+    index: int
+    t_ref_s: float
+    center_m: float
+    points: FloatArray  # base_link at t_ref (deskewed) or as measured
+    raw: FloatArray  # base_link as measured
+    times_s: FloatArray
+    along_m: FloatArray  # along-row coordinate of every band point
+
+
+class TreeTracker:
+    """Incremental tree finding along the row with a bounded buffer of recent band scans."""
+
+    def __init__(self, spacing_m: float, lookahead_spacings: float = 3.0) -> None:
+        self.spacing = spacing_m
+        self.lookahead = lookahead_spacings * spacing_m
+        self._scans: deque[_BandScan] = deque()
+        self._samples: deque[tuple[int, FloatArray]] = deque()
+        self._accepted_to = -math.inf
+        self._last_run = -math.inf
+        self._next_id = 0
+        self.found = 0
+        self.skipped: list[str] = []
+
+    def add(self, scan: _BandScan, canopy_along_m: FloatArray) -> list[TreeJob]:
+        self._scans.append(scan)
+        if canopy_along_m.size:
+            self._samples.append((scan.index, canopy_along_m))
+        head = self._head()
+        if head - self._last_run < 2 * self.spacing:
+            return []
+        return self._run(final=False)
+
+    def finish(self) -> list[TreeJob]:
+        return self._run(final=True)
+
+    def _head(self) -> float:
+        return max((s.center_m for s in self._scans), default=-math.inf)
+
+    def _run(self, *, final: bool) -> list[TreeJob]:
+        head = self._head()
+        self._last_run = head
+        if not self._samples:
+            return []
+        along = np.concatenate([a for _, a in self._samples])
+        limit = math.inf if final else head - self.lookahead
+        spans = find_trees(along, nominal_spacing_m=self.spacing) if along.size else []
+        jobs: list[TreeJob] = []
+        for span in spans:
+            if not (self._accepted_to < span.center_m <= limit):
+                continue
+            self.found += 1
+            job = self._job(span.center_m, span.start_m, span.end_m)
+            if job is not None:
+                jobs.append(job)
+        if not final and math.isfinite(limit):
+            self._accepted_to = max(self._accepted_to, limit)
+            keep_from = self._accepted_to - self.lookahead
+            while self._scans and self._scans[0].center_m < keep_from - self.spacing:
+                self._scans.popleft()
+            while self._samples and self._samples[0][1].max() < keep_from:
+                self._samples.popleft()
+        return jobs
+
+    def _job(self, center: float, start: float, end: float) -> TreeJob | None:
+        best = min(self._scans, key=lambda s: abs(s.center_m - center), default=None)
+        if best is None or abs(best.center_m - center) > self.spacing / 2:
+            self.skipped.append(f"tree at {center:.2f} m: no scan centred within half a spacing")
+            return None
+        sel = (best.along_m >= start) & (best.along_m <= end)
+        if np.count_nonzero(sel) < 10:
+            self.skipped.append(f"tree at {center:.2f} m: reference scan {best.index} holds too few points")
+            return None
+        tree_id = self._next_id
+        self._next_id += 1
+        frame = TreeFrame(tree_id, best.t_ref_s, best.points[sel], best.times_s[sel])
+        return TreeJob(frame, best.raw[sel], best.times_s[sel], center)
+
+
+# ----------------------------------------------------------------------------------------- engine
+def _spacing(info: DriveInfo, config: ReplayConfig) -> float:
+    if config.nominal_spacing_m is not None:
+        return config.nominal_spacing_m
+    import json
+
+    sim = info.metadata.get("canopycorr.simulation", {})
+    for key in ("tree_spacing_m",):
+        if key in sim:
+            return float(sim[key])
+    cfg = sim.get("config")
+    if cfg:
+        try:
+            value = json.loads(cfg).get("tree_spacing_m")
+            if value:
+                return float(value)
+        except (ValueError, AttributeError):
+            pass
+    return DEFAULT_SPACING_M
+
+
+def pipeline_config(config: ReplayConfig) -> PipelineConfig:
+    """The pipeline's settings: the tree frame is already cut to the tree, the ROI keeps the band."""
+    roi = Roi(x=(-5.0, 5.0), y=config.row_band_y, z=config.band_z)
+    return PipelineConfig(
+        roi=roi,
+        distances_m=tuple(config.distances_m),
+        models=tuple(config.models),
+        distance_method=config.distance_method,
+        seed=config.seed,
+        deskew=False,
+    )
+
+
+def band_scan(
+    scan: Scan, mount: Transform, timeline: InsTimeline, config: ReplayConfig
+) -> tuple[_BandScan, FloatArray] | None:
+    """The scan's target-row band in base_link, its along-row coordinates, deskewed if asked."""
+    if scan.points.shape[0] == 0:
+        return None
+    inside = (scan.times_s >= timeline.t_start) & (scan.times_s <= timeline.t_end)
+    body = mount.apply(scan.points[inside].astype(np.float64))
+    times = scan.times_s[inside]
+    (y0, y1), (z0, z1) = config.row_band_y, config.band_z
+    band = (body[:, 1] >= y0) & (body[:, 1] <= y1) & (body[:, 2] >= z0) & (body[:, 2] <= z1)
+    body, times = body[band], times[band]
+    if body.shape[0] == 0:
+        return None
+    try:
+        canopy = body[:, 2] >= config.canopy_min_z
+        t_ref = float(np.median(times[canopy])) if canopy.any() else float(np.median(times))
+        along = timeline.distance_at(times) + body[:, 0]
+        points = body
+        if config.deskew:
+            rot, pos = timeline.poses_at(times, step_s=VLP16_FIRING_SEQUENCE_S)
+            ref = timeline.pose_at(t_ref)
+            points = (np.einsum("nij,nj->ni", rot, body) + pos - ref.translation) @ ref.rotation
+        center = float(np.median(along[canopy])) if canopy.any() else float(timeline.distance_at(t_ref))
+    except CanopycorrError:
+        return None
+    return _BandScan(scan.index, t_ref, center, points, body, times, along), along[canopy]
+
+
+def _scan_distance(timeline: InsTimeline, scan: Scan) -> float:
+    t = scan.t_s
+    if timeline.t_start <= t <= timeline.t_end:
+        try:
+            return float(timeline.distance_at(t))
+        except CanopycorrError:
+            return math.nan
+    return math.nan
+
+
+def run_replay(
+    path: str | Path,
+    config: ReplayConfig,
+    sink: ReplaySink | None = None,
+    *,
+    progress: Callable[[int, int], None] | None = None,
+) -> ReplayOutput:
+    """Replay a drive: every tree through the pipeline (and the truth), every stage to ``sink``."""
+    path = Path(path)
+    info = read_drive_info(path, recover=config.recover)
+    timeline: InsTimeline | None = None
+    ins_source = "none"
+    try:
+        t_ins, sols, ins_source = read_ins(path, recover=config.recover)
+        timeline = build_timeline(t_ins, sols)
+    except NoInsError:
+        pass  # a LiDAR-only capture: raw scans replay, trees need the INS
+    truth_track = read_truth(path, recover=config.recover)
+    truth = (
+        TruthPoses(truth_track.t_s, truth_track.rotation, truth_track.translation)
+        if truth_track is not None and truth_track.t_s.size >= 2
+        else None
+    )
+    start_ns, end_ns = window_ns(path, config.window, recover=config.recover)
+    pconf = pipeline_config(config)
+    tracker = TreeTracker(_spacing(info, config), config.lookahead_spacings)
+    if sink is not None:
+        sink.begin(info, timeline, config)
+
+    executor: ProcessPoolExecutor | None = None
+    if config.workers > 0 and timeline is not None:
+        executor = ProcessPoolExecutor(
+            max_workers=config.workers, initializer=_init_worker, initargs=(timeline, truth, pconf)
+        )
+    pending: deque[tuple[TreeJob, Future[list[TreeOutcome] | str]]] = deque()
+    outcomes: list[TreeOutcome] = []
+    skipped: list[str] = []
+    processed = 0
+
+    def submit(jobs: Iterable[TreeJob]) -> None:
+        nonlocal processed
+        for job in jobs:
+            if executor is None:
+                assert timeline is not None
+                handle(job, run_tree(job, timeline, truth, pconf))
+            else:
+                pending.append((job, executor.submit(_work, job)))
+
+    def handle(job: TreeJob, res: list[TreeOutcome] | str) -> None:
+        nonlocal processed
+        if isinstance(res, str):
+            skipped.append(res)
+            return
+        processed += 1
+        outcomes.extend(res)
+        if sink is not None and timeline is not None:
+            sink.tree(job, res, timeline)
+
+    def drain(block: bool) -> None:
+        while pending and (block or pending[0][1].done()):
+            job, fut = pending.popleft()
+            handle(job, fut.result())
+
+    n_scans = n_points = 0
+    try:
+        for scan in _scans(path, config, start_ns, end_ns):
+            n_scans += 1
+            n_points += scan.points.shape[0]
+            if sink is not None:
+                sink.scan(scan, math.nan if timeline is None else _scan_distance(timeline, scan))
+            if timeline is not None:
+                band = band_scan(scan, info.mount, timeline, config)
+                if band is not None:
+                    submit(tracker.add(*band))
+            drain(block=False)
+            if progress is not None:
+                progress(n_scans, scan.points.shape[0])
+        submit(tracker.finish())
+        drain(block=True)
+    finally:
+        if executor is not None:
+            executor.shutdown(wait=True, cancel_futures=True)
+    outcomes.sort(key=lambda o: (o.result.tree_id, o.result.model, o.result.distance_m))
+    if sink is not None:
+        sink.end(outcomes)
+    stats = ReplayStats(
+        scans=n_scans,
+        points=n_points,
+        trees_found=tracker.found,
+        trees_processed=processed,
+        skipped=tuple(tracker.skipped + skipped),
+        ins_source=ins_source,
+        simulated=truth is not None,
+    )
+    return ReplayOutput(outcomes, stats, info, timeline)
+
+
+def _scans(path: Path, config: ReplayConfig, start_ns: int | None, end_ns: int | None) -> Iterator[Scan]:
+    yield from iter_scans(
+        path, start_ns=start_ns, end_ns=end_ns, recover=config.recover, model=config.lidar_model
+    )
+
+
+def default_workers() -> int:
+    """One tree worker beside the main process on a 2-core machine; more on bigger ones."""
+    return max(1, (os.cpu_count() or 2) - 1)
+
+
+__all__ = [
+    "ReplayConfig",
+    "ReplayOutput",
+    "ReplaySink",
+    "ReplayStats",
+    "TreeJob",
+    "TreeOutcome",
+    "TreeTracker",
+    "default_workers",
+    "pipeline_config",
+    "replace",
+    "run_replay",
+    "run_tree",
+]

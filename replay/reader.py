@@ -1,0 +1,416 @@
+"""Stream a recorded drive: LiDAR rotations with per-point times, the INS timeline, the truth track.
+
+Memory stays bounded whatever the drive's length: rotations are read one MCAP message at a time
+(the chunk index seeks to the requested time range), decoded and handed on. Only the INS stream
+(about 50 rows a second) and, for simulated drives, the truth poses are held whole.
+
+Times: every time here is the drive's shared host clock (MCAP ``log_time``; receive time), as
+float64 seconds (UTC epoch) for the method library. A point's time is its packet's receive time
+plus velodyne-decoder's firing offset inside the scan.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import velodyne_decoder as vd
+from numpy.typing import NDArray
+
+from canopycorr.errors import CanopycorrError
+from canopycorr.frames import BODY_FRAME, LIDAR_FRAME, Transform, study_mount
+from canopycorr.timeline import InsTimeline
+from recorder import logformat as lf
+from recorder.reading import DriveMessage, DriveReadError, open_drive
+from recorder.records import InsSolution
+
+FloatArray = NDArray[np.float64]
+
+VLP16_PRODUCT_ID = 0x22
+HDL32E_PRODUCT_ID = 0x21
+# Median packet spacing of a VLP-16 is 1327 us (664 us dual); an HDL-32E's is 553 us (276 us dual).
+_VLP16_MIN_PACKET_SPACING_US = 600.0
+_NS = 1_000_000_000
+
+
+class ReplayInputError(ValueError):
+    """A drive that cannot be replayed as asked (no LiDAR, no INS, unknown model, bad range)."""
+
+
+class NoInsError(ReplayInputError):
+    """The drive holds no INS data (a LiDAR-only capture)."""
+
+
+@dataclass(frozen=True)
+class Scan:
+    """One decoded rotation. ``points`` in the velodyne frame (float32), ``times_s`` per point."""
+
+    index: int
+    stamp_ns: int
+    points: NDArray[np.float32]
+    times_s: FloatArray
+    intensity: NDArray[np.float32]
+    ring: NDArray[np.uint16]
+    n_packets: int
+
+    @property
+    def t_s(self) -> float:
+        """The scan's time: the median firing time of its points (or its log time when empty)."""
+        if self.times_s.size == 0:
+            return self.stamp_ns / _NS
+        return float(np.median(self.times_s))
+
+
+@dataclass(frozen=True)
+class TimeRange:
+    """A window on the shared clock in seconds relative to the first LiDAR message."""
+
+    start_s: float | None = None
+    end_s: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.start_s is not None and self.start_s < 0:
+            raise ReplayInputError(f"--start must be >= 0 s, got {self.start_s}")
+        if self.start_s is not None and self.end_s is not None and self.end_s <= self.start_s:
+            raise ReplayInputError(f"--end ({self.end_s} s) must be after --start ({self.start_s} s)")
+
+
+@dataclass(frozen=True)
+class TruthTrack:
+    """The simulator's true base_link poses in the world (``/truth/pose``), sorted by time."""
+
+    t_s: FloatArray
+    rotation: FloatArray
+    translation: FloatArray
+
+
+@dataclass(frozen=True)
+class DriveInfo:
+    """What the replay needs from the metadata records."""
+
+    metadata: dict[str, dict[str, str]]
+    mount: Transform
+    lidar_model: str | None
+    site: str | None
+    nozzle_distances_m: tuple[float, ...] | None
+    simulated: bool
+
+
+def iter_messages(
+    path: str | Path,
+    topics: list[str],
+    *,
+    start_ns: int | None = None,
+    end_ns: int | None = None,
+    recover: bool = False,
+) -> Iterator[DriveMessage]:
+    """Messages of ``topics`` in log-time order through the recorder's reader (bounded memory).
+
+    A file without summary is read in recover mode even without ``recover``; ``recover`` forces it.
+    """
+    with open_drive(path, recover=True if recover else None) as drive:
+        yield from drive.messages(topics, start_ns=start_ns, end_ns=end_ns)
+
+
+def read_drive_info(path: str | Path, *, recover: bool = False) -> DriveInfo:
+    """Metadata of the drive: mount extrinsic, LiDAR model, site, distances, whether simulated."""
+    with open_drive(path, recover=True if recover else None) as drive:
+        meta = drive.metadata()
+    mount_rec = meta.get(lf.METADATA_MOUNT, {})
+    mount = study_mount()
+    if lf.KEY_BASE_LINK_T_VELODYNE in mount_rec:
+        try:
+            m = np.asarray(json.loads(mount_rec[lf.KEY_BASE_LINK_T_VELODYNE]), dtype=np.float64).reshape(4, 4)
+            mount = Transform(BODY_FRAME, LIDAR_FRAME, m[:3, :3], m[:3, 3])
+        except (ValueError, TypeError) as exc:
+            raise ReplayInputError(
+                f"{path}: metadata {lf.METADATA_MOUNT}.{lf.KEY_BASE_LINK_T_VELODYNE} is not a 4x4 rigid "
+                f"transform ({exc})"
+            ) from exc
+    distances: tuple[float, ...] | None = None
+    if lf.KEY_NOZZLE_DISTANCES_M in mount_rec:
+        try:
+            distances = tuple(float(d) for d in json.loads(mount_rec[lf.KEY_NOZZLE_DISTANCES_M]))
+        except (ValueError, TypeError) as exc:
+            raise ReplayInputError(f"{path}: metadata nozzle_distances_m is not a list of numbers") from exc
+    model = meta.get(lf.METADATA_LIDAR, {}).get(lf.KEY_MODEL) or None
+    site = meta.get(lf.METADATA_RECORDING, {}).get(lf.KEY_SITE) or None
+    simulated = lf.METADATA_TRUTH in meta or lf.METADATA_SIMULATION in meta
+    return DriveInfo(meta, mount, model, site, distances, simulated)
+
+
+def _model_from_name(name: str) -> vd.Model:
+    key = name.replace("-", "").replace("_", "").upper()
+    for member_name, member in vd.Model.__members__.items():
+        if member_name.upper() == key:
+            return member
+    raise ReplayInputError(f"unknown LiDAR model {name!r}; choose from {', '.join(vd.Model.__members__)}")
+
+
+@dataclass(frozen=True)
+class ModelChoice:
+    """The decoder model and whether the packets' product id byte must be rewritten for it."""
+
+    model: vd.Model | None
+    patch_product_id: int | None
+
+
+def choose_model(packets: list[bytes], override: str | None) -> ModelChoice:
+    """Decoder model for these packets.
+
+    With ``override`` (e.g. ``VLP16``) the model is forced and, for a VLP-16, packets of early
+    firmware that write the HDL-32E's product id 0x21 are relabelled so the decoder never refuses
+    them. Without it, product id 0x21 with VLP-16 packet spacing (> 600 us) is read as a VLP-16;
+    every other id is left to velodyne-decoder's own detection.
+    """
+    if override is not None:
+        model = _model_from_name(override)
+        patch = VLP16_PRODUCT_ID if model == vd.Model.VLP16 else None
+        return ModelChoice(model, patch)
+    if not packets:
+        return ModelChoice(None, None)
+    if packets[0][1205] == HDL32E_PRODUCT_ID and len(packets) >= 2:
+        toh = np.array([lf.vlp16_top_of_hour_us(p) for p in packets[:64]], dtype=np.int64)
+        spacing = np.diff(toh)
+        spacing = spacing[(spacing > 0) & (spacing < 100_000)]
+        if spacing.size and float(np.median(spacing)) > _VLP16_MIN_PACKET_SPACING_US:
+            return ModelChoice(vd.Model.VLP16, VLP16_PRODUCT_ID)
+    return ModelChoice(None, None)
+
+
+class LidarDecoder:
+    """velodyne-decoder's StreamDecoder fed one rotation message at a time (packets as ``bytes``)."""
+
+    def __init__(self, model_override: str | None = None) -> None:
+        self._override = model_override
+        self._decoder: vd.StreamDecoder | None = None
+        self._patch: int | None = None
+        self.model: vd.Model | None = None
+
+    def _start(self, packets: list[bytes]) -> vd.StreamDecoder:
+        choice = choose_model(packets, self._override)
+        config = vd.Config()
+        if choice.model is not None:
+            config.model = choice.model
+        self._patch = choice.patch_product_id
+        self.model = choice.model
+        return vd.StreamDecoder(config)
+
+    def decode(self, index: int, msg: lf.VelodyneScanMsg, log_time_ns: int) -> Scan:
+        """All points of the message's packets (finish() per message: one scan per rotation)."""
+        if self._decoder is None:
+            self._decoder = self._start(msg.packets)
+        decoder = self._decoder
+        patch = self._patch
+        pieces: list[tuple[float, np.ndarray]] = []
+        stamps = msg.packet_stamps_ns / _NS
+        try:
+            for stamp, packet in zip(stamps.tolist(), msg.packets, strict=True):
+                data = packet if patch is None or packet[1205] == patch else packet[:1205] + bytes((patch,))
+                out = decoder.decode(stamp, data)
+                if out is not None:
+                    pieces.append((out[0].host, out[1]))
+            out = decoder.finish()
+        except RuntimeError as exc:
+            raise ReplayInputError(
+                f"LiDAR message {index} (log time {log_time_ns} ns): velodyne-decoder refused it ({exc}); "
+                "pass --model to override the sensor model"
+            ) from exc
+        if out is not None:
+            pieces.append((out[0].host, out[1]))
+        return _scan_from_pieces(index, log_time_ns, pieces, len(msg.packets))
+
+
+def _scan_from_pieces(
+    index: int, stamp_ns: int, pieces: list[tuple[float, np.ndarray]], n_packets: int
+) -> Scan:
+    if not pieces:
+        empty = np.zeros((0, 3), np.float32)
+        return Scan(index, stamp_ns, empty, np.zeros(0), np.zeros(0, np.float32), np.zeros(0, np.uint16), 0)
+    arrays = [p for _, p in pieces]
+    cloud = arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
+    times = np.concatenate([host + arr[:, 4].astype(np.float64) for host, arr in pieces])
+    return Scan(
+        index=index,
+        stamp_ns=stamp_ns,
+        points=np.ascontiguousarray(cloud[:, :3]),
+        times_s=times,
+        intensity=np.ascontiguousarray(cloud[:, 3]),
+        ring=cloud[:, 6].astype(np.uint16),
+        n_packets=n_packets,
+    )
+
+
+def lidar_time_bounds(path: str | Path, *, recover: bool = False) -> tuple[int, int]:
+    """Log times (ns) of the first and last LiDAR message."""
+    first = last = None
+    for msg in iter_messages(path, [lf.TOPIC_VELODYNE_PACKETS], recover=recover):
+        if first is None:
+            first = msg.log_time_ns
+        last = msg.log_time_ns
+    if first is None or last is None:
+        raise ReplayInputError(f"{path}: no LiDAR messages on {lf.TOPIC_VELODYNE_PACKETS}")
+    return first, last
+
+
+def window_ns(path: str | Path, window: TimeRange, *, recover: bool = False) -> tuple[int | None, int | None]:
+    """The absolute log-time window [start, end) of a relative time range."""
+    if window.start_s is None and window.end_s is None:
+        return None, None
+    first = next(iter_messages(path, [lf.TOPIC_VELODYNE_PACKETS], recover=recover), None)
+    if first is None:
+        raise ReplayInputError(f"{path}: no LiDAR messages on {lf.TOPIC_VELODYNE_PACKETS}")
+    t0 = first.log_time_ns
+    start = None if window.start_s is None else t0 + round(window.start_s * _NS)
+    end = None if window.end_s is None else t0 + round(window.end_s * _NS)
+    return start, end
+
+
+def iter_scans(
+    path: str | Path,
+    *,
+    start_ns: int | None = None,
+    end_ns: int | None = None,
+    recover: bool = False,
+    model: str | None = None,
+    first_index: int = 0,
+) -> Iterator[Scan]:
+    """Decoded rotations in log-time order; ``index`` counts messages from ``first_index``."""
+    decoder = LidarDecoder(model)
+    index = first_index
+    for raw in iter_messages(
+        path, [lf.TOPIC_VELODYNE_PACKETS], start_ns=start_ns, end_ns=end_ns, recover=recover
+    ):
+        try:
+            msg = lf.decode_velodyne_scan(raw.data)
+        except lf.LogFormatError as exc:
+            raise ReplayInputError(f"{path}: LiDAR message at log time {raw.log_time_ns} ns: {exc}") from exc
+        yield decoder.decode(index, msg, raw.log_time_ns)
+        index += 1
+
+
+def _solutions_from_raw(path: str | Path, recover: bool) -> tuple[list[int], list[InsSolution]]:
+    """Re-decode ``/ins/raw`` with the recorder's protocol parsers (time = receive time)."""
+    from recorder.protocols import inertiallabs, nmea
+
+    parsers: dict[str, object] = {}
+    times: list[int] = []
+    sols: list[InsSolution] = []
+    for raw in iter_messages(path, [lf.TOPIC_INS_RAW], recover=recover):
+        try:
+            pkt = lf.decode_raw_packet(raw.data)
+        except lf.LogFormatError as exc:
+            raise ReplayInputError(
+                f"{path}: /ins/raw message at log time {raw.log_time_ns} ns: {exc}"
+            ) from exc
+        parser = parsers.get(pkt.protocol)
+        if parser is None:
+            if pkt.protocol == lf.PROTOCOL_INERTIALLABS:
+                parser = inertiallabs.FrameParser()
+            elif pkt.protocol == lf.PROTOCOL_NMEA:
+                parser = nmea.NmeaParser()
+            else:
+                raise ReplayInputError(
+                    f"{path}: /ins/raw protocol {pkt.protocol!r} is not one of {lf.INS_PROTOCOLS}"
+                )
+            parsers[pkt.protocol] = parser
+        for _frame, sol in parser.feed(pkt.data, reference_ns=raw.log_time_ns):  # type: ignore[attr-defined]
+            times.append(raw.log_time_ns)
+            sols.append(sol)
+    return times, sols
+
+
+def read_ins(path: str | Path, *, recover: bool = False) -> tuple[np.ndarray, list[InsSolution], str]:
+    """INS receive times (ns) and solutions, from ``/ins/solution`` or else ``/ins/raw``; and the source."""
+    times: list[int] = []
+    sols: list[InsSolution] = []
+    for raw in iter_messages(path, [lf.TOPIC_INS_SOLUTION], recover=recover):
+        try:
+            sols.append(lf.decode_ins_solution(raw.data))
+        except lf.LogFormatError as exc:
+            raise ReplayInputError(f"{path}: /ins/solution at log time {raw.log_time_ns} ns: {exc}") from exc
+        times.append(raw.log_time_ns)
+    source = lf.TOPIC_INS_SOLUTION
+    if not sols:
+        times, sols = _solutions_from_raw(path, recover)
+        source = lf.TOPIC_INS_RAW
+    if not sols:
+        raise NoInsError(
+            f"{path}: no INS data (neither {lf.TOPIC_INS_SOLUTION} nor {lf.TOPIC_INS_RAW}); "
+            "the correction needs the vehicle's attitude"
+        )
+    return np.asarray(times, dtype=np.int64), sols, source
+
+
+def build_timeline(times_ns: np.ndarray, sols: list[InsSolution], *, max_gap_s: float = 0.2) -> InsTimeline:
+    """The canopycorr INS timeline on the shared clock; repeated receive times are dropped."""
+    order = np.argsort(times_ns, kind="stable")
+    t = times_ns[order]
+    keep = np.concatenate([[True], np.diff(t) > 0])
+    idx = order[keep]
+    att = np.array([(s.roll_deg, s.pitch_deg, s.yaw_deg) for s in sols], dtype=np.float64)[idx]
+    geo = np.array([(s.latitude_deg, s.longitude_deg, s.altitude_m) for s in sols], dtype=np.float64)[idx]
+    try:
+        return InsTimeline.from_geodetic(
+            t[keep] / _NS,
+            att[:, 0],
+            att[:, 1],
+            att[:, 2],
+            geo[:, 0],
+            geo[:, 1],
+            geo[:, 2],
+            max_gap_s=max_gap_s,
+        )
+    except CanopycorrError as exc:
+        raise ReplayInputError(f"INS timeline: {exc}") from exc
+
+
+def read_truth(path: str | Path, *, recover: bool = False) -> TruthTrack | None:
+    """True base_link poses from ``/truth/pose`` (simulated drives), or None when absent."""
+    t: list[int] = []
+    rot: list[np.ndarray] = []
+    pos: list[np.ndarray] = []
+    for raw in iter_messages(path, [lf.TOPIC_TRUTH_POSE], recover=recover):
+        pose = lf.decode_pose_stamped(raw.data)
+        t.append(pose.stamp_ns)
+        rot.append(pose.rotation)
+        pos.append(pose.translation)
+    if not t:
+        return None
+    ts = np.asarray(t, dtype=np.int64)
+    order = np.argsort(ts, kind="stable")
+    return TruthTrack(ts[order] / _NS, np.asarray(rot)[order], np.asarray(pos)[order])
+
+
+__all__ = [
+    "DriveInfo",
+    "DriveReadError",
+    "LidarDecoder",
+    "ReplayInputError",
+    "Scan",
+    "TimeRange",
+    "TruthTrack",
+    "build_timeline",
+    "choose_model",
+    "iter_scans",
+    "read_drive_info",
+    "read_ins",
+    "read_truth",
+    "window_ns",
+]
+
+
+def lidar_message_count(path: str | Path, *, recover: bool = False) -> int | None:
+    """Rotations in the file from the summary (None when unknown, e.g. in recover mode)."""
+    if recover:
+        return None
+    try:
+        with open_drive(path) as drive:
+            if not drive.has_summary:
+                return None
+            return drive.message_counts().get(lf.TOPIC_VELODYNE_PACKETS, 0)
+    except DriveReadError:
+        return None

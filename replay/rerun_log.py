@@ -1,0 +1,211 @@
+"""Everything the replay logs to Rerun, under the entity paths of :mod:`blueprints.paths`.
+
+One ``RecordingStream`` with the fixed application id (the viewer matches blueprints by it).
+Point clouds go one ``log`` call per scan; poses and scalars are buffered and sent with
+``send_columns`` in blocks, about 250x cheaper per row. Times are ns-exact ``datetime64``.
+"""
+
+from __future__ import annotations
+
+import math
+import uuid
+from collections import defaultdict
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from blueprints import paths
+from blueprints.review import build_blueprint
+from canopycorr.density import DensityMap
+from canopycorr.timeline import InsTimeline
+from replay.engine import ReplayConfig, TreeJob, TreeOutcome
+from replay.reader import DriveInfo, Scan
+from replay.results import markdown_table, results_table
+
+_NS = 1_000_000_000
+COLUMN_BLOCK = 4096
+SCANNED_COLOR = (40, 200, 80)
+CORRECTED_COLOR = (255, 140, 0)
+RAW_RADIUS = 0.02
+TREE_RADIUS = 0.025
+TRACK_COLOR = (80, 80, 255)
+
+
+def open_recording(
+    *,
+    rrd: str | Path | None = None,
+    spawn: bool = False,
+    connect: str | None = None,
+    distances_m: Sequence[float] = (2.44, 4.88, 7.32),
+    recording_id: str | None = None,
+) -> rr.RecordingStream:
+    """A recording stream with the review blueprint as default, to a file, a spawned or a remote viewer."""
+    rec = rr.RecordingStream(paths.APP_ID, recording_id=recording_id or str(uuid.uuid4()))
+    blueprint = build_blueprint(tuple(distances_m))
+    if rrd is not None:
+        Path(rrd).parent.mkdir(parents=True, exist_ok=True)
+        rec.save(str(rrd), default_blueprint=blueprint)
+    elif spawn:
+        rec.spawn(default_blueprint=blueprint)
+    elif connect is not None:
+        rec.connect_grpc(connect, default_blueprint=blueprint)
+    return rec
+
+
+def _datetimes(t_s: NDArray[np.float64]) -> NDArray[np.datetime64]:
+    return np.round(np.asarray(t_s, dtype=np.float64) * _NS).astype(np.int64).astype("datetime64[ns]")
+
+
+def _density_image(m: DensityMap) -> NDArray[np.float32]:
+    """Counts as an image: row 0 at the top (highest z), x to the right."""
+    return np.ascontiguousarray(np.flipud(m.counts.astype(np.float32)))
+
+
+class RerunLogger:
+    """The replay sink that writes every stage to one Rerun recording."""
+
+    def __init__(self, rec: rr.RecordingStream) -> None:
+        self.rec = rec
+        self._series: dict[str, list[tuple[float, float]]] = defaultdict(list)
+        self._n_raw_points = 0
+
+    # -------------------------------------------------------------------------------- lifecycle
+    def begin(self, info: DriveInfo, timeline: InsTimeline | None, config: ReplayConfig) -> None:
+        rec = self.rec
+        rec.log(paths.ROOT, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        mount = info.mount
+        rec.log(
+            paths.LIDAR,
+            rr.Transform3D(translation=mount.translation, mat3x3=mount.rotation),
+            static=True,
+        )
+        rec.log(paths.VEHICLE, rr.TransformAxes3D(axis_length=1.0), static=True)
+        for axis, color in zip(
+            paths.ATTITUDE_AXES, ((220, 40, 40), (40, 160, 40), (40, 40, 220)), strict=True
+        ):
+            rec.log(paths.attitude_series(axis), rr.SeriesLines(colors=[color], names=[axis]), static=True)
+        if timeline is None:
+            return
+        t = timeline.t_s
+        quat = Rotation.from_matrix(timeline.rotation_at(t)).as_quat()
+        dist_mm = np.round(timeline.distance_m * 1000).astype(np.int64)
+        attitude = {"roll": timeline.roll_deg, "pitch": timeline.pitch_deg, "yaw": timeline.yaw_deg}
+        for lo in range(0, t.size, COLUMN_BLOCK):
+            sl = slice(lo, lo + COLUMN_BLOCK)
+            idx = [
+                rr.TimeColumn(paths.TIMELINE_CLOCK, timestamp=_datetimes(t[sl])),
+                rr.TimeColumn(paths.TIMELINE_ROW_DISTANCE, sequence=dist_mm[sl]),
+            ]
+            rec.send_columns(
+                paths.VEHICLE,
+                indexes=idx,
+                columns=rr.Transform3D.columns(translation=timeline.position_enu[sl], quaternion=quat[sl]),
+            )
+            for axis, values in attitude.items():
+                rec.send_columns(
+                    paths.attitude_series(axis), indexes=idx, columns=rr.Scalars.columns(scalars=values[sl])
+                )
+        step = max(1, t.size // 5000)
+        rec.log(
+            paths.TRACK,
+            rr.LineStrips3D([timeline.position_enu[::step]], colors=[TRACK_COLOR], radii=[0.03]),
+            static=True,
+        )
+
+    def _set_time(self, t_s: float, distance_m: float, scan_index: int | None = None) -> None:
+        """Set the clock (and scan, distance) for the next logs; other timelines are cleared."""
+        rec = self.rec
+        rec.reset_time()
+        rec.set_time(paths.TIMELINE_CLOCK, timestamp=np.datetime64(round(t_s * _NS), "ns"))
+        if scan_index is not None:
+            rec.set_time(paths.TIMELINE_SCAN, sequence=scan_index)
+        if math.isfinite(distance_m):
+            rec.set_time(paths.TIMELINE_ROW_DISTANCE, sequence=round(distance_m * 1000))
+
+    def scan(self, scan: Scan, distance_m: float) -> None:
+        self._set_time(scan.t_s, distance_m, scan.index)
+        self.rec.log(paths.LIDAR_SCAN, rr.Points3D(scan.points, radii=RAW_RADIUS))
+        self._n_raw_points += scan.points.shape[0]
+
+    def tree(self, job: TreeJob, outcomes: list[TreeOutcome], timeline: InsTimeline) -> None:
+        if not outcomes:
+            return
+        rec = self.rec
+        first = outcomes[0].result
+        self._set_time(first.t_ref_s, job.row_position_m)
+        tree_id = first.tree_id
+        pose = timeline.pose_at(first.t_ref_s)
+        rec.log(
+            paths.tree_root(tree_id),
+            rr.Transform3D(translation=pose.translation, mat3x3=pose.rotation),
+        )
+        rec.log(
+            paths.tree_scanned(tree_id),
+            rr.Points3D(first.scanned_points.astype(np.float32), colors=[SCANNED_COLOR], radii=TREE_RADIUS),
+        )
+        for o in outcomes:
+            r = o.result
+            rec.log(
+                paths.tree_corrected(tree_id, r.model, r.distance_m),
+                rr.Points3D(
+                    r.corrected_points.astype(np.float32), colors=[CORRECTED_COLOR], radii=TREE_RADIUS
+                ),
+            )
+            top = float(max(1, r.density_before.counts.max(), r.density_after.counts.max()))
+            for path, dmap in (
+                (paths.density_before(r.model, r.distance_m), r.density_before),
+                (paths.density_after(r.model, r.distance_m), r.density_after),
+            ):
+                rec.log(
+                    path,
+                    rr.DepthImage(
+                        _density_image(dmap),
+                        meter=1.0,
+                        colormap=rr.components.Colormap.Viridis,
+                        depth_range=[0.0, top],
+                    ),
+                )
+            # 2D views have y down: draw x-z with z up by negating z; close both rings.
+            rings = [
+                np.vstack([p, p[:1]]) * [1.0, -1.0]
+                for p in (r.polygon_scanned, r.polygon_corrected)
+                if len(p)
+            ]
+            rec.log(
+                paths.boundary(r.model, r.distance_m),
+                rr.LineStrips2D(rings, colors=[SCANNED_COLOR, CORRECTED_COLOR][: len(rings)], radii=0.01),
+            )
+            self._series[paths.offtarget_series(r.model, r.distance_m)].append((r.t_ref_s, r.offtarget_pct))
+            if o.error_corrected_m is not None and o.error_uncorrected_m is not None:
+                self._series[paths.error_series(r.model, r.distance_m)].append(
+                    (r.t_ref_s, o.error_corrected_m)
+                )
+                self._series[paths.error_series("none", r.distance_m)].append(
+                    (r.t_ref_s, o.error_uncorrected_m)
+                )
+
+    def end(self, outcomes: list[TreeOutcome]) -> None:
+        rec = self.rec
+        for path, rows in sorted(self._series.items()):
+            uniq = dict(rows)  # the "none" series gets one value per model: keep one per time
+            t = np.array(sorted(uniq), dtype=np.float64)
+            v = np.array([uniq[k] for k in sorted(uniq)], dtype=np.float64)
+            rec.send_columns(
+                path,
+                indexes=[rr.TimeColumn(paths.TIMELINE_CLOCK, timestamp=_datetimes(t))],
+                columns=rr.Scalars.columns(scalars=v),
+            )
+        table = results_table(outcomes)
+        text = f"# canopycorr replay results\n\n{table['tree_id'].n_unique()} trees.\n\n" + markdown_table(
+            table
+        )
+        rec.log(paths.RESULTS, rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
+        rec.flush()
+
+    def close(self) -> None:
+        self.rec.flush()
+        self.rec.disconnect()

@@ -1,0 +1,93 @@
+"""Score predictions against a simulated drive's ground truth (``/truth/pose``).
+
+The true position of a measured canopy point in the nozzle frame: take the point as the LiDAR
+measured it (base_link at its own firing time), map it to the world with the TRUE base_link pose
+at that time, then into the TRUE nozzle frame at the true nozzle-pass time. The true nozzle-pass
+time for distance d is when the true track has advanced d metres past the true position at the
+reference time, i.e. when the nozzle (d behind base_link) reaches the place the sensor sensed
+from; the correction models predict that same moment from the INS (``time_after``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation, Slerp
+
+from canopycorr.frames import Transform
+
+FloatArray = NDArray[np.float64]
+
+
+class TruthCoverageError(ValueError):
+    """A truth query outside the span of ``/truth/pose``."""
+
+
+@dataclass(frozen=True, eq=False)
+class TruthPoses:
+    """Interpolable true base_link poses: slerp for rotation, linear for position."""
+
+    t_s: FloatArray
+    rotation: FloatArray
+    translation: FloatArray
+
+    def __post_init__(self) -> None:
+        t = np.asarray(self.t_s, dtype=np.float64)
+        if t.ndim != 1 or t.size < 2 or np.any(np.diff(t) <= 0):
+            raise ValueError("truth poses need at least 2 strictly increasing times")
+        step = np.linalg.norm(np.diff(self.translation, axis=0), axis=1)
+        object.__setattr__(self, "_s", np.concatenate([[0.0], np.cumsum(step)]))
+        object.__setattr__(self, "_slerp", Slerp(t, Rotation.from_matrix(self.rotation)))
+
+    def _check(self, t: FloatArray) -> None:
+        if t.size and (t.min() < self.t_s[0] or t.max() > self.t_s[-1]):
+            raise TruthCoverageError(
+                f"truth query {t.min():.6f}..{t.max():.6f} s outside /truth/pose "
+                f"{self.t_s[0]:.6f}..{self.t_s[-1]:.6f} s"
+            )
+
+    def poses(self, t: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(R (N,3,3), p (N,3)) at times t; slerp once per unique time."""
+        q = np.asarray(t, dtype=np.float64).ravel()
+        self._check(q)
+        nodes, inverse = np.unique(q, return_inverse=True)
+        rot = self._slerp(nodes).as_matrix()  # type: ignore[attr-defined]
+        pos = np.stack([np.interp(nodes, self.t_s, self.translation[:, j]) for j in range(3)], -1)
+        return rot[inverse], pos[inverse]
+
+    def time_after(self, t0: float, d: float) -> float:
+        """When the true track has advanced ``d`` metres past its position at ``t0``."""
+        s = self._s  # type: ignore[attr-defined]
+        self._check(np.array([t0]))
+        target = float(np.interp(t0, self.t_s, s)) + d
+        if target > s[-1]:
+            raise TruthCoverageError(
+                f"truth track ends {s[-1] - float(np.interp(t0, self.t_s, s)):.2f} m after t0"
+            )
+        return float(np.interp(target, s, self.t_s))
+
+
+def true_nozzle_points(
+    truth: TruthPoses,
+    points_body: FloatArray,
+    times_s: FloatArray,
+    t_ref_s: float,
+    distance_m: float,
+    body_T_nozzle: Transform,
+) -> FloatArray:
+    """True (N, 3) positions in the nozzle frame at the true pass time of measured body points."""
+    rot, pos = truth.poses(times_s)
+    world = np.einsum("nij,nj->ni", rot, points_body) + pos
+    t_pass = truth.time_after(t_ref_s, distance_m)
+    r_pass, p_pass = truth.poses(np.array([t_pass]))
+    world_T_nozzle = Transform("world", "base_link", r_pass[0], p_pass[0]) @ body_T_nozzle
+    return world_T_nozzle.inverse().apply(world)
+
+
+def mean_error(predicted: FloatArray, true: FloatArray) -> float:
+    """Mean Euclidean distance between matching rows."""
+    if predicted.shape != true.shape or predicted.shape[0] == 0:
+        raise ValueError(f"prediction {predicted.shape} and truth {true.shape} must be equal, non-empty")
+    return float(np.linalg.norm(predicted - true, axis=1).mean())

@@ -1,0 +1,113 @@
+"""Fixtures for replay tests: real captures turned into drives, read-back helpers for .rrd files."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import pyarrow.compute as pc
+import pytest
+import rerun.chunk as rc
+import velodyne_decoder as vd
+
+from recorder import logformat as lf
+from recorder.writer import DriveWriter
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+SHARED_DATA = REPO_ROOT.parent / "shared" / "data"
+VELODYNE = SHARED_DATA / "velodyne"
+PCAPS = {
+    "example": VELODYNE / "rust-lidar-utils" / "velodyne_example.pcap",
+    "vlp16_0x21": VELODYNE / "rust-lidar-utils" / "velodyne_vlp16.pcap",
+    "veloview_0x21": VELODYNE / "veloview-vlp16" / "vlp-16-test-90deg-1-50-frames.pcap",
+}
+NEBULA_BAG = VELODYNE / "nebula-vlp16-dual" / "bag"
+
+
+def need(path: Path) -> Path:
+    if not path.exists():
+        pytest.skip(f"real capture {path.name} not available (expected under <repo>/../shared/data)")
+    return path
+
+
+def pcap_packets(pcap: Path) -> Iterator[tuple[float, bytes]]:
+    for stamp, data in vd.util.iter_pcap(str(pcap), (None, None)):
+        yield float(stamp), bytes(data)
+
+
+def drive_from_pcap(pcap: Path, out: Path) -> Path:
+    """Every data and position packet of a capture through the recorder's writer, capture times kept."""
+    with DriveWriter(out, fsync=False) as w:
+        for stamp, data in pcap_packets(pcap):
+            t_ns = round(stamp * 1e9)
+            if len(data) == lf.VLP16_DATA_SIZE:
+                w.write_lidar_packet(t_ns, data)
+            elif len(data) == lf.VLP16_POSITION_SIZE:
+                w.write_position_packet(t_ns, data)
+    return out
+
+
+def bag_scans(bag: Path) -> list[tuple[int, list[int], list[bytes]]]:
+    """(log time, packet stamps, packets) of every VelodyneScan in a ROS 2 bag, read with rosbags."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    types = {}
+    types.update(get_types_from_msg(lf.MSGDEF_VELODYNE_PACKET.split("=" * 80)[0], lf.SCHEMA_VELODYNE_PACKET))
+    types.update(
+        get_types_from_msg(
+            "std_msgs/Header header\nvelodyne_msgs/VelodynePacket[] packets\n", lf.SCHEMA_VELODYNE_SCAN
+        )
+    )
+    store.register(types)
+    out = []
+    with AnyReader([bag], default_typestore=store) as reader:
+        conns = [c for c in reader.connections if c.topic == lf.TOPIC_VELODYNE_PACKETS]
+        for conn, t, raw in reader.messages(connections=conns):
+            msg = reader.deserialize(raw, conn.msgtype)
+            stamps = [p.stamp.sec * 1_000_000_000 + p.stamp.nanosec for p in msg.packets]
+            out.append((int(t), stamps, [bytes(p.data) for p in msg.packets]))
+    return out
+
+
+def drive_from_bag(bag: Path, out: Path) -> Path:
+    with DriveWriter(out, fsync=False) as w:
+        for t, stamps, packets in bag_scans(bag):
+            w.write_velodyne_scan(t, stamps[0], stamps, packets)
+    return out
+
+
+def decoder_point_count(packets: list[tuple[float, bytes]], *, relabel_vlp16: bool) -> int:
+    """velodyne-decoder's own count for these packets (one stream, no scan cutting of ours)."""
+    config = vd.Config()
+    if relabel_vlp16:
+        config.model = vd.Model.VLP16
+        packets = [(s, p[:1205] + b"\x22") for s, p in packets]
+    decoder = vd.StreamDecoder(config)
+    n = 0
+    for stamp, data in packets:
+        res = decoder.decode(stamp, data)
+        if res is not None:
+            n += len(res[1])
+    res = decoder.finish()
+    return n + (len(res[1]) if res is not None else 0)
+
+
+def rrd_entity_rows(rrd: Path, entity: str) -> tuple[int, int, set[str]]:
+    """(rows, instances of the first data column, timelines) of an entity in an .rrd."""
+    reader = rc.RrdReader(str(rrd))
+    store = reader.store(store=reader.recordings()[0])
+    rows = inst = 0
+    timelines: set[str] = set()
+    for ch in store.stream().filter(content=entity).to_chunks():
+        if ch.entity_path != entity:
+            continue
+        rb = ch.to_record_batch()
+        rows += ch.num_rows
+        for name in rb.schema.names:
+            if name.endswith(":positions") or name.endswith(":scalars"):
+                inst += pc.sum(pc.list_value_length(rb.column(name))).as_py() or 0
+                break
+        timelines.update(n for n in rb.schema.names if ":" not in n and not n.startswith("rerun"))
+    return rows, inst, timelines
