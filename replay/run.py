@@ -126,7 +126,7 @@ def run_demo(out_dir: Path, *, duration_s: float = 20.0, seed: int = 7, site: st
     import importlib
 
     sim = importlib.import_module("recorder.sim")
-    SimConfig, write_drive = sim.SimConfig, sim.write_drive  # noqa: N806
+    SimConfig, write_drive = sim.SimConfig, sim.write_drive
 
     out_dir.mkdir(parents=True, exist_ok=True)
     drive = out_dir / f"{site}.mcap"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pyarrow.compute as pc
 import pytest
@@ -65,7 +66,7 @@ def bag_scans(bag: Path) -> list[tuple[int, list[int], list[bytes]]]:
     with AnyReader([bag], default_typestore=store) as reader:
         conns = [c for c in reader.connections if c.topic == lf.TOPIC_VELODYNE_PACKETS]
         for conn, t, raw in reader.messages(connections=conns):
-            msg = reader.deserialize(raw, conn.msgtype)
+            msg: Any = reader.deserialize(raw, conn.msgtype)
             stamps = [p.stamp.sec * 1_000_000_000 + p.stamp.nanosec for p in msg.packets]
             out.append((int(t), stamps, [bytes(p.data) for p in msg.packets]))
     return out

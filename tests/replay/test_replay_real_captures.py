@@ -5,10 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-
-from blueprints import paths
-from replay.engine import ReplayConfig, run_replay
-from replay.rerun_log import RerunLogger, open_recording
 from replay_fixtures import (
     NEBULA_BAG,
     PCAPS,
@@ -20,6 +16,10 @@ from replay_fixtures import (
     pcap_packets,
     rrd_entity_rows,
 )
+
+from blueprints import paths
+from replay.engine import ReplayConfig, run_replay
+from replay.rerun_log import RerunLogger, open_recording
 
 pytestmark = pytest.mark.realdata
 
