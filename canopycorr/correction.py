@@ -18,6 +18,11 @@ true north, degrees 0..360; pitch about y (left), positive nose up; roll about x
 positive right side down; ``R_world_body = Rz(90 - yaw) Ry(-pitch) Rx(roll)`` in ENU/FLU.
 
 The no-correction prediction is ``points_body`` itself.
+
+Paper versus so3: for a pure pitch or pure yaw change from level, the two coincide exactly. For a
+pure roll change d_roll the study's equations rotate by ``Rx(+d_roll)`` while the relative rotation
+of the two attitudes in the convention above is ``Rx(-d_roll)``; the ``paper`` model keeps the
+study's sign, as printed.
 """
 
 from __future__ import annotations

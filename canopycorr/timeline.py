@@ -186,6 +186,17 @@ class InsTimeline:
         object.__setattr__(self, "_slerp", Slerp(t, rotations))
         object.__setattr__(self, "_gap_after", dt > self.max_gap_s)
 
+    def __reduce__(self) -> tuple[object, ...]:
+        """Pickle as the samples and rebuild (re-validated, read-only) on load, e.g. in a worker."""
+        args = (self.t_s, self.roll_deg, self.pitch_deg, self.yaw_deg, self.position_enu)
+        return (_rebuild, (args, self.max_gap_s, self.origin, self.min_step_m))
+
+    def __repr__(self) -> str:
+        return (
+            f"InsTimeline({len(self.t_s)} samples, t {self.t_start!r}..{self.t_end!r} s, "
+            f"{float(self.distance_m[-1]):.3f} m of track, max_gap_s={self.max_gap_s})"
+        )
+
     @classmethod
     def from_geodetic(
         cls,
@@ -318,7 +329,8 @@ class InsTimeline:
         Slerp runs once per unique query time, or, with ``step_s``, once per node of the grid
         ``min(t) + k * step_s`` (each query takes its nearest node, so the time error is at most
         ``step_s / 2``; use :data:`VLP16_FIRING_SEQUENCE_S` for per-firing deskew). Results are
-        indexed back to the queries.
+        indexed back to the queries. Per-point LiDAR times are nearly all distinct, so pass
+        ``step_s`` for them: without it the cost is that of one slerp per point.
         """
         q = self._check_times(t).ravel()
         if q.size == 0:
@@ -400,3 +412,9 @@ class InsTimeline:
                 )
             )
         return tuple(out)
+
+
+def _rebuild(
+    args: tuple[FloatArray, ...], max_gap_s: float, origin: LocalTangentPlane | None, min_step_m: float
+) -> InsTimeline:
+    return InsTimeline(*args, max_gap_s=max_gap_s, origin=origin, min_step_m=min_step_m)

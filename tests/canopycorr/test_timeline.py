@@ -140,7 +140,7 @@ def test_interpolation_stays_within_sample_bounds(rolls: list[float], frac: floa
     t = np.arange(n) * 0.02
     pos = np.cumsum(np.random.default_rng(n).normal(size=(n, 3)), axis=0)
     tl = InsTimeline(t, rolls, np.zeros(n), np.full(n, 90.0), pos)
-    q = t[:-1] + frac * 0.02
+    q = np.minimum(t[:-1] + frac * 0.02, t[1:])  # frac = 1 must not round past the last sample
     roll, _, _ = tl.attitude_at(q)
     lo = np.minimum(tl.roll_deg[:-1], tl.roll_deg[1:])
     hi = np.maximum(tl.roll_deg[:-1], tl.roll_deg[1:])
@@ -421,3 +421,15 @@ def test_bad_parameters() -> None:
         tl.time_after(T0 + 1, 1.0, method="constant_speed", speed_mps=0.0)
     with pytest.raises(ConfigError, match="step_s"):
         tl.poses_at(np.array([T0 + 1]), step_s=-1.0)
+
+
+def test_pickle_round_trip_keeps_arrays_read_only() -> None:
+    import pickle
+
+    tl = InsTimeline(**samples(5), max_gap_s=0.5, min_step_m=0.01, origin=ORCHARD)
+    back = pickle.loads(pickle.dumps(tl))
+    np.testing.assert_array_equal(back.t_s, tl.t_s)
+    assert (back.max_gap_s, back.min_step_m, back.origin) == (0.5, 0.01, ORCHARD)
+    assert not back.t_s.flags.writeable
+    np.testing.assert_allclose(back.rotation_at(0.03), tl.rotation_at(0.03), atol=0)
+    assert "5 samples" in repr(tl)
