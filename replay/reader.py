@@ -109,15 +109,15 @@ def iter_messages(
 ) -> Iterator[DriveMessage]:
     """Messages of ``topics`` in log-time order through the recorder's reader (bounded memory).
 
-    A file without summary is read in recover mode even without ``recover``; ``recover`` forces it.
+    A file without summary needs ``recover`` (it is refused otherwise, naming the file).
     """
-    with open_drive(path, recover=True if recover else None) as drive:
+    with open_drive(path, recover=recover) as drive:
         yield from drive.messages(topics, start_ns=start_ns, end_ns=end_ns)
 
 
 def read_drive_info(path: str | Path, *, recover: bool = False) -> DriveInfo:
     """Metadata of the drive: mount extrinsic, LiDAR model, site, distances, whether simulated."""
-    with open_drive(path, recover=True if recover else None) as drive:
+    with open_drive(path, recover=recover) as drive:
         meta = drive.metadata()
     mount_rec = meta.get(lf.METADATA_MOUNT, {})
     mount = study_mount()
