@@ -1,0 +1,220 @@
+"""2D canopy boundary with MATLAB ``boundary()`` semantics, and the off-target area (step 8).
+
+**The shrink factor.** MATLAB's ``boundary(x, y, s)`` builds the alpha shapes of the points (the
+union of the Delaunay triangles whose circumradius is at most alpha), finds the critical alpha
+``a*``, the smallest alpha whose shape is one region, and takes the *alpha spectrum* (the distinct
+alphas at which the shape changes) from ``a*`` up to the largest, which gives the convex hull.
+The shrink factor ``s`` picks a rank in that list: ``s = 0`` is the largest alpha (convex hull),
+``s = 1`` is ``a*`` (the tightest single-region shape), ``s = 0.5`` the middle rank, the default.
+Here: ``a*`` is the smallest spectrum alpha at which the shape is one edge-connected region
+holding every input point; holes are filled (the result is the region's outer ring, one closed
+loop as ``boundary()`` returns); the alpha is ``spectrum[max(ceil((1 - s) n), 1)]`` over the
+``n`` spectrum values from ``a*`` up, as MATLAB's ``boundary.m`` computes it.
+
+shapely's ``concave_hull(geom, ratio)`` is a different algorithm with a parameter running the
+other way: ``ratio = 1`` is the convex hull and smaller ratios are tighter, by maximum edge length
+relative to the hull's, not by the alpha spectrum; it is not used here.
+
+**Connectivity without a per-triangle loop.** Triangles join the shape in order of circumradius.
+Two adjacent triangles are connected at ``alpha >= max(r_i, r_j)``; on the minimum spanning tree
+of the triangle adjacency graph with those weights, the number of regions at alpha is
+``#{r <= alpha} - #{MST edges <= alpha}``, evaluated for the whole spectrum at once.
+
+**Thinning.** Delaunay of ~15k points costs tens of ms. With ``thin_cell_m`` the points are first
+reduced to one per square cell of that size (the one farthest from the centroid, so the outline
+survives); the boundary then differs from the full one by about a cell width along its length
+(see the tests for the area tolerance).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+from numpy.typing import ArrayLike, NDArray
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import minimum_spanning_tree
+from scipy.spatial import Delaunay, QhullError
+
+from canopycorr.checks import as_coords, positive
+from canopycorr.errors import ConfigError, EmptyCloudError, InvalidPointsError
+
+FloatArray = NDArray[np.float64]
+
+DEFAULT_SHRINK = 0.5
+
+
+def thin_points(points_xz: ArrayLike, cell_m: float) -> FloatArray:
+    """One point per occupied ``cell_m`` square: the one farthest from the centroid; (M, 2).
+
+    Keeping the outermost point of each cell keeps the outline; cells are indexed densely (no
+    sort) when the grid is not much larger than the cloud.
+    """
+    p = as_coords(points_xz, "points_xz", 2)
+    h = positive(cell_m, "cell_m")
+    if p.shape[0] == 0:
+        return p
+    cells = np.floor(p / h).astype(np.int64)
+    cells -= cells.min(axis=0)
+    n_z = int(cells[:, 1].max()) + 1
+    key = cells[:, 0] * n_z + cells[:, 1]
+    d = p - p.mean(axis=0)
+    far = np.einsum("ij,ij->i", d, d)
+    n_cells = (int(cells[:, 0].max()) + 1) * n_z
+    if n_cells <= 8 * p.shape[0]:
+        best = np.full(n_cells, -1.0)
+        np.maximum.at(best, key, far)
+        winner = far == best[key]
+        _, first = np.unique(key[winner], return_index=True)  # drops exact ties (duplicates)
+        return p[np.flatnonzero(winner)[first]]
+    order = np.lexsort((-far, key))
+    first_in_cell = np.ones(order.size, dtype=bool)
+    first_in_cell[1:] = key[order][1:] != key[order][:-1]
+    return p[order[first_in_cell]]
+
+
+def _circumradii(pts: FloatArray, simplices: NDArray[np.int32]) -> FloatArray:
+    a, b, c = pts[simplices[:, 0]], pts[simplices[:, 1]], pts[simplices[:, 2]]
+    la = np.linalg.norm(b - c, axis=1)
+    lb = np.linalg.norm(c - a, axis=1)
+    lc = np.linalg.norm(a - b, axis=1)
+    ab, ac = b - a, c - a
+    area2 = np.abs(ab[:, 0] * ac[:, 1] - ab[:, 1] * ac[:, 0])  # twice the area
+    with np.errstate(divide="ignore"):
+        return np.where(area2 > 0, la * lb * lc / (2.0 * area2), np.inf)
+
+
+@dataclass(frozen=True, eq=False)
+class AlphaShape:
+    """The Delaunay triangulation, circumradii and spectrum behind one boundary computation."""
+
+    points: FloatArray
+    triangulation: Delaunay
+    radii: FloatArray
+    spectrum: FloatArray  # distinct finite circumradii, ascending
+    critical_alpha: float  # smallest alpha: one region holding every point
+
+    def alpha_for_shrink(self, shrink: float) -> float:
+        """MATLAB ``boundary.m``: rank ``max(ceil((1 - s) n), 1)`` of the spectrum from ``a*`` up."""
+        sub = self.spectrum[self.spectrum >= self.critical_alpha]
+        k = max(math.ceil((1.0 - shrink) * sub.size), 1)
+        return float(sub[k - 1])
+
+    def polygon(self, alpha: float) -> shapely.Polygon:
+        """Outer ring of the union of the triangles with circumradius <= alpha (holes filled)."""
+        tri = self.triangulation
+        keep = self.radii <= alpha
+        nbr = tri.neighbors
+        outside = np.where(nbr >= 0, ~keep[np.maximum(nbr, 0)], True) & keep[:, None]
+        t, j = np.nonzero(outside)
+        s = tri.simplices
+        a = s[t, (j + 1) % 3]
+        b = s[t, (j + 2) % 3]
+        segments = np.stack([self.points[a], self.points[b]], axis=1)
+        faces = shapely.get_parts(shapely.polygonize(shapely.linestrings(segments)))
+        if faces.size == 0:
+            raise EmptyCloudError("alpha shape is empty")
+        filled = shapely.polygons(shapely.get_exterior_ring(faces))
+        biggest = filled[int(np.argmax(shapely.area(filled)))]
+        return shapely.orient_polygons(biggest, exterior_cw=False)
+
+
+def alpha_shape(points_xz: ArrayLike) -> AlphaShape:
+    """Triangulate (N, 2) points and find the alpha spectrum and the critical one-region alpha."""
+    p = as_coords(points_xz, "points_xz", 2, min_rows=3)
+    try:
+        tri = Delaunay(p)
+    except QhullError:
+        raise InvalidPointsError(
+            f"points_xz: the {p.shape[0]} points are collinear or coincident; they bound no area"
+        ) from None
+    simplices = tri.simplices
+    radii = _circumradii(p, simplices)
+    finite = np.isfinite(radii)
+    if not finite.any():
+        raise InvalidPointsError("points_xz: every Delaunay triangle is degenerate; no area")
+    # Every point must belong to the shape: the smallest radius among its triangles.
+    per_point = np.full(p.shape[0], np.inf)
+    np.minimum.at(per_point, simplices.ravel(), np.repeat(radii, 3))
+    used = np.isfinite(per_point)  # points Qhull dropped as duplicates stay unused
+    cover_alpha = float(per_point[used].max())
+    # Regions as a function of alpha, via the MST of the adjacency graph (module docstring).
+    n_tri = simplices.shape[0]
+    rows = np.repeat(np.arange(n_tri), 3)
+    cols = tri.neighbors.ravel()
+    pair = cols > rows
+    rows, cols = rows[pair], cols[pair]
+    weights = np.maximum(radii[rows], radii[cols])
+    ok = np.isfinite(weights)
+    graph = coo_matrix((weights[ok], (rows[ok], cols[ok])), shape=(n_tri, n_tri)).tocsr()
+    mst_w = np.sort(minimum_spanning_tree(graph).data)
+    spectrum = np.unique(radii[finite])
+    regions = np.searchsorted(np.sort(radii[finite]), spectrum, side="right") - np.searchsorted(
+        mst_w, spectrum, side="right"
+    )
+    candidates = np.flatnonzero((regions == 1) & (spectrum >= cover_alpha))
+    critical = float(spectrum[candidates[0]] if candidates.size else spectrum[-1])
+    return AlphaShape(p, tri, radii, spectrum, critical)
+
+
+def boundary_polygon(
+    points_xz: ArrayLike, shrink: float = DEFAULT_SHRINK, *, thin_cell_m: float | None = None
+) -> FloatArray:
+    """Boundary of (N, 2) x-z points, MATLAB ``boundary()`` semantics; (K, 2) vertices, CCW.
+
+    The ring is open (the first vertex is not repeated). ``shrink`` in [0, 1]: 0 = convex hull,
+    1 = tightest single region. ``thin_cell_m`` thins the points first (module docstring).
+    """
+    s = float(shrink)
+    if not 0.0 <= s <= 1.0:
+        raise ConfigError(f"shrink must be in [0, 1], got {shrink!r}")
+    p = as_coords(points_xz, "points_xz", 2, min_rows=3)
+    if thin_cell_m is not None:
+        p = thin_points(p, thin_cell_m)
+        if p.shape[0] < 3:
+            raise EmptyCloudError(f"points_xz: thinning at {thin_cell_m} m left {p.shape[0]} point(s)")
+    shape = alpha_shape(p)
+    poly = shape.polygon(shape.alpha_for_shrink(s))
+    return np.asarray(poly.exterior.coords, dtype=np.float64)[:-1]
+
+
+@dataclass(frozen=True)
+class OffTarget:
+    """Areas (m^2) of the scanned and corrected boundaries, their intersection, and off-target %."""
+
+    area_scanned_m2: float
+    area_corrected_m2: float
+    area_intersection_m2: float
+    offtarget_pct: float
+
+
+def as_polygon(vertices: ArrayLike | shapely.Polygon, name: str) -> shapely.Polygon:
+    """A valid shapely polygon from a (K >= 3, 2) vertex array (or a polygon, checked)."""
+    if isinstance(vertices, shapely.Polygon):
+        poly = vertices
+    else:
+        v = as_coords(vertices, name, 2, min_rows=3)
+        poly = shapely.Polygon(v)
+    if not poly.is_valid:
+        poly = shapely.make_valid(poly)
+    if poly.area <= 0.0:
+        raise EmptyCloudError(f"{name}: the polygon has no area")
+    return poly
+
+
+def offtarget(
+    scanned_poly: ArrayLike | shapely.Polygon, corrected_poly: ArrayLike | shapely.Polygon
+) -> OffTarget:
+    """Off-target % = (A_scanned - A_intersection) / A_scanned x 100, areas by shapely.
+
+    The share of the scanned canopy outline that the corrected outline no longer covers: the
+    area a sprayer aiming at the uncorrected outline would spray off target.
+    """
+    a = as_polygon(scanned_poly, "scanned_poly")
+    b = as_polygon(corrected_poly, "corrected_poly")
+    area_s = float(a.area)
+    area_i = float(shapely.intersection(a, b).area)
+    pct = (area_s - area_i) / area_s * 100.0
+    return OffTarget(area_s, float(b.area), area_i, float(min(max(pct, 0.0), 100.0)))
