@@ -261,6 +261,29 @@ class DriveWriter:
         if self._write(lf.TOPIC_VELODYNE_PACKETS, log_time, self._scan_device_ns, data):
             self.rotations_written += 1
 
+    def write_velodyne_scan(
+        self,
+        log_time_ns: int,
+        stamp_ns: int,
+        packet_stamps_ns: Sequence[int],
+        packets: Sequence[bytes],
+    ) -> bool:
+        """Write a rotation that is already assembled (e.g. from a ROS bag), as it is.
+
+        Closes the open rotation first, so scans stay in order.
+        """
+        with self._lock:
+            self._emit_scan_locked()
+            for t, p in zip(packet_stamps_ns, packets, strict=True):
+                toh = lf.vlp16_top_of_hour_us(p)
+                if toh < 3_600_000_000:
+                    self.offsets[DEVICE_LIDAR].update(resolve_top_of_hour(toh, int(t)), int(t))
+            data = lf.encode_velodyne_scan(stamp_ns, packet_stamps_ns, packets, self._lidar_frame_id)
+            ok = self._write(lf.TOPIC_VELODYNE_PACKETS, log_time_ns, stamp_ns, data)
+            if ok:
+                self.rotations_written += 1
+            return ok
+
     @property
     def open_rotation_packets(self) -> int:
         return len(self._scan_packets)

@@ -1,0 +1,118 @@
+"""INS solutions from a CSV file (one row per solution), for pcap imports that lack an INS stream.
+
+Columns (header row required, names exact, any order; extra columns are ignored):
+
+==========================  ========  ====================================================
+column                      required  meaning
+==========================  ========  ====================================================
+``time_utc_s``              yes*      device time, UTC epoch seconds (float)
+``time_utc_ns``             yes*      device time, UTC epoch nanoseconds (int); either one
+``receive_time_utc_s``      no        host receive time (s); default: the device time
+``roll_deg``                yes       positive right side down
+``pitch_deg``               yes       positive nose up
+``yaw_deg``                 yes       heading clockwise from true north, 0..360
+``latitude_deg``            yes       WGS-84
+``longitude_deg``           yes       WGS-84
+``altitude_m``              yes       ellipsoidal height
+``velocity_east_mps``       no        also ``velocity_north_mps``, ``velocity_up_mps``
+``roll_std_deg``            no        also ``pitch_std_deg``, ``yaw_std_deg``
+``position_std_east_m``     no        also ``position_std_north_m``, ``position_std_up_m``
+``status``                  no        device status code (int)
+``gps_ms_of_week``          no        GPS milliseconds of week as sent (int)
+==========================  ========  ====================================================
+
+Empty optional cells are NaN (or -1 / 0 for the integer columns).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from recorder.records import InsSolution
+
+REQUIRED = ("roll_deg", "pitch_deg", "yaw_deg", "latitude_deg", "longitude_deg", "altitude_m")
+TIME_COLUMNS = ("time_utc_ns", "time_utc_s")
+
+
+class InsCsvError(ValueError):
+    """A CSV that cannot be read as INS solutions (names file, line and column)."""
+
+
+@dataclass(frozen=True)
+class InsCsvRow:
+    receive_ns: int
+    solution: InsSolution
+
+
+def _float(row: dict[str, str], col: str, where: str, *, required: bool) -> float:
+    raw = (row.get(col) or "").strip()
+    if not raw:
+        if required:
+            raise InsCsvError(f"{where}: column {col!r} is empty")
+        return math.nan
+    try:
+        return float(raw)
+    except ValueError:
+        raise InsCsvError(f"{where}: column {col!r} holds {raw!r}, not a number") from None
+
+
+def _int(row: dict[str, str], col: str, where: str, default: int) -> int:
+    raw = (row.get(col) or "").strip()
+    if not raw:
+        return default
+    try:
+        return int(raw)
+    except ValueError:
+        raise InsCsvError(f"{where}: column {col!r} holds {raw!r}, not an integer") from None
+
+
+def read_ins_csv(path: str | Path) -> list[InsCsvRow]:
+    """All rows of an INS CSV, sorted by receive time."""
+    path = Path(path)
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        cols = set(reader.fieldnames or [])
+        missing = [c for c in REQUIRED if c not in cols]
+        if not cols & set(TIME_COLUMNS):
+            missing.insert(0, "time_utc_s or time_utc_ns")
+        if missing:
+            raise InsCsvError(f"{path}: line 1: missing column(s) {', '.join(missing)}")
+        rows = []
+        for line_no, row in enumerate(reader, start=2):
+            where = f"{path}: line {line_no}"
+            if "time_utc_ns" in cols and (row.get("time_utc_ns") or "").strip():
+                t_ns = _int(row, "time_utc_ns", where, 0)
+            else:
+                t_ns = round(_float(row, "time_utc_s", where, required=True) * 1e9)
+            rx = _float(row, "receive_time_utc_s", where, required=False)
+            v = [_float(row, c, where, required=True) for c in REQUIRED]
+            sol = InsSolution(
+                device_time_ns=t_ns,
+                roll_deg=v[0],
+                pitch_deg=v[1],
+                yaw_deg=v[2],
+                latitude_deg=v[3],
+                longitude_deg=v[4],
+                altitude_m=v[5],
+                velocity_enu_mps=(
+                    _float(row, "velocity_east_mps", where, required=False),
+                    _float(row, "velocity_north_mps", where, required=False),
+                    _float(row, "velocity_up_mps", where, required=False),
+                ),
+                gps_ms_of_week=_int(row, "gps_ms_of_week", where, -1),
+                status=_int(row, "status", where, 0),
+                roll_std_deg=_float(row, "roll_std_deg", where, required=False),
+                pitch_std_deg=_float(row, "pitch_std_deg", where, required=False),
+                yaw_std_deg=_float(row, "yaw_std_deg", where, required=False),
+                position_std_m=(
+                    _float(row, "position_std_east_m", where, required=False),
+                    _float(row, "position_std_north_m", where, required=False),
+                    _float(row, "position_std_up_m", where, required=False),
+                ),
+            )
+            rows.append(InsCsvRow(t_ns if math.isnan(rx) else round(rx * 1e9), sol))
+    rows.sort(key=lambda r: r.receive_ns)
+    return rows

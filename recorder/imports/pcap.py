@@ -1,0 +1,197 @@
+"""Import a VLP-16 pcap/pcapng capture into a drive: every data and position packet, capture time kept.
+
+The capture time of each datagram becomes its receive stamp (``log_time``); device time comes from
+the packet's own top-of-hour stamp, resolved against the capture time. The sensor model goes into
+the ``canopycorr.lidar`` metadata record: the ``--model`` override when given, otherwise the
+product id (byte 1205), except that early-firmware VLP-16 units write 0x21 (the HDL-32E's id):
+then the packet interval decides (VLP-16: 1327 us single, 664 us dual; HDL-32E: 553 us).
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import statistics
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import dpkt
+from tqdm import tqdm
+
+from recorder import logformat as lf
+from recorder.imports.ins_csv import InsCsvRow, read_ins_csv
+from recorder.writer import DriveWriter
+
+PRODUCT_IDS = {
+    0x21: "HDL32E",
+    0x22: "VLP16",
+    0x24: "PuckHiRes",
+    0x28: "VLP32C",
+    0xA1: "VLS128",
+}
+MODELS = ("VLP16", "PuckHiRes", "HDL32E", "VLP32C", "VLS128")
+RETURN_MODES = {0x37: "strongest", 0x38: "last", 0x39: "dual"}
+LIDAR_PORT = 2368
+POSITION_PORT = 8308
+
+
+class CaptureError(ValueError):
+    """A capture that cannot be read (names the file, the packet index and what is wrong)."""
+
+
+@dataclass
+class PcapImportReport:
+    """What an import read and wrote."""
+
+    source: Path
+    output: Path
+    lidar_packets: int = 0
+    position_packets: int = 0
+    malformed: int = 0
+    other_packets: int = 0
+    ins_solutions: int = 0
+    rotations: int = 0
+    model: str = ""
+    model_source: str = ""
+    product_id: int | None = None
+    return_mode: str = ""
+    notes: list[str] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class UdpDatagram:
+    time_ns: int
+    dport: int
+    payload: bytes
+
+
+def iter_udp(path: Path) -> Iterator[UdpDatagram]:
+    """UDP datagrams of a pcap or pcapng file with capture times (Ethernet, Linux SLL or raw IP)."""
+    with open(path, "rb") as f:
+        magic = f.read(4)
+        f.seek(0)
+        try:
+            reader = dpkt.pcapng.Reader(f) if magic == b"\x0a\x0d\x0d\x0a" else dpkt.pcap.Reader(f)
+        except (ValueError, dpkt.dpkt.UnpackError) as e:
+            raise CaptureError(f"{path}: not a pcap/pcapng capture ({e})") from None
+        link = reader.datalink()
+        index = -1
+        try:
+            for index, (ts, buf) in enumerate(reader):  # noqa: B007 - index used after the loop
+                if link == dpkt.pcap.DLT_EN10MB:
+                    ip = dpkt.ethernet.Ethernet(buf).data
+                elif link == dpkt.pcap.DLT_LINUX_SLL:
+                    ip = dpkt.sll.SLL(buf).data
+                elif link in (dpkt.pcap.DLT_RAW, 101):
+                    ip = dpkt.ip.IP(buf)
+                else:
+                    raise CaptureError(f"{path}: link type {link} not supported (Ethernet, SLL, raw IP)")
+                if not isinstance(ip, dpkt.ip.IP) or not isinstance(ip.data, dpkt.udp.UDP):
+                    continue
+                yield UdpDatagram(round(float(ts) * 1e9), int(ip.data.dport), bytes(ip.data.data))
+        except (dpkt.dpkt.NeedData, dpkt.dpkt.UnpackError) as e:
+            raise CaptureError(f"{path}: packet {index + 1} cut off or corrupt ({e})") from None
+
+
+def detect_model(data_packets: list[tuple[int, bytes]]) -> tuple[str, str, int | None]:
+    """(model, how it was decided, product id) from the first data packets (capture ns, payload)."""
+    if not data_packets:
+        return "VLP16", "default (no data packets)", None
+    pid = data_packets[0][1][1205]
+    if pid != 0x21:
+        return PRODUCT_IDS.get(pid, f"unknown_0x{pid:02x}"), "product id", pid
+    toh = [lf.vlp16_top_of_hour_us(p) for _, p in data_packets]
+    deltas = [b - a for a, b in itertools.pairwise(toh) if 0 < b - a < 10_000]
+    if deltas and statistics.median(deltas) > 600:
+        return "VLP16", "packet interval (early VLP-16 firmware writes product id 0x21)", pid
+    return "HDL32E", "product id", pid
+
+
+def import_pcap(
+    pcap: str | Path,
+    out: str | Path,
+    *,
+    model: str | None = None,
+    ins_csv: str | Path | None = None,
+    lidar_port: int = LIDAR_PORT,
+    position_port: int = POSITION_PORT,
+    compression: str = "zstd",
+    progress: bool = False,
+    extra_metadata: dict[str, dict[str, str]] | None = None,
+) -> PcapImportReport:
+    """Write every data and position packet of ``pcap`` (and the INS CSV rows) to the drive ``out``."""
+    pcap, out = Path(pcap), Path(out)
+    if model is not None and model not in MODELS:
+        raise ValueError(f"--model {model!r}: choose one of {', '.join(MODELS)}")
+    if not pcap.exists():
+        raise CaptureError(f"{pcap}: no such file")
+    report = PcapImportReport(pcap, out)
+    # first pass over the head of the capture: model and return mode
+    head: list[tuple[int, bytes]] = []
+    for d in iter_udp(pcap):
+        if d.dport == lidar_port and len(d.payload) == lf.VLP16_DATA_SIZE:
+            head.append((d.time_ns, d.payload))
+            if len(head) >= 64:
+                break
+    detected, how, pid = detect_model(head)
+    report.product_id = pid
+    report.model, report.model_source = (model, "override") if model else (detected, how)
+    if model and pid is not None and PRODUCT_IDS.get(pid) != model:
+        report.notes.append(f"product id 0x{pid:02x} in the packets; model {model} forced")
+    report.return_mode = RETURN_MODES.get(head[0][1][1204], "unknown") if head else "unknown"
+    ins_rows: list[InsCsvRow] = read_ins_csv(ins_csv) if ins_csv is not None else []
+    metadata = {
+        lf.METADATA_RECORDING: {
+            lf.KEY_SOURCE: "pcap",
+            lf.KEY_CONFIG: json.dumps(
+                {"pcap": pcap.name, "ins_csv": Path(ins_csv).name if ins_csv else None, "model": model}
+            ),
+        },
+        lf.METADATA_LIDAR: {
+            lf.KEY_MODEL: report.model,
+            "model_source": report.model_source,
+            "product_id": "" if pid is None else f"0x{pid:02x}",
+            lf.KEY_RETURN_MODE: report.return_mode,
+            lf.KEY_FRAME_ID: "velodyne",
+        },
+        **(extra_metadata or {}),
+    }
+    if ins_rows:
+        metadata[lf.METADATA_INS] = {
+            lf.KEY_PROTOCOL: "csv",
+            lf.KEY_ATTITUDE_CONVENTION: lf.ATTITUDE_CONVENTION,
+        }
+    bar = tqdm(total=pcap.stat().st_size, unit="B", unit_scale=True, desc=pcap.name, disable=not progress)
+    ins_i = 0
+    with DriveWriter(out, metadata=metadata, compression=compression) as w:
+        for d in iter_udp(pcap):
+            bar.update(len(d.payload) + 58)
+            while ins_i < len(ins_rows) and ins_rows[ins_i].receive_ns <= d.time_ns:
+                w.write_ins_solution(ins_rows[ins_i].receive_ns, ins_rows[ins_i].solution)
+                ins_i += 1
+            if d.dport == lidar_port:
+                problem = lf.check_vlp16_data_packet(d.payload)
+                if problem is None:
+                    w.write_lidar_packet(d.time_ns, d.payload)
+                    report.lidar_packets += 1
+                else:
+                    w.write_malformed(d.time_ns, d.payload, lf.PROTOCOL_VLP16_DATA)
+                    report.malformed += 1
+            elif d.dport == position_port:
+                if lf.check_vlp16_position_packet(d.payload) is None:
+                    w.write_position_packet(d.time_ns, d.payload)
+                    report.position_packets += 1
+                else:
+                    w.write_malformed(d.time_ns, d.payload, lf.PROTOCOL_VLP16_POSITION)
+                    report.malformed += 1
+            else:
+                report.other_packets += 1
+        for row in ins_rows[ins_i:]:
+            w.write_ins_solution(row.receive_ns, row.solution)
+        report.ins_solutions = len(ins_rows)
+    bar.close()
+    report.rotations = w.rotations_written
+    if w.write_errors:
+        report.notes.append(f"write errors: {w.write_errors} ({w.last_error})")
+    return report

@@ -1,0 +1,190 @@
+"""``canopycorr info DRIVE.mcap``: what a drive holds, how regular its streams are, how it ended.
+
+Works on files that lost their summary too (recover mode streams the records). Per stream: message
+count, span, rate, and gaps (intervals longer than ``gap_factor`` times the median interval; for
+the LiDAR, measured between the packets' own device stamps, with the number of packets the gaps
+hide). Clock offsets are
+measured from the data: header/publish time (device, UTC) minus receive time.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from recorder import logformat as lf
+from recorder.clock import TOP_OF_HOUR_US_MAX, resolve_top_of_hour
+from recorder.reading import open_drive
+
+
+@dataclass(frozen=True)
+class StreamInfo:
+    topic: str
+    schema: str
+    messages: int
+    first_ns: int
+    """First and last log time (receive time) of the topic."""
+    last_ns: int
+    rate_hz: float
+    gaps: int
+    max_gap_s: float
+    missing_estimate: int
+    items: int
+    """Packets for the LiDAR (several per message), else the message count."""
+    clock_offset_s: float | None
+
+
+@dataclass(frozen=True)
+class DriveInfo:
+    path: Path
+    size_bytes: int
+    closed_cleanly: bool
+    read_stopped: str
+    start_ns: int
+    end_ns: int
+    streams: tuple[StreamInfo, ...]
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    last_stats: lf.RecorderStats | None = None
+
+    @property
+    def duration_s(self) -> float:
+        return max(0, self.end_ns - self.start_ns) / 1e9
+
+    def stream(self, topic: str) -> StreamInfo:
+        for s in self.streams:
+            if s.topic == topic:
+                return s
+        raise KeyError(f"{self.path}: no topic {topic}")
+
+
+def _gaps(times: np.ndarray, gap_factor: float) -> tuple[int, float, int, float]:
+    """(gap count, longest interval s, missing items estimate, rate Hz) of sorted times (ns)."""
+    if times.size < 2:
+        return 0, 0.0, 0, 0.0
+    dt = np.diff(times).astype(np.float64)
+    pos = dt[dt > 0]
+    if pos.size == 0:
+        return 0, 0.0, 0, 0.0
+    med = float(np.median(pos))
+    big = dt > gap_factor * med
+    missing = int(np.sum(np.round(dt[big] / med) - 1)) if big.any() else 0
+    span = float(times[-1] - times[0])
+    rate = (times.size - 1) / span * 1e9 if span > 0 else 0.0
+    return int(big.sum()), float(dt.max()) / 1e9, missing, rate
+
+
+def drive_info(path: str | Path, *, gap_factor: float = 3.0, recover: bool | None = None) -> DriveInfo:
+    """Read a whole drive once and summarise it (bounded memory: one int64 per packet/message)."""
+    path = Path(path)
+    times: dict[str, list[int]] = {}
+    offsets: dict[str, list[int]] = {}
+    counts: dict[str, int] = {}
+    spans: dict[str, list[int]] = {}
+    last_stats: lf.RecorderStats | None = None
+    with open_drive(path, recover=recover) as d:
+        schemas = d.topics()
+        metadata = d.metadata()
+        closed = d.has_summary
+        for m in d.messages():
+            counts[m.topic] = counts.get(m.topic, 0) + 1
+            span = spans.setdefault(m.topic, [m.log_time_ns, m.log_time_ns])
+            span[0] = min(span[0], m.log_time_ns)
+            span[1] = max(span[1], m.log_time_ns)
+            if m.topic == lf.TOPIC_VELODYNE_PACKETS:
+                scan = lf.decode_velodyne_scan(m.data)
+                # device times: capture/receive times of a real network are bursty
+                dev = times.setdefault(m.topic, [])
+                for rx, p in zip(scan.packet_stamps_ns.tolist(), scan.packets, strict=True):
+                    toh = lf.vlp16_top_of_hour_us(p)
+                    dev.append(resolve_top_of_hour(toh, rx) if toh < TOP_OF_HOUR_US_MAX else rx)
+                if scan.packets:
+                    offsets.setdefault(m.topic, []).append(scan.stamp_ns - int(scan.packet_stamps_ns[0]))
+                continue
+            times.setdefault(m.topic, []).append(m.log_time_ns)
+            if m.topic in (lf.TOPIC_INS_SOLUTION, lf.TOPIC_VELODYNE_POSITION):
+                offsets.setdefault(m.topic, []).append(m.publish_time_ns - m.log_time_ns)
+            if m.topic == lf.TOPIC_RECORDER_STATS:
+                last_stats = lf.decode_recorder_stats(m.data)
+        stopped = d.report.stopped_reason if d.recover else "footer"
+    streams = []
+    start = end = 0
+    all_first = []
+    all_last = []
+    for topic in sorted(counts):
+        t = np.sort(np.asarray(times.get(topic, []), dtype=np.int64))
+        gaps, max_gap, missing, rate = _gaps(t, gap_factor)
+        off = offsets.get(topic)
+        streams.append(
+            StreamInfo(
+                topic=topic,
+                schema=schemas.get(topic, ""),
+                messages=counts[topic],
+                first_ns=spans[topic][0],
+                last_ns=spans[topic][1],
+                rate_hz=rate,
+                gaps=gaps,
+                max_gap_s=max_gap,
+                missing_estimate=missing,
+                items=int(t.size),
+                clock_offset_s=float(np.median(off)) / 1e9 if off else None,
+            )
+        )
+        all_first.append(spans[topic][0])
+        all_last.append(spans[topic][1])
+    if all_first:
+        start, end = min(all_first), max(all_last)
+    return DriveInfo(
+        path, path.stat().st_size, closed, stopped, start, end, tuple(streams), metadata, last_stats
+    )
+
+
+def format_info(info: DriveInfo) -> str:
+    """A human-readable report."""
+    lines = [
+        f"{info.path}  ({info.size_bytes / 1e6:.1f} MB)",
+        f"  closed cleanly: {'yes (summary present)' if info.closed_cleanly else 'NO, read in recover mode'}"
+        + ("" if info.closed_cleanly else f"; stopped at: {info.read_stopped}"),
+        f"  duration: {info.duration_s:.3f} s",
+    ]
+    rec = info.metadata.get(lf.METADATA_RECORDING, {})
+    if rec:
+        lines.append(
+            f"  log format {rec.get(lf.KEY_LOG_FORMAT_VERSION, '?')}, "
+            f"software {rec.get(lf.KEY_SOFTWARE_VERSION, '?')}, "
+            f"source {rec.get(lf.KEY_SOURCE, '?')}, site {rec.get(lf.KEY_SITE, '-')}"
+        )
+    lidar = info.metadata.get(lf.METADATA_LIDAR, {})
+    if lidar:
+        lines.append(f"  lidar model {lidar.get(lf.KEY_MODEL, '?')} ({lidar.get('model_source', 'given')})")
+    lines.append(
+        f"  {'topic':<22}{'schema':<34}{'msgs':>8}{'items':>9}{'rate Hz':>10}{'gaps':>6}{'max gap s':>11}"
+        f"{'missing':>9}{'offset s':>15}"
+    )
+    for s in info.streams:
+        off = f"{s.clock_offset_s:+.6f}" if s.clock_offset_s is not None else "-"
+        lines.append(
+            f"  {s.topic:<22}{s.schema:<34}{s.messages:>8}{s.items:>9}{s.rate_hz:>10.2f}{s.gaps:>6}"
+            f"{s.max_gap_s:>11.4f}{s.missing_estimate:>9}{off:>15}"
+        )
+    if info.last_stats is not None:
+        st = info.last_stats
+        lines.append(
+            f"  last recorder stats: uptime {st.uptime_s:.1f} s, rotations {st.rotations_written}, "
+            f"write errors {st.write_errors}"
+        )
+        for ss in st.streams:
+            lines.append(
+                f"    {ss.name:<12} received {ss.received} written {ss.written} malformed {ss.malformed} "
+                f"dropped {ss.dropped}"
+            )
+    close = info.metadata.get(lf.METADATA_CLOSE)
+    if close:
+        offsets = json.loads(close.get(lf.KEY_CLOCK_OFFSETS, "{}"))
+        for dev, o in offsets.items():
+            lines.append(f"  clock offset {dev}: {o['offset_s']:+.6f} s (jitter {o['jitter_s']:.6f} s)")
+        if close.get(lf.KEY_WRITE_ERRORS, "0") != "0":
+            lines.append(f"  WRITE ERRORS: {close[lf.KEY_WRITE_ERRORS]} ({close.get(lf.KEY_LAST_ERROR, '')})")
+    return "\n".join(lines)
