@@ -69,7 +69,7 @@ def _as_1d(values: ArrayLike, name: str) -> FloatArray:
     return a
 
 
-def _cumulative_distance(position: FloatArray, min_step_m: float) -> FloatArray:
+def _cumulative_distance(t: FloatArray, position: FloatArray, min_step_m: float) -> FloatArray:
     """Cumulative 3D arc length; with ``min_step_m`` > 0 only moves of that size are counted."""
     steps = np.linalg.norm(np.diff(position, axis=0), axis=1)
     if min_step_m <= 0.0:
@@ -85,7 +85,7 @@ def _cumulative_distance(position: FloatArray, min_step_m: float) -> FloatArray:
             last = position[i]
     idx = np.asarray(counted)
     # between counted samples the distance grows linearly in time; after the last it holds.
-    return np.interp(np.arange(len(position)), idx, np.asarray(total))
+    return np.interp(t, t[idx], np.asarray(total))
 
 
 @dataclass(frozen=True)
@@ -172,7 +172,7 @@ class InsTimeline:
             raise ConfigError(f"max_gap_s must be a positive number of seconds, got {max_gap_s!r}")
         if not (np.isfinite(min_step_m) and min_step_m >= 0):
             raise ConfigError(f"min_step_m must be >= 0 metres, got {min_step_m!r}")
-        distance = _cumulative_distance(pos, float(min_step_m))
+        distance = _cumulative_distance(t, pos, float(min_step_m))
         arrays = {"t_s": t, "roll_deg": roll, "pitch_deg": pitch, "yaw_deg": yaw}
         arrays |= {"position_enu": pos, "distance_m": distance}
         for name, a in arrays.items():

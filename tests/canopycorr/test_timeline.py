@@ -200,6 +200,22 @@ def test_min_step_ignores_standing_jitter() -> None:
     assert np.all(np.diff(deadband.distance_m) >= 0)
 
 
+def test_min_step_keeps_a_real_drive_exact() -> None:
+    # 1 m/s along x with irregular sample spacing: between counted samples the odometer grows
+    # linearly in time, so it matches the true distance up to the last counted sample and never
+    # lags by more than min_step_m.
+    rng = np.random.default_rng(11)
+    t = np.cumsum(rng.uniform(0.005, 0.04, size=400))
+    pos = np.column_stack([t - t[0], np.zeros_like(t), np.zeros_like(t)])
+    tl = InsTimeline(
+        t, np.zeros_like(t), np.zeros_like(t), np.zeros_like(t), pos, max_gap_s=0.1, min_step_m=0.05
+    )
+    error = pos[:, 0] - tl.distance_m
+    assert np.all(error >= -1e-9) and np.all(error < 0.05)
+    counted_span = t <= t[np.flatnonzero(np.diff(tl.distance_m) > 0)[-1] + 1]
+    np.testing.assert_allclose(tl.distance_m[counted_span], pos[counted_span, 0], atol=1e-9)
+
+
 @settings(max_examples=100, deadline=None)
 @given(
     st.lists(st.floats(0.001, 0.1), min_size=2, max_size=40),
