@@ -38,6 +38,7 @@ from replay.reader import (
     Scan,
     TimeRange,
     build_timeline,
+    is_decoder_model,
     iter_scans,
     read_drive_info,
     read_ins,
@@ -394,7 +395,7 @@ def run_replay(
 
     n_scans = n_points = 0
     try:
-        for scan in _scans(path, config, start_ns, end_ns):
+        for scan in _scans(path, config, start_ns, end_ns, info.lidar_model):
             n_scans += 1
             n_points += scan.points.shape[0]
             if sink is not None:
@@ -426,10 +427,14 @@ def run_replay(
     return ReplayOutput(outcomes, stats, info, timeline)
 
 
-def _scans(path: Path, config: ReplayConfig, start_ns: int | None, end_ns: int | None) -> Iterator[Scan]:
-    yield from iter_scans(
-        path, start_ns=start_ns, end_ns=end_ns, recover=config.recover, model=config.lidar_model
-    )
+def _scans(
+    path: Path, config: ReplayConfig, start_ns: int | None, end_ns: int | None, recorded_model: str | None
+) -> Iterator[Scan]:
+    """Decoded scans; the model is the override, else the one the recorder wrote, else detected."""
+    model = config.lidar_model
+    if model is None and recorded_model is not None and is_decoder_model(recorded_model):
+        model = recorded_model
+    yield from iter_scans(path, start_ns=start_ns, end_ns=end_ns, recover=config.recover, model=model)
 
 
 def default_workers() -> int:

@@ -142,6 +142,15 @@ def read_drive_info(path: str | Path, *, recover: bool = False) -> DriveInfo:
     return DriveInfo(meta, mount, model, site, distances, simulated)
 
 
+def is_decoder_model(name: str) -> bool:
+    """Whether velodyne-decoder knows a model of this name (e.g. ``VLP16``)."""
+    try:
+        _model_from_name(name)
+    except ReplayInputError:
+        return False
+    return True
+
+
 def _model_from_name(name: str) -> vd.Model:
     key = name.replace("-", "").replace("_", "").upper()
     for member_name, member in vd.Model.__members__.items():

@@ -37,7 +37,15 @@ def pcap_packets(pcap: Path) -> Iterator[tuple[float, bytes]]:
 
 
 def drive_from_pcap(pcap: Path, out: Path) -> Path:
-    """Every data and position packet of a capture through the recorder's writer, capture times kept."""
+    """The capture imported as ``canopycorr import --pcap`` does (every packet, capture times kept)."""
+    from recorder.imports.pcap import import_pcap
+
+    import_pcap(pcap, out)
+    return out
+
+
+def drive_from_pcap_raw(pcap: Path, out: Path) -> Path:
+    """The capture's packets through the recorder's writer with no model metadata at all."""
     with DriveWriter(out, fsync=False) as w:
         for stamp, data in pcap_packets(pcap):
             t_ns = round(stamp * 1e9)
@@ -73,9 +81,10 @@ def bag_scans(bag: Path) -> list[tuple[int, list[int], list[bytes]]]:
 
 
 def drive_from_bag(bag: Path, out: Path) -> Path:
-    with DriveWriter(out, fsync=False) as w:
-        for t, stamps, packets in bag_scans(bag):
-            w.write_velodyne_scan(t, stamps[0], stamps, packets)
+    """The bag imported as ``canopycorr import --rosbag`` does."""
+    from recorder.imports.rosbag import import_rosbag
+
+    import_rosbag(bag, out)
     return out
 
 

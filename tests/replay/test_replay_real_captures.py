@@ -12,6 +12,7 @@ from replay_fixtures import (
     decoder_point_count,
     drive_from_bag,
     drive_from_pcap,
+    drive_from_pcap_raw,
     need,
     pcap_packets,
     rrd_entity_rows,
@@ -58,10 +59,12 @@ def test_pcap_capture_replays_every_point(name: str, tmp_path: Path) -> None:
     assert {paths.TIMELINE_CLOCK, paths.TIMELINE_SCAN} <= timelines
 
 
-def test_early_firmware_never_fails_with_forced_model(tmp_path: Path) -> None:
+@pytest.mark.parametrize("model", [None, "VLP16"])
+def test_early_firmware_never_fails_without_metadata(model: str | None, tmp_path: Path) -> None:
+    """No model in the file: detected from the packet spacing, or forced; never refused."""
     pcap = need(PCAPS["vlp16_0x21"])
-    drive = drive_from_pcap(pcap, tmp_path / "d.mcap")
-    out = run_replay(drive, ReplayConfig(workers=0, lidar_model="VLP16"))
+    drive = drive_from_pcap_raw(pcap, tmp_path / "d.mcap")
+    out = run_replay(drive, ReplayConfig(workers=0, lidar_model=model))
     assert out.stats.points == EXPECTED["vlp16_0x21"][1]
 
 

@@ -1,0 +1,162 @@
+"""Replay speed and memory on a simulated drive, against a decode-only pass in the same run.
+
+``python -m benchmarks.bench_replay [--minutes 10] [--site site3]``. The drive is simulated once
+into a cache folder outside the repository ($XDG_CACHE_HOME/canopycorr, else ~/.cache/canopycorr)
+and reused. Each pass runs in its own process so its peak memory (and that of its tree worker) is
+its own:
+
+* decode-only: MCAP read + velodyne-decoder over every rotation, nothing else (the baseline);
+* full replay: decode, fusion, per-tree correction, density, off-target, and an .rrd holding
+  every raw and corrected point.
+
+Printed: wall times, the ratio full / decode-only (target <= 1.5), the real-time factor (target
+>= 20x) and peak memory of both passes; then the same full replay on a 2-minute drive, whose
+peak must match the long drive's (memory does not grow with the drive's length).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+CACHE_ENV = "XDG_CACHE_HOME"
+SEED = 11
+
+
+def cache_dir() -> Path:
+    base = Path(os.environ.get(CACHE_ENV) or Path.home() / ".cache")
+    out = base / "canopycorr" / "bench"
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def ensure_drive(site: str, minutes: float) -> Path:
+    """The cached simulated drive, simulated (with a progress bar) when missing."""
+    from recorder.sim import SimConfig, write_drive
+
+    path = cache_dir() / f"{site}-{minutes:g}min-seed{SEED}.mcap"
+    if not path.exists():
+        print(f"simulating a {minutes:g}-minute {site} drive into {path} (once; cached)", flush=True)
+        tmp = path.with_suffix(".part")
+        write_drive(SimConfig(site=site, duration_s=minutes * 60.0, seed=SEED), tmp, progress=True)
+        tmp.rename(path)
+    return path
+
+
+def _peak_mb() -> tuple[float, float]:
+    """Peak RSS of this process and of its largest finished child (MB; Linux reports KiB)."""
+    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    return own, kids
+
+
+def decode_only(drive: Path) -> dict[str, float]:
+    """The baseline: read every rotation and decode it with velodyne-decoder; nothing else."""
+    from replay.reader import iter_scans
+
+    t0 = time.perf_counter()
+    scans = points = 0
+    for scan in iter_scans(drive):
+        scans += 1
+        points += scan.points.shape[0]
+    return {"seconds": time.perf_counter() - t0, "scans": scans, "points": points}
+
+
+def full_replay(drive: Path) -> dict[str, float]:
+    """Everything: decode, trees, correction, density, off-target, .rrd with all points."""
+    from replay.engine import ReplayConfig, default_workers, run_replay
+    from replay.rerun_log import RerunLogger, open_recording
+
+    with tempfile.TemporaryDirectory(prefix="canopycorr-bench-") as tmp:
+        rrd = Path(tmp) / "bench.rrd"
+        t0 = time.perf_counter()
+        logger = RerunLogger(open_recording(rrd=rrd))
+        out = run_replay(drive, ReplayConfig(workers=default_workers()), logger)
+        logger.close()
+        seconds = time.perf_counter() - t0
+        size = rrd.stat().st_size
+    return {
+        "seconds": seconds,
+        "scans": out.stats.scans,
+        "points": out.stats.points,
+        "trees": out.stats.trees_processed,
+        "rows": len(out.outcomes),
+        "rrd_mb": size / 1e6,
+    }
+
+
+def _run_pass(kind: str, drive: Path) -> dict[str, float]:
+    """One pass in a fresh process; returns its timings and peak memory."""
+    cmd = [sys.executable, "-m", "benchmarks.bench_replay", "--pass", kind, "--drive", str(drive)]
+    done = subprocess.run(cmd, check=True, capture_output=True, text=True)
+    return dict(json.loads(done.stdout.strip().splitlines()[-1]))
+
+
+def _drive_seconds(drive: Path) -> float:
+    from recorder import logformat as lf
+    from recorder.reading import open_drive
+
+    with open_drive(drive) as d:
+        first = last = None
+        for m in d.messages([lf.TOPIC_VELODYNE_PACKETS]):
+            first = m.log_time_ns if first is None else first
+            last = m.log_time_ns
+    return 0.0 if first is None or last is None else (last - first) / 1e9
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--minutes", type=float, default=10.0, help="length of the long drive")
+    parser.add_argument("--short-minutes", type=float, default=2.0, help="length of the memory-check drive")
+    parser.add_argument("--site", default="site3")
+    parser.add_argument("--pass", dest="kind", choices=("decode", "full"), help=argparse.SUPPRESS)
+    parser.add_argument("--drive", type=Path, help=argparse.SUPPRESS)
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+
+    if args.kind is not None:  # a measured pass inside its own process
+        result = decode_only(args.drive) if args.kind == "decode" else full_replay(args.drive)
+        own, kids = _peak_mb()
+        result |= {"peak_mb": own, "worker_peak_mb": kids}
+        print(json.dumps(result))
+        return
+
+    long_drive = ensure_drive(args.site, args.minutes)
+    short_drive = ensure_drive(args.site, args.short_minutes)
+    span = _drive_seconds(long_drive)
+    print(
+        f"drive: {long_drive.name}, {span:.0f} s of data, {long_drive.stat().st_size / 1e6:.0f} MB",
+        flush=True,
+    )
+    base = _run_pass("decode", long_drive)
+    print(
+        f"decode-only: {base['seconds']:.1f} s for {base['scans']:.0f} scans, "
+        f"{base['points'] / 1e6:.1f} M points ({span / base['seconds']:.0f}x real time), "
+        f"peak {base['peak_mb']:.0f} MB",
+        flush=True,
+    )
+    full = _run_pass("full", long_drive)
+    ratio = full["seconds"] / base["seconds"]
+    print(
+        f"full replay: {full['seconds']:.1f} s, {full['trees']:.0f} trees, {full['rows']:.0f} result rows, "
+        f".rrd {full['rrd_mb']:.0f} MB, peak {full['peak_mb']:.0f} MB "
+        f"(+ tree worker {full['worker_peak_mb']:.0f} MB)"
+    )
+    print(f"ratio full / decode-only: {ratio:.2f}x (target <= 1.5x)")
+    print(f"real-time factor: {span / full['seconds']:.1f}x (target >= 20x)", flush=True)
+    short = _run_pass("full", short_drive)
+    print(
+        f"memory vs length: {args.short_minutes:g}-minute drive peak {short['peak_mb']:.0f} MB "
+        f"(+ worker {short['worker_peak_mb']:.0f} MB) vs {args.minutes:g}-minute {full['peak_mb']:.0f} MB "
+        f"(+ worker {full['worker_peak_mb']:.0f} MB): ratio {full['peak_mb'] / short['peak_mb']:.2f}"
+    )
+
+
+if __name__ == "__main__":
+    main()
