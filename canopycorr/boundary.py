@@ -6,10 +6,12 @@ union of the Delaunay triangles whose circumradius is at most alpha), finds the 
 alphas at which the shape changes) from ``a*`` up to the largest, which gives the convex hull.
 The shrink factor ``s`` picks a rank in that list: ``s = 0`` is the largest alpha (convex hull),
 ``s = 1`` is ``a*`` (the tightest single-region shape), ``s = 0.5`` the middle rank, the default.
-Here: ``a*`` is the smallest spectrum alpha at which the shape is one edge-connected region
-holding every input point; holes are filled (the result is the region's outer ring, one closed
-loop as ``boundary()`` returns); the alpha is ``spectrum[max(ceil((1 - s) n), 1)]`` over the
-``n`` spectrum values from ``a*`` up, as MATLAB's ``boundary.m`` computes it.
+Here, as in MATLAB's ``criticalAlpha(shp, 'one-region')``, ``a*`` is the smallest alpha whose
+shape encloses every input point and is one region (edge-connected triangles); the spectrum is
+the distinct triangle circumradii (it reproduces the values of MATLAB's documented
+``alphaSpectrum`` example, see the tests); the alpha is ``spectrum[max(ceil((1 - s) n), 1)]``
+over the ``n`` spectrum values from ``a*`` up, as ``boundary.m`` computes it. Holes are filled:
+the result is the region's outer ring, one closed loop.
 
 shapely's ``concave_hull(geom, ratio)`` is a different algorithm with a parameter running the
 other way: ``ratio = 1`` is the convex hull and smaller ratios are tighter, by maximum edge length

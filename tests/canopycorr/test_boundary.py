@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import shapely
@@ -10,6 +12,41 @@ from hypothesis import strategies as st
 
 from canopycorr.boundary import alpha_shape, boundary_polygon, offtarget, thin_points
 from canopycorr.errors import ConfigError, EmptyCloudError, InvalidPointsError
+
+REAL_PCD = (
+    Path(__file__).resolve().parents[2].parent
+    / "shared"
+    / "data"
+    / "velodyne"
+    / "nebula-vlp16-dual"
+    / "1673400472138016708.pcd"
+)
+PCD_DTYPE = np.dtype(
+    [
+        ("x", "<f4"),
+        ("y", "<f4"),
+        ("z", "<f4"),
+        ("intensity", "u1"),
+        ("return_type", "u1"),
+        ("channel", "<u2"),
+        ("azimuth", "<f4"),
+        ("elevation", "<f4"),
+        ("distance", "<f4"),
+        ("time_stamp", "<u4"),
+    ]
+)
+
+
+def _real_scan() -> np.ndarray:
+    """x, y, z (float64) of nebula's decoded VLP-16 dual-return scan (binary PCD, 32-byte points)."""
+    if not REAL_PCD.is_file():
+        pytest.skip(
+            f"real capture not present: {REAL_PCD.name} (needs the shared data directory beside the repo)"
+        )
+    raw = REAL_PCD.read_bytes()
+    start = raw.index(b"DATA binary\n") + len(b"DATA binary\n")
+    rec = np.frombuffer(raw[start:], dtype=PCD_DTYPE)
+    return np.c_[rec["x"], rec["y"], rec["z"]].astype(np.float64)
 
 
 def _l_shape(n: int, seed: int) -> np.ndarray:
@@ -180,3 +217,35 @@ def test_bad_input_names_the_problem() -> None:
         offtarget(np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]), np.eye(3)[:, :2])
     with pytest.raises(InvalidPointsError, match="corrected_poly"):
         offtarget(np.eye(3)[:, :2], np.zeros((3, 3)))
+
+
+@pytest.mark.realdata
+def test_thinned_boundary_of_a_real_vlp16_scan() -> None:
+    # A real scan: points on 16 beam cones, dense along each beam and sparse across beams.
+    xz = _real_scan()[:, [0, 2]]
+    assert xz.shape == (14_831, 2)
+    thinned = thin_points(xz, 0.04)
+    assert thinned.shape[0] < 0.25 * xz.shape[0]
+    for shrink in (0.5, 1.0):
+        full = shapely.Polygon(boundary_polygon(xz, shrink))
+        fast = shapely.Polygon(boundary_polygon(xz, shrink, thin_cell_m=0.04))
+        assert full.is_valid and fast.is_valid
+        assert full.symmetric_difference(fast).area <= 0.02 * full.area
+        assert shapely.intersects(full.buffer(1e-9), shapely.points(xz)).all()
+
+
+def test_alpha_spectrum_matches_matlabs_documented_example() -> None:
+    # MATLAB's alphaSpectrum reference example: two discs of 5 rings x 24 points plus a centre, 15 apart.
+    # Its plots are titled with alphaspec(1), (9), (17) = 52.5066, 7.3917, 3.2274 (descending order).
+    th = np.arange(1, 25) * np.pi / 12
+    ring_x = np.r_[(np.cos(th)[:, None] * np.arange(1, 6)).ravel(order="F"), 0.0]
+    ring_y = np.r_[(np.sin(th)[:, None] * np.arange(1, 6)).ravel(order="F"), 0.0]
+    p = np.c_[np.r_[ring_x, ring_x + 15.0], np.r_[ring_y, ring_y]]
+    shape = alpha_shape(p)
+    descending = shape.spectrum[::-1]
+    assert descending[[0, 8, 16]] == pytest.approx([52.5066, 7.3917, 3.2274], abs=5e-5)
+    # One region needs the bridge between the discs (5 apart), far above the rings' own triangles.
+    assert 2.5 <= shape.critical_alpha < 3.2274
+    bridge = shapely.Polygon(boundary_polygon(p, 1.0))
+    assert bridge.contains(shapely.Point(7.5, 0.0))
+    assert not bridge.contains(shapely.Point(7.5, 4.5))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import shapely
@@ -24,6 +26,41 @@ cloud = arrays(
     st.tuples(st.integers(1, 200), st.just(3)),
     elements=st.floats(-5.0, 5.0, allow_nan=False, allow_infinity=False),
 )
+
+REAL_PCD = (
+    Path(__file__).resolve().parents[2].parent
+    / "shared"
+    / "data"
+    / "velodyne"
+    / "nebula-vlp16-dual"
+    / "1673400472138016708.pcd"
+)
+PCD_DTYPE = np.dtype(
+    [
+        ("x", "<f4"),
+        ("y", "<f4"),
+        ("z", "<f4"),
+        ("intensity", "u1"),
+        ("return_type", "u1"),
+        ("channel", "<u2"),
+        ("azimuth", "<f4"),
+        ("elevation", "<f4"),
+        ("distance", "<f4"),
+        ("time_stamp", "<u4"),
+    ]
+)
+
+
+def _real_scan() -> np.ndarray:
+    """x, y, z (float64) of nebula's decoded VLP-16 dual-return scan (binary PCD, 32-byte points)."""
+    if not REAL_PCD.is_file():
+        pytest.skip(
+            f"real capture not present: {REAL_PCD.name} (needs the shared data directory beside the repo)"
+        )
+    raw = REAL_PCD.read_bytes()
+    start = raw.index(b"DATA binary\n") + len(b"DATA binary\n")
+    rec = np.frombuffer(raw[start:], dtype=PCD_DTYPE)
+    return np.c_[rec["x"], rec["y"], rec["z"]].astype(np.float64)
 
 
 def test_cell_size_is_the_studys() -> None:
@@ -140,3 +177,20 @@ def test_bad_input_names_the_problem() -> None:
         shared_grid(np.zeros((1, 3)), cell_size=(0.0, 0.19))
     with pytest.raises(ConfigError, match="shape"):
         DensityGrid((0, 0), (0, 3))
+
+
+@pytest.mark.realdata
+def test_real_vlp16_scan_counts_every_point() -> None:
+    pts = _real_scan()
+    assert pts.shape == (14_831, 3)
+    grid = shared_grid(pts)
+    dm = density_map(pts, grid)
+    assert dm.counts.sum() == 14_831 and dm.n_outside == 0
+    # Same counts as a brute-force per-point tally of the cells.
+    iz = np.floor(pts[:, 2] / 0.19).astype(int) - grid.index_origin[1]
+    ix = np.floor(pts[:, 0] / 0.15).astype(int) - grid.index_origin[0]
+    tally = np.zeros(grid.shape, dtype=np.int64)
+    np.add.at(tally, (iz, ix), 1)
+    np.testing.assert_array_equal(dm.counts, tally)
+    assert grid.x_edges[0] <= pts[:, 0].min() and pts[:, 0].max() < grid.x_edges[-1]
+    assert grid.z_edges[0] <= pts[:, 2].min() and pts[:, 2].max() < grid.z_edges[-1]
