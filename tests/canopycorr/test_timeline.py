@@ -449,3 +449,18 @@ def test_pickle_round_trip_keeps_arrays_read_only() -> None:
     assert not back.t_s.flags.writeable
     np.testing.assert_allclose(back.rotation_at(0.03), tl.rotation_at(0.03), atol=0)
     assert "5 samples" in repr(tl)
+
+
+def test_poses_at_grid_never_leaves_the_queries_span() -> None:
+    tl = straight_drive(duration_s=1.0)
+    # the last query rounds to a grid node 15 us past the end of coverage: it is clamped, not refused
+    t = np.array([tl.t_end - 40e-6, tl.t_end])
+    r, p = tl.poses_at(t, step_s=VLP16_FIRING_SEQUENCE_S)
+    np.testing.assert_allclose(r[1], tl.rotation_at(tl.t_end), atol=1e-15)
+    np.testing.assert_allclose(p[1], tl.position_at(tl.t_end), atol=1e-12)
+
+
+def test_attitude_change_record_is_frozen() -> None:
+    change = straight_drive().attitude_changes(T0 + 1.0, (2.44,))[0]
+    with pytest.raises(AttributeError):
+        change.d_roll_deg = 0.0  # type: ignore[misc]
