@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from typing import TypeVar
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from canopycorr.errors import ConfigError, EmptyCloudError, InvalidPointsError
 
 FloatArray = NDArray[np.float64]
+ArrayT = TypeVar("ArrayT", bound=np.ndarray)
 
 
 def as_coords(points: ArrayLike, name: str, ncols: int, *, min_rows: int = 0) -> FloatArray:
@@ -51,3 +54,9 @@ def positive(value: float, name: str) -> float:
     if not np.isfinite(v) or v <= 0.0:
         raise ConfigError(f"{name} must be a finite number > 0, got {value!r}")
     return v
+
+
+def readonly(array: ArrayT) -> ArrayT:
+    """Mark an array the caller owns as read-only (records handed between stages stay frozen)."""
+    array.setflags(write=False)
+    return array

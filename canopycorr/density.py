@@ -22,7 +22,7 @@ import numpy as np
 import shapely
 from numpy.typing import ArrayLike, NDArray
 
-from canopycorr.checks import as_coords, positive
+from canopycorr.checks import as_coords, positive, readonly
 from canopycorr.errors import ConfigError, EmptyCloudError
 
 FloatArray = NDArray[np.float64]
@@ -153,7 +153,7 @@ def density_map(
     observed = counts > 0
     if observed_region is not None:
         observed |= observed_cells(grid, observed_region)
-    return DensityMap(grid, counts, observed, int(p.shape[0] - flat.size))
+    return DensityMap(grid, readonly(counts), readonly(observed), int(p.shape[0] - flat.size))
 
 
 def count_difference(before: DensityMap, after: DensityMap) -> IntArray:

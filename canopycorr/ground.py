@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from canopycorr.checks import as_coords, positive
+from canopycorr.checks import as_coords, positive, readonly
 from canopycorr.errors import ConfigError, EmptyCloudError
 
 FloatArray = NDArray[np.float64]
@@ -201,9 +201,9 @@ def fit_ground_msac(
         normal, offset = -normal, -offset
     residuals = p[inliers] @ normal + offset
     return PlaneFit(
-        normal=normal,
+        normal=readonly(np.array(normal, dtype=np.float64)),
         offset=float(offset),
-        inliers=inliers,
+        inliers=readonly(inliers),
         score=float(np.minimum((p @ normal + offset) ** 2, t2).sum()),
         n_inliers=int(np.count_nonzero(inliers)),
         rms_residual_m=float(np.sqrt(np.mean(residuals**2))) if residuals.size else 0.0,

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from canopycorr.boundary import DEFAULT_SHRINK, boundary_polygon, offtarget
-from canopycorr.checks import as_coords, as_vector, positive
+from canopycorr.checks import as_coords, as_vector, positive, readonly
 from canopycorr.correction import MODEL_NAMES, Pose, correct
 from canopycorr.density import CELL_SIZE_M, DensityMap, density_map, shared_grid
 from canopycorr.errors import ConfigError, EmptyCloudError, InvalidPointsError
@@ -129,14 +129,14 @@ class TreeFrame:
             raise InvalidPointsError(f"{what}: t_ref_s must be finite, got {self.t_ref_s!r}")
         object.__setattr__(self, "t_ref_s", float(self.t_ref_s))
         pts = as_coords(self.points_body, f"{what}: points_body", 3)
-        object.__setattr__(self, "points_body", pts)
+        object.__setattr__(self, "points_body", readonly(pts.copy()))
         if self.point_times_s is not None:
             times = as_vector(self.point_times_s, f"{what}: point_times_s")
             if times.shape[0] != pts.shape[0]:
                 raise InvalidPointsError(
                     f"{what}: point_times_s has {times.shape[0]} entries for {pts.shape[0]} points"
                 )
-            object.__setattr__(self, "point_times_s", times)
+            object.__setattr__(self, "point_times_s", readonly(times.copy()))
 
 
 @dataclass(frozen=True, eq=False)
@@ -219,6 +219,7 @@ def process_tree(frame: TreeFrame, timeline: Timeline, config: PipelineConfig) -
             f"{what}: {canopy.shape[0]} canopy points left after removing {ground.n_inliers} ground points"
         )
 
+    readonly(canopy)
     pose_ref = timeline.pose_at(frame.t_ref_s)
     attitude_ref = pose_ref.attitude_deg
     runs: list[tuple[str, int, float, Pose, FloatArray]] = []
@@ -232,15 +233,15 @@ def process_tree(frame: TreeFrame, timeline: Timeline, config: PipelineConfig) -
         for k, _d in enumerate(config.distances_m):
             t_spray, pose_spray = spray_poses[k]
             predicted = correct(model, canopy, pose_ref, pose_spray, config.nozzle(k))
-            runs.append((model, k, t_spray, pose_spray, predicted))
+            runs.append((model, k, t_spray, pose_spray, readonly(predicted)))
 
     grid = shared_grid(canopy, *(r[4] for r in runs), cell_size=config.cell_size)
     thin = config.boundary_thin_m
-    poly_scanned = boundary_polygon(_xz(canopy), config.shrink, thin_cell_m=thin)
+    poly_scanned = readonly(boundary_polygon(_xz(canopy), config.shrink, thin_cell_m=thin))
     before = density_map(canopy, grid, observed_region=poly_scanned)
     results: list[TreeResult] = []
     for model, k, t_spray, pose_spray, predicted in runs:
-        poly_corrected = boundary_polygon(_xz(predicted), config.shrink, thin_cell_m=thin)
+        poly_corrected = readonly(boundary_polygon(_xz(predicted), config.shrink, thin_cell_m=thin))
         area = offtarget(poly_scanned, poly_corrected)
         change = np.abs(predicted - canopy).mean(axis=0)
         d_roll, d_pitch, d_yaw = timeline.attitude_change(frame.t_ref_s, t_spray)

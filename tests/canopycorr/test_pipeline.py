@@ -169,3 +169,22 @@ def test_bad_input_names_the_problem() -> None:
     ]:
         with pytest.raises(ConfigError, match=what):
             PipelineConfig(roi=ROI, **kwargs)  # type: ignore[arg-type]
+
+
+def test_records_are_frozen_and_own_their_arrays(results: list) -> None:
+    pts = _frame_points()
+    frame = TreeFrame(1, 1.5, pts)
+    pts[0, 0] = 99.0  # the caller's array is not shared
+    assert frame.points_body[0, 0] != 99.0
+    r = results[0]
+    for array in (
+        frame.points_body,
+        r.scanned_points,
+        r.corrected_points,
+        r.polygon_scanned,
+        r.density_before.counts,
+        r.density_after.observed,
+        r.ground.inliers,
+    ):
+        with pytest.raises(ValueError, match="read-only"):
+            array[0] = 0
