@@ -253,7 +253,8 @@ class InsTimeline:
         """Validate query times (any shape) and return them as float64."""
         q = np.asarray(t, dtype=np.float64)
         if not np.isfinite(q).all():
-            raise OutOfCoverageError("query time is NaN or inf")
+            first = int(np.flatnonzero(~np.isfinite(q.ravel()))[0])
+            raise OutOfCoverageError(f"query time at index {first} is NaN or inf")
         if q.size == 0:
             return q
         lo, hi = float(q.min()), float(q.max())
