@@ -9,6 +9,7 @@ the same points; the breakdown times each step on its own.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 from collections.abc import Callable
@@ -18,7 +19,7 @@ from numpy.typing import NDArray
 
 from canopycorr.boundary import boundary_polygon, offtarget
 from canopycorr.correction import correct
-from canopycorr.density import density_map, shared_grid
+from canopycorr.density import DensityMap, density_map, shared_grid
 from canopycorr.frames import attitude_to_matrix, nozzle_lever_arm
 from canopycorr.ground import Roi, remove_ground
 from canopycorr.pipeline import PipelineConfig, TreeFrame, process_tree
@@ -71,20 +72,40 @@ def _median_ms(fn: Callable[[], object], repeats: int) -> float:
     return statistics.median(times) * 1e3
 
 
+def _density_maps(canopy: FloatArray, corrected: list[FloatArray]) -> list[DensityMap]:
+    grid = shared_grid(canopy, *corrected)
+    return [density_map(c, grid) for c in (canopy, *corrected)]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.bench_core", description=__doc__)
     parser.add_argument("--points", type=int, default=15_000)
     parser.add_argument("--repeats", type=int, default=30)
     args = parser.parse_args()
 
-    pts = synthetic_frame(args.points)
+    # "On one core": pin the process to a single CPU for the measurement (Linux), then restore.
+    pinned = hasattr(os, "sched_setaffinity")
+    previous = os.sched_getaffinity(0) if pinned else set()
+    if pinned:
+        os.sched_setaffinity(0, {min(previous)})
+    try:
+        _run(args.points, args.repeats, pinned)
+    finally:
+        if pinned:
+            os.sched_setaffinity(0, previous)
+
+
+def _run(n_points: int, repeats: int, pinned: bool) -> None:
+    pts = synthetic_frame(n_points)
     timeline = synthetic_timeline()
     config = PipelineConfig(roi=ROI)
     frame = TreeFrame(tree_id=0, t_ref_s=2.0, points_body=pts)
     rotation = attitude_to_matrix(2.0, 5.0, 1.0)
 
-    baseline = _median_ms(lambda: pts @ rotation.T, args.repeats)
-    total = _median_ms(lambda: process_tree(frame, timeline, config), args.repeats)
+    baseline = _median_ms(lambda: pts @ rotation.T, repeats)
+    total = _median_ms(lambda: process_tree(frame, timeline, config), repeats)
+    all_models = PipelineConfig(roi=ROI, models=("paper", "so3", "rigid"))
+    total_all = _median_ms(lambda: process_tree(frame, timeline, all_models), max(5, repeats // 3))
 
     cropped = ROI.crop(pts)
     canopy, fit = remove_ground(cropped, seed=config.seed)
@@ -96,7 +117,7 @@ def main() -> None:
     thin = config.boundary_thin_m
     poly_s = boundary_polygon(canopy[:, [0, 2]], thin_cell_m=thin)
     polys = [boundary_polygon(c[:, [0, 2]], thin_cell_m=thin) for c in corrected]
-    r = args.repeats
+    r = repeats
     steps = {
         "ROI crop": _median_ms(lambda: ROI.crop(pts), r),
         "MSAC ground removal": _median_ms(lambda: remove_ground(cropped, seed=config.seed), r),
@@ -107,9 +128,7 @@ def main() -> None:
             lambda: [correct("paper", canopy, pose_ref, s, n) for s, n in zip(sprays, nozzles, strict=True)],
             r,
         ),
-        "shared grid + density x4": _median_ms(
-            lambda: [density_map(c, shared_grid(canopy, *corrected)) for c in (canopy, *corrected)], r
-        ),
+        "shared grid + density x4": _median_ms(lambda: _density_maps(canopy, corrected), r),
         "boundaries x4": _median_ms(
             lambda: [boundary_polygon(c[:, [0, 2]], thin_cell_m=thin) for c in (canopy, *corrected)], r
         ),
@@ -118,12 +137,17 @@ def main() -> None:
     print(
         f"tree frame: {pts.shape[0]} points, {cropped.shape[0]} in ROI, {fit.n_inliers} ground, "
         f"{canopy.shape[0]} canopy; grid {grid.shape}; boundary thinning {thin} m; "
-        f"{len(config.distances_m)} distances, model(s) {', '.join(config.models)}"
+        f"{len(config.distances_m)} distances, model(s) {', '.join(config.models)}; "
+        f"{'pinned to one CPU' if pinned else 'not pinned (no sched_setaffinity)'}"
     )
     print(f"baseline  numpy rotation of {pts.shape[0]} points: {baseline * 1e3:8.1f} us")
     print(
         f"process_tree (median of {r}):               {total:8.2f} ms  = {total / baseline:,.0f}x baseline"
         f"  (target <= {TARGET_MS:.0f} ms: {'met' if total <= TARGET_MS else 'MISSED'})"
+    )
+    print(
+        f"process_tree, 3 models x 3 distances:       {total_all:8.2f} ms  "
+        f"= {total_all / baseline:,.0f}x baseline"
     )
     print("breakdown (each step timed alone, median):")
     for name, ms in steps.items():
