@@ -1,0 +1,17 @@
+"""Byte-exact sensor protocols: encoders (for the simulator and fixtures) and streaming decoders.
+
+* :mod:`recorder.protocols.position` - VLP-16 512-byte position (telemetry) packet.
+* :mod:`recorder.protocols.inertiallabs` - Inertial Labs binary frames, OPVT (0x52) output.
+* :mod:`recorder.protocols.nmea` - NMEA 0183 checksum, ``$PASHR``/``$GPGGA``/``$GPRMC``/``$GPHDT``.
+* :mod:`recorder.protocols.gpstime` - GPS week/ms-of-week <-> UTC nanoseconds.
+
+Layouts follow the project's sensor notes (docs/sensors.md). Decoders never raise on a corrupt
+stream: streaming parsers skip to the next frame and count what they dropped; one-shot decoders of a
+single packet raise :class:`ProtocolError` naming the field and offset.
+"""
+
+from __future__ import annotations
+
+
+class ProtocolError(ValueError):
+    """A packet or frame that does not follow its protocol; the message names the field and offset."""

@@ -1,0 +1,178 @@
+"""Simulated Velodyne VLP-16: firing timing, rays from the true pose, 1206-byte data packets.
+
+Timing follows docs/sensors.md: a laser fires every 2.304 us, a sequence of 16 firings takes
+55.296 us, a single-return packet holds 12 blocks of 2 sequences (1327.104 us), a dual-return
+packet 6 block pairs of the same sequences (663.552 us; even block last return, odd block
+strongest, or second strongest when both are the same target). Each firing sequence uses the
+vehicle's true pose at its own time, each laser adds its 2.304 us of travel, and each firing its
+own azimuth from the spinning motor, so motion within a rotation is real.
+
+The sensor geometry is velodyne-decoder's: ``x = r cos(el) cos(az)``, ``y = -r cos(el) sin(az)``,
+``z = r sin(el)`` plus the per-laser focal offset ``41.91 mm * tan(-el)`` on z, so a decoded point
+lies where the simulated ray hit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from recorder.sim.clocks import Clocks
+from recorder.sim.config import SimConfig
+from recorder.sim.raycast import REFLECTIVITY, cast
+from recorder.sim.vehicle import Drive
+from recorder.sim.world import Orchard
+
+FloatArray = NDArray[np.float64]
+LASER_ELEVATION_DEG = np.array(
+    [-15, 1, -13, 3, -11, 5, -9, 7, -7, 9, -5, 11, -3, 13, -1, 15], dtype=np.float64
+)
+FIRING_S = 2.304e-6
+SEQUENCE_S = 55.296e-6
+SEQUENCES_SINGLE = 24
+SEQUENCES_DUAL = 12
+FOCAL_OFFSET_M = 0.04191
+DISTANCE_UNIT_M = 0.002
+DATA_PACKET_SIZE = 1206
+DATA_PORT = 2368
+BLOCK_FLAG = 0xEEFF
+PRODUCT_ID_VLP16 = 0x22
+RETURN_MODE_BYTE = {"strongest": 0x37, "last": 0x38, "dual": 0x39}
+
+_CHANNEL = np.dtype([("distance", "<u2"), ("reflectivity", "u1")])
+_BLOCK = np.dtype([("flag", "<u2"), ("azimuth", "<u2"), ("channels", _CHANNEL, (32,))])
+PACKET_DTYPE = np.dtype([("blocks", _BLOCK, (12,)), ("timestamp", "<u4"), ("mode", "u1"), ("product", "u1")])
+assert PACKET_DTYPE.itemsize == DATA_PACKET_SIZE
+
+_EL = np.deg2rad(LASER_ELEVATION_DEG)
+_COS_EL, _SIN_EL = np.cos(_EL), np.sin(_EL)
+_ORIGIN_Z = FOCAL_OFFSET_M * np.tan(-_EL)
+
+
+def packet_period_s(return_mode: str) -> float:
+    """Time between data packets: 24 sequences single return, 12 dual."""
+    return (SEQUENCES_DUAL if return_mode == "dual" else SEQUENCES_SINGLE) * SEQUENCE_S
+
+
+class Vlp16:
+    """Generates the data packets of a drive in order, batch by batch."""
+
+    def __init__(self, config: SimConfig, drive: Drive, orchard: Orchard, clocks: Clocks) -> None:
+        self.config = config
+        self.drive = drive
+        self.orchard = orchard
+        self.clocks = clocks
+        self.period_s = packet_period_s(config.return_mode)
+        self.sequences = SEQUENCES_DUAL if config.return_mode == "dual" else SEQUENCES_SINGLE
+        self.omega_deg_s = config.rpm * 6.0
+        rng = np.random.default_rng([config.seed, 41])
+        self.t_first = float(rng.uniform(0.0, self.period_s))
+        self.n_packets = int(np.floor((config.duration_s - self.t_first) / self.period_s)) + 1
+        mount = config.body_T_lidar
+        self.r_bl, self.t_bl = mount.rotation, mount.translation
+
+    def packet_times(self, p0: int, p1: int) -> FloatArray:
+        """Simulation times of the first firing of packets p0..p1-1."""
+        return self.t_first + self.period_s * np.arange(p0, p1, dtype=np.float64)
+
+    def azimuth_deg(self, t_rel: FloatArray) -> FloatArray:
+        """True azimuth of the spinning head at ``t_rel``, [0, 360)."""
+        return np.mod(
+            self.config.azimuth0_deg + self.omega_deg_s * np.asarray(t_rel, dtype=np.float64), 360.0
+        )
+
+    def rays(self, p0: int, p1: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """Row-frame origins and directions of every firing of packets p0..p1-1.
+
+        Returns (origins (P,K,16,3), directions (P,K,16,3), firing times (P,K,16), azimuths deg).
+        """
+        tp = self.packet_times(p0, p1)
+        k = self.sequences
+        t_seq = tp[:, None] + SEQUENCE_S * np.arange(k)
+        t_fire = t_seq[..., None] + FIRING_S * np.arange(16)
+        az = self.azimuth_deg(t_fire)
+        az_r = np.deg2rad(az)
+        d_lidar = np.stack(
+            [_COS_EL * np.cos(az_r), -_COS_EL * np.sin(az_r), np.broadcast_to(_SIN_EL, az.shape)], -1
+        )
+        flat_t = t_seq.reshape(-1)
+        r_rb, p_b = self.drive.poses_row(flat_t)
+        r_rl = r_rb @ self.r_bl
+        p_l = p_b + r_rb @ self.t_bl
+        if len(flat_t) > 1:
+            vel = np.gradient(p_l, flat_t, axis=0)
+        else:
+            _, p_b2 = self.drive.poses_row(flat_t + 1e-4)
+            vel = (p_b2 + r_rb @ self.t_bl - p_l) / 1e-4
+        m = len(flat_t)
+        d_row = np.einsum("mij,mlj->mli", r_rl, d_lidar.reshape(m, 16, 3))
+        o_row = (
+            p_l[:, None, :]
+            + r_rl[:, None, :, 2] * _ORIGIN_Z[None, :, None]
+            + vel[:, None, :] * (FIRING_S * np.arange(16))[None, :, None]
+        )
+        shape = (len(tp), k, 16, 3)
+        return o_row.reshape(shape), d_row.reshape(shape), t_fire, az
+
+    def packets(self, p0: int, p1: int) -> tuple[FloatArray, NDArray[np.void]]:
+        """(packet times, structured packet array of dtype :data:`PACKET_DTYPE`) for p0..p1-1."""
+        cfg = self.config
+        rng = np.random.default_rng([cfg.seed, 42, p0])
+        o, d, _, az = self.rays(p0, p1)
+        n_p = o.shape[0]
+        hits = cast(self.orchard, o.reshape(-1, 3), d.reshape(-1, 3), rng, cfg.max_range_m)
+        noise = cfg.noise
+        refl_table = np.zeros(8)
+        for mat, value in REFLECTIVITY.items():
+            refl_table[mat] = value
+        t1 = (
+            hits.t1 + rng.normal(0.0, noise.range_noise_m, hits.t1.shape)
+            if noise.range_noise_m > 0
+            else hits.t1
+        )
+        t2 = (
+            hits.t2 + rng.normal(0.0, noise.range_noise_m, hits.t2.shape)
+            if noise.range_noise_m > 0
+            else hits.t2
+        )
+        r1 = refl_table[hits.m1] * hits.e1 + rng.normal(0.0, noise.reflectivity_noise, hits.t1.shape)
+        r2 = refl_table[hits.m2] * hits.e2 + rng.normal(0.0, noise.reflectivity_noise, hits.t1.shape)
+        has2 = np.isfinite(t2)
+        strongest_is_2 = has2 & (r2 > r1)
+        t_last = np.where(has2, t2, t1)
+        r_last = np.where(has2, r2, r1)
+        t_strong = np.where(strongest_is_2, t2, t1)
+        r_strong = np.where(strongest_is_2, r2, r1)
+        drop = rng.random(t1.shape) < noise.dropout_rate
+
+        def quantise(t: FloatArray, r: FloatArray) -> tuple[NDArray[np.uint16], NDArray[np.uint8]]:
+            ok = np.isfinite(t) & (t >= cfg.min_range_m) & (t <= cfg.max_range_m) & ~drop
+            raw = np.where(ok, np.round(np.where(ok, t, 0.0) / DISTANCE_UNIT_M), 0).astype(np.uint16)
+            refl = np.where(ok, np.clip(np.round(r), 1, 255), 0).astype(np.uint8)
+            return raw, refl
+
+        pk = np.zeros(n_p, dtype=PACKET_DTYPE)
+        blocks = pk["blocks"]
+        blocks["flag"] = BLOCK_FLAG
+        if cfg.return_mode == "dual":
+            # second-strongest in the odd block when strongest and last are the same return
+            t_odd = np.where(strongest_is_2 | ~has2, np.where(strongest_is_2, t2, t1), t1)
+            r_odd = np.where(strongest_is_2 | ~has2, np.where(strongest_is_2, r2, r1), r1)
+            dl, rl = quantise(t_last, r_last)
+            do, ro = quantise(t_odd, r_odd)
+            dist = np.stack([dl.reshape(n_p, 6, 32), do.reshape(n_p, 6, 32)], 2).reshape(n_p, 12, 32)
+            refl = np.stack([rl.reshape(n_p, 6, 32), ro.reshape(n_p, 6, 32)], 2).reshape(n_p, 12, 32)
+            block_az = np.repeat(az[:, 0::2, 0], 2, axis=1)
+        else:
+            t_sel, r_sel = (t_last, r_last) if cfg.return_mode == "last" else (t_strong, r_strong)
+            dd, rr = quantise(t_sel, r_sel)
+            dist, refl = dd.reshape(n_p, 12, 32), rr.reshape(n_p, 12, 32)
+            block_az = az[:, 0::2, 0]
+        blocks["azimuth"] = np.round(block_az * 100.0).astype(np.int64) % 36000
+        blocks["channels"]["distance"] = dist
+        blocks["channels"]["reflectivity"] = refl
+        tp = self.packet_times(p0, p1)
+        pk["timestamp"] = self.clocks.toh_us(tp).astype(np.uint32)
+        pk["mode"] = RETURN_MODE_BYTE[cfg.return_mode]
+        pk["product"] = PRODUCT_ID_VLP16
+        return tp, pk

@@ -1,0 +1,236 @@
+"""Vectorised ray casting against the simulated orchard (row frame, unit directions).
+
+Solids first: the ground height field (a plane guess, then Newton steps; the ground is straight
+across the row, so the scan plane sees it almost planar), vertical cylinders (trunks, poles) and
+the trellis wires (a beam-width test where the ray crosses the row's plane). Then leaves, only
+for rays that cross a row's slab before their solid hit: Woodcock (delta) tracking through the leaf
+voxels, with exponential free paths at the leaf extinction coefficient, accepting a tentative
+collision where the voxel holds leaves. A leaf hit may be partial; the beam then goes on and can
+make a second return (for last and dual return modes).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from recorder.sim.world import ROW_HALF_WIDTH_M, VOXEL_M, WIRE_RADIUS_M, LeafGrid, Orchard
+
+FloatArray = NDArray[np.float64]
+LEAF_EXTINCTION_PER_M = 9.0
+PARTIAL_LEAF_RATE = 0.35
+MIN_RETURN_SEPARATION_M = 0.6
+MAX_WOODCOCK_STEPS = 40
+
+NONE, GROUND, TRUNK, POLE, WIRE, LEAF = 0, 1, 2, 3, 4, 5
+MATERIAL_NAMES = {NONE: "none", GROUND: "ground", TRUNK: "trunk", POLE: "pole", WIRE: "wire", LEAF: "leaf"}
+REFLECTIVITY = {GROUND: 14.0, TRUNK: 24.0, POLE: 55.0, WIRE: 85.0, LEAF: 38.0}
+
+
+@dataclass(frozen=True)
+class Hits:
+    """First and second returns of each ray: distance (inf = none), material, relative energy."""
+
+    t1: FloatArray
+    m1: NDArray[np.uint8]
+    e1: FloatArray
+    t2: FloatArray
+    m2: NDArray[np.uint8]
+    e2: FloatArray
+
+
+def _ground(orchard: Orchard, o: FloatArray, d: FloatArray, max_range: float) -> FloatArray:
+    terrain = orchard.terrain
+    h0, hs, hl = terrain.height_and_slope(o[:, 0], o[:, 1])
+    denom = hs * d[:, 0] + hl * d[:, 1] - d[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(denom > 1e-6, (o[:, 2] - h0) / denom, np.inf)
+    ok = np.isfinite(t) & (t > 0) & (t < max_range * 1.5)
+    idx = np.nonzero(ok)[0]
+    tt = t[idx]
+    oi, di = o[idx], d[idx]
+    f = np.zeros_like(tt)
+    for _ in range(4):
+        s = oi[:, 0] + tt * di[:, 0]
+        lat = oi[:, 1] + tt * di[:, 1]
+        h, dhs, dhl = terrain.height_and_slope(s, lat)
+        f = oi[:, 2] + tt * di[:, 2] - h
+        fp = di[:, 2] - dhs * di[:, 0] - dhl * di[:, 1]
+        fp = np.where(fp < -1e-6, fp, -1e-6)
+        tt = np.clip(tt - f / fp, 0.0, max_range * 1.5)
+    good = (np.abs(f) < 2e-4) & (tt > 0)
+    out = np.full(len(o), np.inf)
+    out[idx[good]] = tt[good]
+    # grass: the beam stops at the grass top, moved back along the ray
+    gi = idx[good]
+    if orchard.config.grass_height_m > 0 and len(gi):
+        tg = out[gi]
+        p = o[gi] + tg[:, None] * d[gi]
+        gh = orchard.grass_height(p[:, 0], p[:, 1])
+        back = np.minimum(gh / np.maximum(-d[gi, 2], 0.05), 0.5)
+        out[gi] = tg - back
+    return out
+
+
+def _cylinders(orchard: Orchard, o: FloatArray, d: FloatArray, s_lo: float, s_hi: float):
+    cyl = orchard.cylinders
+    sel = np.nonzero((cyl.s > s_lo) & (cyl.s < s_hi))[0]
+    n = len(o)
+    best = np.full(n, np.inf)
+    mat = np.zeros(n, np.uint8)
+    if len(sel) == 0 or n == 0:
+        return best, mat
+    cs, cl, r = cyl.s[sel], cyl.lat[sel], cyl.radius[sel]
+    ds, dl = d[:, 0:1], d[:, 1:2]
+    a = ds * ds + dl * dl
+    es, el = o[:, 0:1] - cs, o[:, 1:2] - cl
+    b = es * ds + el * dl
+    c = es * es + el * el - r * r
+    disc = b * b - a * c
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = (-b - np.sqrt(disc)) / a
+    z = o[:, 2:3] + t * d[:, 2:3]
+    hit = (disc > 0) & (t > 0) & (z >= cyl.z_lo[sel]) & (z <= cyl.z_hi[sel])
+    t = np.where(hit, t, np.inf)
+    k = np.argmin(t, axis=1)
+    best = t[np.arange(n), k]
+    mat = np.where(np.isfinite(best), cyl.material[sel][k], 0).astype(np.uint8)
+    return best, mat
+
+
+def _wires(orchard: Orchard, grid: LeafGrid, o: FloatArray, d: FloatArray, rng: np.random.Generator):
+    n = len(o)
+    out = np.full(n, np.inf)
+    heights = orchard.config.wire_heights_m
+    if not heights or n == 0:
+        return out
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (grid.l_row - o[:, 1]) / d[:, 1]
+    ok = np.isfinite(t) & (t > 0) & (t < 1e3)
+    t = np.where(ok, t, 0.0)
+    s = o[:, 0] + t * d[:, 0]
+    z = o[:, 2] + t * d[:, 2] - grid.ground_at(s)
+    s_lo, s_hi = orchard.wire_span
+    beam = 0.0045 + 0.0015 * np.abs(t)
+    ok &= (s > s_lo) & (s < s_hi)
+    near = np.zeros(n, bool)
+    for h in heights:
+        near |= np.abs(z - h) < WIRE_RADIUS_M + beam
+    hit = ok & near & (rng.random(n) < 0.7)
+    out[hit] = t[hit]
+    return out
+
+
+def _slab(grid: LeafGrid, o: FloatArray, d: FloatArray) -> tuple[FloatArray, FloatArray]:
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_a = (grid.l_row - ROW_HALF_WIDTH_M - o[:, 1]) / d[:, 1]
+        t_b = (grid.l_row + ROW_HALF_WIDTH_M - o[:, 1]) / d[:, 1]
+    t_in = np.maximum(np.minimum(t_a, t_b), 0.0)
+    t_out = np.maximum(t_a, t_b)
+    t_in = np.nan_to_num(t_in, nan=np.inf, posinf=np.inf, neginf=np.inf)
+    t_out = np.nan_to_num(t_out, nan=-np.inf, posinf=1e3, neginf=-np.inf)
+    t_out = np.minimum(t_out, 1e3)
+    # clip to the leaf layer: height above the row's ground is close to linear along the ray
+    ok = t_in < t_out
+    idx = np.nonzero(ok)[0]
+    if len(idx):
+        ta, tb = t_in[idx], t_out[idx]
+        oi, di = o[idx], d[idx]
+        za = oi[:, 2] + ta * di[:, 2] - grid.ground_at(oi[:, 0] + ta * di[:, 0])
+        zb = oi[:, 2] + tb * di[:, 2] - grid.ground_at(oi[:, 0] + tb * di[:, 0])
+        top = grid.nz * VOXEL_M
+        dz = zb - za
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u0 = np.where(np.abs(dz) > 1e-9, (0.0 - za) / dz, np.where(za >= 0, -np.inf, np.inf))
+            u1 = np.where(np.abs(dz) > 1e-9, (top - za) / dz, np.where(za <= top, np.inf, -np.inf))
+        lo = np.clip(np.maximum(np.minimum(u0, u1), 0.0), 0.0, 1.0)
+        hi = np.clip(np.minimum(np.maximum(u0, u1), 1.0), 0.0, 1.0)
+        margin = 0.02
+        new_in = ta + lo * (tb - ta) - margin
+        new_out = ta + hi * (tb - ta) + margin
+        empty = hi <= lo
+        t_in[idx] = np.where(empty, np.inf, np.maximum(new_in, ta))
+        t_out[idx] = np.where(empty, -np.inf, np.minimum(new_out, tb))
+    return t_in, t_out
+
+
+def _woodcock(
+    grid: LeafGrid,
+    o: FloatArray,
+    d: FloatArray,
+    t_in: FloatArray,
+    t_out: FloatArray,
+    rng: np.random.Generator,
+) -> FloatArray:
+    """Distance of the first leaf collision in [t_in, t_out) (inf if the beam passes)."""
+    n = len(o)
+    out = np.full(n, np.inf)
+    active = np.nonzero(t_in < t_out)[0]
+    t = t_in[active].copy()
+    for _ in range(MAX_WOODCOCK_STEPS):
+        if len(active) == 0:
+            break
+        t = t + rng.exponential(1.0 / LEAF_EXTINCTION_PER_M, len(active))
+        inside = t < t_out[active]
+        active, t = active[inside], t[inside]
+        p = o[active] + t[:, None] * d[active]
+        occ = grid.occupied(p[:, 0], p[:, 1], p[:, 2])
+        out[active[occ]] = t[occ]
+        keep = ~occ
+        active, t = active[keep], t[keep]
+    return out
+
+
+def cast(orchard: Orchard, o: FloatArray, d: FloatArray, rng: np.random.Generator, max_range: float) -> Hits:
+    """Cast rays from origins ``o`` along unit directions ``d`` (row frame, (N, 3))."""
+    n = len(o)
+    t_solid = _ground(orchard, o, d, max_range)
+    m_solid = np.where(np.isfinite(t_solid), GROUND, NONE).astype(np.uint8)
+    s_lo, s_hi = float(o[:, 0].min()) - 2.5, float(o[:, 0].max()) + 2.5
+    leaf_t = np.full(n, np.inf)
+    grids = (orchard.target_leaves, orchard.neighbour_leaves)
+    slabs = [_slab(g, o, d) for g in grids]
+    crossing = np.zeros(n, bool)
+    for t_in, t_out in slabs:
+        crossing |= (t_in < t_out) & (t_in < t_solid)
+    ci = np.nonzero(crossing)[0]
+    if len(ci):
+        oc, dc = o[ci], d[ci]
+        tc, mc = _cylinders(orchard, oc, dc, s_lo, s_hi)
+        for g in grids:
+            tw = _wires(orchard, g, oc, dc, rng)
+            closer = tw < tc
+            tc = np.where(closer, tw, tc)
+            mc = np.where(closer, WIRE, mc).astype(np.uint8)
+        closer = tc < t_solid[ci]
+        t_solid[ci] = np.where(closer, tc, t_solid[ci])
+        m_solid[ci] = np.where(closer, mc, m_solid[ci])
+        for g, (t_in, t_out) in zip(grids, slabs, strict=True):
+            tl = _woodcock(g, oc, dc, t_in[ci], np.minimum(t_out[ci], t_solid[ci]), rng)
+            leaf_t[ci] = np.minimum(leaf_t[ci], tl)
+    first_leaf = leaf_t < t_solid
+    t1 = np.where(first_leaf, leaf_t, t_solid)
+    m1 = np.where(first_leaf, LEAF, m_solid).astype(np.uint8)
+    e1 = np.ones(n)
+    t2 = np.full(n, np.inf)
+    m2 = np.zeros(n, np.uint8)
+    e2 = np.zeros(n)
+    partial = np.nonzero(first_leaf & (rng.random(n) < PARTIAL_LEAF_RATE))[0]
+    if len(partial):
+        frac = rng.uniform(0.2, 0.7, len(partial))
+        e1[partial] = frac
+        start = t1[partial] + MIN_RETURN_SEPARATION_M
+        end = t_solid[partial]
+        best = np.full(len(partial), np.inf)
+        for g in grids:
+            _, t_out = _slab(g, o[partial], d[partial])
+            best = np.minimum(best, _woodcock(g, o[partial], d[partial], start, np.minimum(t_out, end), rng))
+        second_leaf = best < end
+        t_second = np.where(second_leaf, best, end)
+        valid = np.isfinite(t_second) & (t_second >= start)
+        t2[partial] = np.where(valid, t_second, np.inf)
+        m2[partial] = np.where(valid, np.where(second_leaf, LEAF, m_solid[partial]), NONE)
+        e2[partial] = np.where(valid, 1.0 - frac, 0.0)
+    return Hits(t1, m1, e1, t2, m2, e2)
