@@ -105,7 +105,11 @@ class AlphaShape:
         return float(sub[k - 1])
 
     def polygon(self, alpha: float) -> shapely.Polygon:
-        """Outer ring of the union of the triangles with circumradius <= alpha (holes filled)."""
+        """Outer ring of the union of the triangles with circumradius <= alpha (holes filled).
+
+        Should a triangle join the shape only at a vertex (a separate region; not seen in
+        practice above the critical alpha), the largest region is returned.
+        """
         tri = self.triangulation
         keep = self.radii <= alpha
         nbr = tri.neighbors

@@ -30,6 +30,7 @@ GROUND_MAX_ANGLE_DEG = 10.0
 GROUND_MAX_ITERATIONS = 1000
 GROUND_CONFIDENCE = 0.99
 _BATCH = 64
+_MAX_RESIDUALS = 4_000_000  # caps one batch's (N, B) residual matrix at 32 MB
 
 
 @dataclass(frozen=True)
@@ -164,7 +165,7 @@ def fit_ground_msac(
     needed = max_trials
     trials = 0
     while trials < needed:
-        batch = min(_BATCH, needed - trials)
+        batch = min(_BATCH, needed - trials, max(1, _MAX_RESIDUALS // n_pts))
         idx = _triples(rng, n_pts, batch)
         trials += batch
         normals, offsets, valid = _planes_from_samples(p, idx)
