@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pickle
+
 import numpy as np
 import pytest
 
@@ -188,3 +190,16 @@ def test_records_are_frozen_and_own_their_arrays(results: list) -> None:
     ):
         with pytest.raises(ValueError, match="read-only"):
             array[0] = 0
+
+
+def test_results_survive_a_pickle_round_trip(results: list) -> None:
+    # The replay hands frames and results between processes.
+    back = pickle.loads(pickle.dumps(results[4]))
+    assert (back.model, back.distance_m, back.offtarget_pct) == (
+        results[4].model,
+        results[4].distance_m,
+        results[4].offtarget_pct,
+    )
+    np.testing.assert_array_equal(back.corrected_points, results[4].corrected_points)
+    np.testing.assert_array_equal(back.density_after.counts, results[4].density_after.counts)
+    assert back.density_after.grid == results[4].density_after.grid
