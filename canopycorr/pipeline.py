@@ -5,6 +5,10 @@ crop, MSAC ground removal, then for each model and distance: the spraying time (
 constant speed), the two poses, the model's prediction of the canopy in the nozzle frame, the mean
 absolute change per axis, density maps before/after on one grid shared by every result of the
 tree, the two boundaries and the off-target area.
+
+A density map's observed cells are those inside its own cloud's boundary (the scanned outline
+before, the corrected outline after; see :mod:`canopycorr.density`). Boundaries are computed on
+points thinned to ``boundary_thin_m`` cells (:mod:`canopycorr.boundary`; ``None`` = all points).
 """
 
 from __future__ import annotations
@@ -230,7 +234,7 @@ def process_tree(frame: TreeFrame, timeline: Timeline, config: PipelineConfig) -
         )
         spray_poses[k] = (t_spray, timeline.pose_at(t_spray))
     for model in config.models:
-        for k, _d in enumerate(config.distances_m):
+        for k in range(len(config.distances_m)):
             t_spray, pose_spray = spray_poses[k]
             predicted = correct(model, canopy, pose_ref, pose_spray, config.nozzle(k))
             runs.append((model, k, t_spray, pose_spray, readonly(predicted)))
