@@ -1,0 +1,95 @@
+"""``canopycorr simulate``: write a simulated drive to MCAP, or play it as live sensors."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from recorder.sim.config import INS_PROTOCOLS, RETURN_MODES, SITES, SimConfig, SimConfigError
+from recorder.sim.drive import KIND_INS, KIND_LIDAR, KIND_POSITION, SimulatedDrive
+from recorder.sim.record import write_drive
+from recorder.sim.stream import PtyTarget, StreamTargetError, Target, open_target, status_line, stream_events
+
+EXIT_OK = 0
+EXIT_BAD_INPUT = 2
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add the ``simulate`` subcommand."""
+    p = subparsers.add_parser(
+        "simulate", help="simulate an orchard drive: VLP-16 + INS bytes and ground truth, to MCAP or live"
+    )
+    p.add_argument("--site", choices=SITES, default="site3", help="terrain preset (default site3)")
+    p.add_argument("--duration", type=float, default=20.0, help="seconds of driving (default 20)")
+    p.add_argument("--seed", type=int, default=0, help="random seed; same seed, same bytes")
+    p.add_argument("--out", default=None, help="write the drive (and its truth) to DRIVE.mcap")
+    p.add_argument("--rpm", type=float, default=300.0, help="VLP-16 motor speed 300..1200 (default 300)")
+    p.add_argument("--return-mode", choices=RETURN_MODES, default="strongest")
+    p.add_argument("--ins-rate", type=float, default=50.0, help="INS output rate Hz (default 50)")
+    p.add_argument("--ins-protocol", choices=INS_PROTOCOLS, default="inertiallabs")
+    p.add_argument("--speed-kmh", type=float, default=4.5)
+    p.add_argument("--heading", type=float, default=136.0, help="vehicle heading, deg from north")
+    p.add_argument("--spacing", type=float, default=None, help="tree spacing m (default: the site's)")
+    p.add_argument("--stream-lidar", default=None, metavar="udp://HOST:PORT", help="send data packets here")
+    p.add_argument("--stream-position", default=None, metavar="udp://HOST:PORT", help="position packets")
+    p.add_argument("--stream-ins", default=None, metavar="udp://HOST:PORT|pty", help="INS bytes")
+    p.add_argument("--rate", type=float, default=1.0, help="N x real time when streaming (0 = no pacing)")
+    p.set_defaults(func=run_simulate)
+
+
+def config_from_args(args: argparse.Namespace) -> SimConfig:
+    return SimConfig(
+        site=args.site,
+        duration_s=args.duration,
+        seed=args.seed,
+        rpm=args.rpm,
+        return_mode=args.return_mode,
+        ins_rate_hz=args.ins_rate,
+        ins_protocol=args.ins_protocol,
+        speed_kmh=args.speed_kmh,
+        heading_deg=args.heading,
+        tree_spacing_m=args.spacing,
+    )
+
+
+def run_simulate(args: argparse.Namespace) -> int:
+    """Entry point of ``canopycorr simulate``."""
+    try:
+        config = config_from_args(args)
+    except SimConfigError as exc:
+        print(f"simulate: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    streams = {KIND_LIDAR: args.stream_lidar, KIND_POSITION: args.stream_position, KIND_INS: args.stream_ins}
+    if args.out is None and not any(streams.values()):
+        print("simulate: give --out DRIVE.mcap and/or a --stream-* target", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    if args.out is not None:
+        path = write_drive(config, Path(args.out), progress=True)
+        print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB, {config.duration_s:g} s on {config.site})")
+    if any(streams.values()):
+        targets: dict[str, Target] = {}
+        try:
+            for kind, spec in streams.items():
+                if spec:
+                    targets[kind] = open_target(spec)
+        except (StreamTargetError, OSError) as exc:
+            print(f"simulate: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        for kind, target in targets.items():
+            if isinstance(target, PtyTarget):
+                print(f"{kind} on pseudo-terminal {target.name}", flush=True)
+        try:
+            report = stream_events(
+                SimulatedDrive(config).events(), targets, rate=args.rate, status=status_line
+            )
+        except KeyboardInterrupt:
+            print("\nsimulate: interrupted", file=sys.stderr)
+            return EXIT_OK
+        finally:
+            for target in targets.values():
+                target.close()
+        sys.stderr.write("\n")
+        print(f"sent {report.sent} in {report.wall_s:.1f} s (drive {report.drive_s:.1f} s)")
+        print(f"dropped {report.dropped}")
+    return EXIT_OK
