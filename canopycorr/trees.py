@@ -82,18 +82,23 @@ def find_trees(
     cuts = [_lowest_between(density, a, b) for a, b in itertools.pairwise(peaks)]
     edges = np.concatenate([[-np.inf], lo + (np.asarray(cuts, dtype=np.float64) + 0.5) * bin_w, [np.inf]])
     label = np.searchsorted(edges, s, side="right") - 1
+    n_seg = peaks.size
+    counts = np.bincount(label, minlength=n_seg)
+    starts = np.full(n_seg, np.inf)
+    ends = np.full(n_seg, -np.inf)
+    np.minimum.at(starts, label, s)
+    np.maximum.at(ends, label, s)
     spans: list[TreeSpan] = []
     for k, peak in enumerate(peaks):
-        members = s[label == k]
-        if not is_tree[k] or members.size < min_points:
+        if not is_tree[k] or counts[k] < min_points:
             continue
         spans.append(
             TreeSpan(
                 tree_id=len(spans),
                 center_m=float(lo + (peak + 0.5) * bin_w),
-                start_m=float(members.min()),
-                end_m=float(members.max()),
-                n_points=int(members.size),
+                start_m=float(starts[k]),
+                end_m=float(ends[k]),
+                n_points=int(counts[k]),
             )
         )
     return spans
@@ -107,12 +112,20 @@ def _lowest_between(density: FloatArray, a: int, b: int) -> int:
 
 
 def assign_trees(along_row_m: ArrayLike, spans: list[TreeSpan]) -> IntArray:
-    """The ``tree_id`` of each point whose coordinate lies in a span (inclusive), else -1."""
+    """The ``tree_id`` of each point whose coordinate lies in a span (inclusive), else -1.
+
+    Spans must not overlap (as :func:`find_trees` returns them).
+    """
     s = as_vector(along_row_m, "along_row_m")
-    out = np.full(s.shape, -1, dtype=np.intp)
-    for span in spans:
-        out[(s >= span.start_m) & (s <= span.end_m)] = span.tree_id
-    return out
+    if not spans:
+        return np.full(s.shape, -1, dtype=np.intp)
+    ordered = sorted(spans, key=lambda t: t.start_m)
+    starts = np.array([t.start_m for t in ordered])
+    ends = np.array([t.end_m for t in ordered])
+    ids = np.array([t.tree_id for t in ordered], dtype=np.intp)
+    k = np.searchsorted(starts, s, side="right") - 1  # the last span starting at or before s
+    inside = (k >= 0) & (s <= ends[np.maximum(k, 0)])
+    return np.where(inside, ids[np.maximum(k, 0)], -1).astype(np.intp)
 
 
 def reference_scan_index(

@@ -85,6 +85,11 @@ def test_one_span_per_present_tree(spacing: float, present: list[bool], seed: in
     assert len(spans) == len(kept)
     np.testing.assert_allclose([t.center_m for t in spans], kept, atol=spacing / 10)
     assert sum(t.n_points for t in spans) == s.size
+    manual = np.full(s.size, -1)
+    for t in spans:
+        manual[(s >= t.start_m) & (s <= t.end_m)] = t.tree_id
+    np.testing.assert_array_equal(assign_trees(s, spans), manual)
+    np.testing.assert_array_equal(np.bincount(manual), [t.n_points for t in spans])
 
 
 def test_reference_scan_index_picks_the_nearest_centred_scan() -> None:
