@@ -8,7 +8,12 @@ score better, so among planes with similar support the tighter one wins.
 Hypotheses are evaluated in batches (one matrix product scores a batch of candidate planes
 against every point), the number of trials adapts to the best inlier ratio seen so far (stopping
 once a clean sample has been drawn with the requested confidence), and the winner is refit by
-least squares (SVD) on its inliers.
+least squares (SVD) on its inliers (kept only if it scores no worse and stays within the angle).
+
+Defaults: 0.15 m maximum distance and a z reference normal (the study), at most 1000 trials at
+99% confidence (as MATLAB's ``pcfitplane``, which the study's MATLAB processing offers), and a
+10 deg maximum angle to the reference (``pcfitplane`` defaults to 5 deg; the body frame tilts a
+little against the ground beside the row on uneven terrain).
 """
 
 from __future__ import annotations
