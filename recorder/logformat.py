@@ -184,7 +184,8 @@ MSGDEF_RECORDER_STATS = (
     + _TIME
     + _SEP
     + "MSG: canopycorr_msgs/StreamStats\n"
-    "string name\nuint64 received\nuint64 written\nuint64 malformed\nuint64 dropped\nfloat64 rate_hz\n"
+    "string name\nuint64 received\nuint64 written\nuint64 malformed\nuint64 dropped\nuint64 disconnects\n"
+    "float64 rate_hz\n"
     "bool offset_valid\nfloat64 clock_offset_s\nfloat64 clock_offset_jitter_s\n"
 )
 
@@ -297,6 +298,7 @@ class StreamStats:
     written: int = 0
     malformed: int = 0
     dropped: int = 0
+    disconnects: int = 0
     rate_hz: float = 0.0
     offset_valid: bool = False
     clock_offset_s: float = 0.0
@@ -722,7 +724,7 @@ def encode_recorder_stats(stats: RecorderStats, frame_id: str = "") -> bytes:
     out.pack(_U32, 4, len(stats.streams))
     for s in stats.streams:
         out.string(s.name)
-        for v in (s.received, s.written, s.malformed, s.dropped):
+        for v in (s.received, s.written, s.malformed, s.dropped, s.disconnects):
             out.pack(_U64, 8, int(v))
         out.pack(_F64, 8, float(s.rate_hz))
         out.buf.append(1 if s.offset_valid else 0)
@@ -742,15 +744,17 @@ def decode_recorder_stats(data: bytes) -> RecorderStats:
     streams = []
     for i in range(n):
         name = r.string(f"streams[{i}].name")
-        counts = [r.unpack(_U64, 8, f"streams[{i}] counters")[0] for _ in range(4)]
+        counts = [r.unpack(_U64, 8, f"streams[{i}] counters")[0] for _ in range(5)]
         (rate,) = r.unpack(_F64, 8, f"streams[{i}].rate_hz")
         r._need(1, f"streams[{i}].offset_valid")
         valid = bool(r.data[r.pos])
         r.pos += 1
         (offset,) = r.unpack(_F64, 8, f"streams[{i}].clock_offset_s")
         (jitter,) = r.unpack(_F64, 8, f"streams[{i}].clock_offset_jitter_s")
-        received, written, malformed, dropped = counts
-        streams.append(StreamStats(name, received, written, malformed, dropped, rate, valid, offset, jitter))
+        received, written, malformed, dropped, disconnects = counts
+        streams.append(
+            StreamStats(name, received, written, malformed, dropped, disconnects, rate, valid, offset, jitter)
+        )
     return RecorderStats(stamp_ns, uptime, nbytes, rotations, errors, tuple(streams))
 
 

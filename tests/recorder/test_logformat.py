@@ -234,8 +234,8 @@ def test_recorder_stats_bytes_identical_and_round_trip():
         7,
         1,
         (
-            lf.StreamStats("lidar", 100, 99, 1, 0, 754.0, True, -0.002, 0.0001),
-            lf.StreamStats("ins", 50, 50, 0, 2, 50.0, False, 0.0, 0.0),
+            lf.StreamStats("lidar", 100, 99, 1, 0, 0, 754.0, True, -0.002, 0.0001),
+            lf.StreamStats("ins", 50, 50, 0, 2, 3, 50.0, False, 0.0, 0.0),
         ),
     )
     data = lf.encode_recorder_stats(stats)
@@ -245,6 +245,7 @@ def test_recorder_stats_bytes_identical_and_round_trip():
         "written",
         "malformed",
         "dropped",
+        "disconnects",
         "rate_hz",
         "offset_valid",
         "clock_offset_s",

@@ -1,0 +1,175 @@
+"""The recorder's subcommands, mounted into the ``canopycorr`` command: ``record``, ``import``, ``info``.
+
+Thin layers over :mod:`recorder.sources.session`, :mod:`recorder.imports` and :mod:`recorder.info`.
+Each returns a process exit code; bad input prints one line naming the problem.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from pathlib import Path
+from types import FrameType
+
+from recorder import logformat as lf
+from recorder.imports.ins_csv import InsCsvError
+from recorder.imports.pcap import MODELS, CaptureError, import_pcap
+from recorder.imports.rosbag import BagError, import_rosbag
+from recorder.info import drive_info, format_info
+from recorder.reading import DriveReadError
+from recorder.sources.endpoints import EndpointError, parse_endpoint
+from recorder.sources.session import RecordConfig, RecordingSession, default_status_stream
+from recorder.writer import COMPRESSIONS
+
+
+def _fail(msg: str) -> int:
+    print(f"canopycorr: error: {msg}", file=sys.stderr)
+    return 2
+
+
+def cmd_record(a: argparse.Namespace) -> int:
+    try:
+        lidar = parse_endpoint(a.lidar, default_port=2368) if a.lidar else None
+        if a.position:
+            position = parse_endpoint(a.position, default_port=8308)
+        elif lidar is not None and not a.no_position:
+            position = parse_endpoint(f"udp://{lidar.host}:8308", default_port=8308)
+            if lidar.source:
+                position = parse_endpoint(f"udp://{lidar.host}:8308?source={lidar.source}")
+        else:
+            position = None
+        ins = parse_endpoint(a.ins) if a.ins else None
+    except EndpointError as e:
+        return _fail(str(e))
+    if lidar is None and ins is None:
+        return _fail("nothing to record: give --lidar and/or --ins")
+    cfg = RecordConfig(
+        Path(a.out),
+        lidar=lidar,
+        position=position,
+        ins=ins,
+        ins_protocol=a.ins_protocol,
+        duration_s=a.duration,
+        compression=a.compression,
+        site=a.site,
+    )
+    try:
+        session = RecordingSession(cfg, status=None if a.quiet else default_status_stream())
+    except (OSError, ValueError) as e:
+        return _fail(str(e))
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        session.stop()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        report = session.run()
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    st = report.stats
+    print(f"wrote {report.path} ({report.seconds:.1f} s, {st.rotations_written} rotations)")
+    for ss in st.streams:
+        print(
+            f"  {ss.name:<9} received {ss.received} written {ss.written} malformed {ss.malformed} "
+            f"dropped {ss.dropped} disconnects {ss.disconnects}"
+        )
+    for note in report.notes:
+        print(f"  note: {note}")
+    if report.write_errors:
+        print(
+            f"  WRITE ERRORS: {report.write_errors} ({report.last_error}); file readable up to the last flush"
+        )
+        return 1
+    return 0
+
+
+def cmd_import(a: argparse.Namespace) -> int:
+    try:
+        if a.pcap:
+            r = import_pcap(
+                a.pcap,
+                a.out,
+                model=a.model,
+                ins_csv=a.ins_csv,
+                compression=a.compression,
+                progress=not a.quiet,
+            )
+            print(
+                f"wrote {r.output}: {r.lidar_packets} data packets in {r.rotations} rotations, "
+                f"{r.position_packets} position packets, {r.ins_solutions} INS solutions, "
+                f"{r.malformed} malformed; "
+                f"model {r.model} ({r.model_source})"
+            )
+            for n in r.notes:
+                print(f"  note: {n}")
+        else:
+            b = import_rosbag(
+                a.rosbag, a.out, resplit=a.resplit, compression=a.compression, progress=not a.quiet
+            )
+            print(
+                f"wrote {b.output}: {b.lidar_packets} packets from {b.scans_read} scans "
+                f"({b.rotations} rotations written), {b.ins_solutions} INS solutions"
+            )
+    except (CaptureError, BagError, InsCsvError, ValueError, OSError) as e:
+        return _fail(str(e))
+    return 0
+
+
+def cmd_info(a: argparse.Namespace) -> int:
+    try:
+        info = drive_info(a.drive, recover=True if a.recover else None)
+    except (DriveReadError, OSError) as e:
+        return _fail(str(e))
+    print(format_info(info))
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``record``, ``import`` and ``info`` to a root parser's subparsers."""
+    p = subparsers.add_parser("record", help="record live VLP-16 and INS streams to an MCAP drive")
+    p.add_argument("--out", required=True, help="output drive, e.g. DRIVE.mcap")
+    p.add_argument(
+        "--lidar", help="VLP-16 data socket, udp://HOST:PORT[?source=ADDR] (e.g. udp://0.0.0.0:2368)"
+    )
+    p.add_argument("--position", help="VLP-16 position socket (default: the lidar host, port 8308)")
+    p.add_argument("--no-position", action="store_true", help="do not listen for position packets")
+    p.add_argument(
+        "--ins", help="INS: serial:///dev/ttyUSB0?baud=460800, pty:///dev/pts/N, udp://H:P, tcp://H:P"
+    )
+    p.add_argument("--ins-protocol", choices=lf.INS_PROTOCOLS, default=lf.PROTOCOL_INERTIALLABS)
+    p.add_argument("--duration", type=float, help="stop after this many seconds (default: Ctrl-C / SIGTERM)")
+    p.add_argument("--compression", choices=sorted(COMPRESSIONS), default="zstd")
+    p.add_argument("--site", default="", help="site name written to the metadata")
+    p.add_argument("--quiet", action="store_true", help="no live status line")
+    p.set_defaults(func=cmd_record)
+
+    p = subparsers.add_parser("import", help="import a pcap capture or a ROS 2 bag into an MCAP drive")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--pcap", help="pcap/pcapng with VLP-16 data (2368) and position (8308) packets")
+    src.add_argument("--rosbag", help="ROS 2 bag (directory or .mcap) with velodyne_msgs/msg/VelodyneScan")
+    p.add_argument("--out", required=True)
+    p.add_argument("--model", choices=MODELS, help="sensor model, overriding the packets' product id")
+    p.add_argument("--ins-csv", help="INS solutions as CSV (columns: docs/log-format.md)")
+    p.add_argument("--resplit", action="store_true", help="rosbag: re-cut rotations at the azimuth wrap")
+    p.add_argument("--compression", choices=sorted(COMPRESSIONS), default="zstd")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_import)
+
+    p = subparsers.add_parser("info", help="topics, counts, rates, gaps and clock offsets of a drive")
+    p.add_argument("drive")
+    p.add_argument("--recover", action="store_true", help="stream the records even if a summary exists")
+    p.set_defaults(func=cmd_info)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Stand-alone entry (the same subcommands as ``canopycorr``)."""
+    parser = argparse.ArgumentParser(prog="canopycorr")
+    register(parser.add_subparsers(dest="command", required=True))
+    a = parser.parse_args(argv)
+    return int(a.func(a))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,339 @@
+"""A live recording session: sources in threads, one writer loop, stats once a second, clean stop.
+
+Receive threads only stamp and enqueue; the session loop validates, writes through
+:class:`~recorder.writer.DriveWriter`, writes ``/recorder/stats`` once a second and shows a status
+line. It stops on :meth:`RecordingSession.stop` (Ctrl-C / SIGTERM in the CLI) or after
+``duration_s``, drains what was received, and closes the file cleanly.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import sys
+import threading
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import TextIO
+
+from canopycorr.frames import Transform, study_mount
+from recorder import logformat as lf
+from recorder.clock import HostClock
+from recorder.records import InsSolution
+from recorder.sources.endpoints import Endpoint
+from recorder.sources.ins import InsReader
+from recorder.sources.udp import DEFAULT_RCVBUF, UdpReceiver
+from recorder.writer import DEVICE_INS, DEVICE_LIDAR, DriveWriter
+
+STREAM_LIDAR = "lidar"
+STREAM_POSITION = "position"
+STREAM_INS = "ins"
+_LIDAR, _POSITION, _INS_RAW, _INS_SOL = range(4)
+
+
+@dataclass(frozen=True)
+class RecordConfig:
+    """Everything a live recording needs; written to the file as the effective configuration."""
+
+    out: Path
+    lidar: Endpoint | None = None
+    position: Endpoint | None = None
+    ins: Endpoint | None = None
+    ins_protocol: str = lf.PROTOCOL_INERTIALLABS
+    duration_s: float | None = None
+    compression: str = "zstd"
+    flush_interval_s: float = 1.0
+    rcvbuf: int = DEFAULT_RCVBUF
+    model: str = "VLP16"
+    site: str = ""
+    nozzle_distances_m: tuple[float, ...] = (2.44, 4.88, 7.32)
+    mount: Transform = field(default_factory=study_mount)
+
+    def to_json(self) -> str:
+        d = {
+            "out": str(self.out),
+            "lidar": self.lidar.url if self.lidar else None,
+            "position": self.position.url if self.position else None,
+            "ins": self.ins.url if self.ins else None,
+            "ins_protocol": self.ins_protocol,
+            "duration_s": self.duration_s,
+            "compression": self.compression,
+            "flush_interval_s": self.flush_interval_s,
+            "rcvbuf": self.rcvbuf,
+            "model": self.model,
+            "site": self.site,
+            "nozzle_distances_m": list(self.nozzle_distances_m),
+        }
+        return json.dumps(d, sort_keys=True)
+
+    def metadata(self) -> dict[str, dict[str, str]]:
+        return {
+            lf.METADATA_RECORDING: {
+                lf.KEY_SOURCE: "live",
+                lf.KEY_SITE: self.site,
+                lf.KEY_CONFIG: self.to_json(),
+            },
+            lf.METADATA_LIDAR: {lf.KEY_MODEL: self.model, lf.KEY_FRAME_ID: "velodyne"},
+            lf.METADATA_INS: {
+                lf.KEY_PROTOCOL: self.ins_protocol if self.ins else "",
+                lf.KEY_FRAME_ID: "ins",
+                lf.KEY_ATTITUDE_CONVENTION: lf.ATTITUDE_CONVENTION,
+            },
+            lf.METADATA_MOUNT: {
+                lf.KEY_BASE_LINK_T_VELODYNE: json.dumps(self.mount.as_matrix().tolist()),
+                lf.KEY_NOZZLE_DISTANCES_M: json.dumps(list(self.nozzle_distances_m)),
+            },
+        }
+
+
+@dataclass
+class _Counters:
+    written: int = 0
+    malformed: int = 0
+    last_received: int = 0
+    rate_hz: float = 0.0
+
+
+@dataclass(frozen=True)
+class SessionReport:
+    """How a session ended."""
+
+    path: Path
+    seconds: float
+    stats: lf.RecorderStats
+    write_errors: int
+    last_error: str | None
+    notes: tuple[str, ...] = ()
+
+    def as_dict(self) -> dict[str, object]:
+        return {"path": str(self.path), "seconds": self.seconds, "stats": asdict(self.stats)}
+
+
+class RecordingSession:
+    """Binds the sources at construction (so ports are known), records in :meth:`run`."""
+
+    def __init__(self, config: RecordConfig, *, clock: HostClock | None = None, status: TextIO | None = None):
+        self.config = config
+        self.clock = clock or HostClock()
+        self._status = status
+        self._queue: queue.SimpleQueue[tuple[int, int, object]] = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self._counters = {STREAM_LIDAR: _Counters(), STREAM_POSITION: _Counters(), STREAM_INS: _Counters()}
+        self.lidar: UdpReceiver | None = None
+        self.position: UdpReceiver | None = None
+        self.ins: InsReader | None = None
+        put = self._queue.put
+        try:
+            if config.lidar is not None:
+                self.lidar = UdpReceiver(
+                    STREAM_LIDAR,
+                    config.lidar,
+                    lambda t, d: put((_LIDAR, t, d)),
+                    self.clock,
+                    rcvbuf=config.rcvbuf,
+                )
+            if config.position is not None:
+                self.position = UdpReceiver(
+                    STREAM_POSITION, config.position, lambda t, d: put((_POSITION, t, d)), self.clock
+                )
+            if config.ins is not None:
+                self.ins = InsReader(
+                    config.ins,
+                    config.ins_protocol,
+                    lambda t, d: put((_INS_RAW, t, d)),
+                    lambda t, s: put((_INS_SOL, t, s)),
+                    self.clock,
+                )
+        except Exception:
+            self._close_sources()
+            raise
+        self.writer = DriveWriter(
+            config.out,
+            metadata=config.metadata(),
+            compression=config.compression,
+            flush_interval_s=config.flush_interval_s,
+        )
+        self._start_ns = 0
+        self.last_stats: lf.RecorderStats | None = None
+
+    # --- control -----------------------------------------------------------------------------------
+    def stop(self) -> None:
+        """Ask :meth:`run` to finish (safe from a signal handler or another thread)."""
+        self._stop.set()
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop.is_set()
+
+    def _close_sources(self) -> None:
+        for src in (self.lidar, self.position, self.ins):
+            if src is not None:
+                src.stop()
+
+    # --- the loop ----------------------------------------------------------------------------------
+    def _drain(self, block_s: float) -> int:
+        w = self.writer
+        c_lidar = self._counters[STREAM_LIDAR]
+        c_pos = self._counters[STREAM_POSITION]
+        c_ins = self._counters[STREAM_INS]
+        get = self._queue.get_nowait
+        n = 0
+        try:
+            item = self._queue.get(timeout=block_s)
+        except queue.Empty:
+            return 0
+        while True:
+            kind, t, payload = item
+            n += 1
+            if kind == _LIDAR:
+                data = payload if isinstance(payload, bytes) else b""
+                if lf.check_vlp16_data_packet(data) is None:
+                    if w.write_lidar_packet(t, data):
+                        c_lidar.written += 1
+                else:
+                    c_lidar.malformed += 1
+                    w.write_malformed(t, data, lf.PROTOCOL_VLP16_DATA)
+            elif kind == _POSITION:
+                data = payload if isinstance(payload, bytes) else b""
+                if lf.check_vlp16_position_packet(data) is None:
+                    if w.write_position_packet(t, data):
+                        c_pos.written += 1
+                else:
+                    c_pos.malformed += 1
+                    w.write_malformed(t, data, lf.PROTOCOL_VLP16_POSITION)
+            elif kind == _INS_RAW:
+                assert isinstance(payload, bytes)
+                w.write_ins_raw(t, payload, self.config.ins_protocol)
+            else:
+                assert isinstance(payload, InsSolution)
+                if w.write_ins_solution(t, payload):
+                    c_ins.written += 1
+            try:
+                item = get()
+            except queue.Empty:
+                return n
+
+    def stats(self, now_ns: int, dt_s: float) -> lf.RecorderStats:
+        """The ``/recorder/stats`` message for now (rates over the last ``dt_s``)."""
+        offsets = self.writer.clock_offsets()
+        streams = []
+        for name, src in ((STREAM_LIDAR, self.lidar), (STREAM_POSITION, self.position)):
+            if src is None:
+                continue
+            c = self._counters[name]
+            received = src.received
+            if dt_s > 0:
+                c.rate_hz = (received - c.last_received) / dt_s
+            c.last_received = received
+            off = offsets.get(DEVICE_LIDAR) if name == STREAM_LIDAR else None
+            streams.append(
+                lf.StreamStats(
+                    name,
+                    received=received,
+                    written=c.written,
+                    malformed=c.malformed,
+                    dropped=src.kernel_dropped,
+                    rate_hz=c.rate_hz,
+                    offset_valid=off is not None,
+                    clock_offset_s=off.offset_s if off else 0.0,
+                    clock_offset_jitter_s=off.jitter_s if off else 0.0,
+                )
+            )
+        if self.ins is not None:
+            c = self._counters[STREAM_INS]
+            received = self.ins.solutions
+            if dt_s > 0:
+                c.rate_hz = (received - c.last_received) / dt_s
+            c.last_received = received
+            off = offsets.get(DEVICE_INS)
+            streams.append(
+                lf.StreamStats(
+                    STREAM_INS,
+                    received=received,
+                    written=c.written,
+                    malformed=self.ins.rejected,
+                    dropped=0,
+                    disconnects=self.ins.disconnects,
+                    rate_hz=c.rate_hz,
+                    offset_valid=off is not None,
+                    clock_offset_s=off.offset_s if off else 0.0,
+                    clock_offset_jitter_s=off.jitter_s if off else 0.0,
+                )
+            )
+        return lf.RecorderStats(
+            stamp_ns=now_ns,
+            uptime_s=(now_ns - self._start_ns) / 1e9,
+            bytes_written=self.writer.bytes_written,
+            rotations_written=self.writer.rotations_written,
+            write_errors=self.writer.write_errors,
+            streams=tuple(streams),
+        )
+
+    def status_line(self, s: lf.RecorderStats) -> str:
+        parts = [f"{s.uptime_s:7.1f} s"]
+        for ss in s.streams:
+            off = f" off {ss.clock_offset_s:+.4f}s" if ss.offset_valid else ""
+            extra = f" disc {ss.disconnects}" if ss.disconnects else ""
+            parts.append(f"{ss.name} {ss.rate_hz:6.0f}/s drop {ss.dropped} bad {ss.malformed}{extra}{off}")
+        parts.append(f"rot {s.rotations_written}")
+        parts.append(f"{s.bytes_written / 1e6:.1f} MB")
+        if s.write_errors:
+            parts.append(f"WRITE ERRORS {s.write_errors}")
+        return " | ".join(parts)
+
+    def run(self) -> SessionReport:
+        """Record until :meth:`stop` or the configured duration; close the file; report."""
+        self._start_ns = self.clock.now_ns()
+        start_mono = time.monotonic()
+        for src in (self.lidar, self.position, self.ins):
+            if src is not None:
+                src.start()
+        last_stats_mono = start_mono
+        deadline = start_mono + self.config.duration_s if self.config.duration_s else None
+        try:
+            while not self._stop.is_set():
+                self._drain(0.05)
+                now_mono = time.monotonic()
+                now_ns = self.clock.now_ns()
+                self.writer.tick(now_ns)
+                if now_mono - last_stats_mono >= 1.0:
+                    self._emit_stats(now_ns, now_mono - last_stats_mono)
+                    last_stats_mono = now_mono
+                if deadline is not None and now_mono >= deadline:
+                    break
+        finally:
+            self._close_sources()
+            while self._drain(0.0):
+                pass
+            now_mono = time.monotonic()
+            final = self._emit_stats(self.clock.now_ns(), now_mono - last_stats_mono)
+            self.writer.close()
+            if self._status is not None:
+                self._status.write("\n")
+                self._status.flush()
+        notes = []
+        if self.ins is not None and self.ins.last_error:
+            notes.append(self.ins.last_error)
+        return SessionReport(
+            self.config.out,
+            time.monotonic() - start_mono,
+            final,
+            self.writer.write_errors,
+            self.writer.last_error,
+            tuple(notes),
+        )
+
+    def _emit_stats(self, now_ns: int, dt_s: float) -> lf.RecorderStats:
+        s = self.stats(now_ns, dt_s)
+        self.writer.write_stats(now_ns, s)
+        self.last_stats = s
+        if self._status is not None:
+            self._status.write("\r" + self.status_line(s)[:200].ljust(120))
+            self._status.flush()
+        return s
+
+
+def default_status_stream() -> TextIO | None:
+    """stderr when it is a terminal (the live status line), else nothing."""
+    return sys.stderr if sys.stderr.isatty() else None

@@ -1,0 +1,106 @@
+"""Live recording end to end over real loopback UDP: every packet byte-identical, zero loss.
+
+A sender subprocess replays real VLP-16 packets from a capture at the dual-return rate (1508/s)
+plus OPVT frames at 50 Hz, then a burst at 20x the dual-return rate. The short version runs in
+the suite; the 20-second version runs with CANOPYCORR_SLOW_TESTS=1 (and in the benchmark).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from recorder import logformat as lf
+from recorder.reading import open_drive
+from recorder.sources.endpoints import parse_endpoint
+from recorder.sources.loopback import ins_frame, load_capture
+from recorder.sources.session import RecordConfig, RecordingSession
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def run_loopback(tmp_path: Path, capture: Path, seconds: float, burst: int) -> None:
+    data, pos = load_capture(capture)
+    t0_ns = time.time_ns() // 1_000_000 * 1_000_000  # INS GPS ms-of-week resolves near the receive time
+    out = tmp_path / "live.mcap"
+    cfg = RecordConfig(
+        out,
+        lidar=parse_endpoint("udp://127.0.0.1:0"),
+        position=parse_endpoint("udp://127.0.0.1:0"),
+        ins=parse_endpoint("udp://127.0.0.1:0"),
+        site="flat",
+    )
+    session = RecordingSession(cfg)
+    assert session.lidar is not None and session.position is not None and session.ins is not None
+    runner = threading.Thread(target=session.run)
+    runner.start()
+    try:
+        cmd = [
+            sys.executable, "-m", "recorder.sources.loopback", "--capture", str(capture),
+            "--lidar-port", str(session.lidar.port), "--position-port", str(session.position.port),
+            "--ins-port", str(session.ins.udp_port), "--ins-t0-ns", str(t0_ns),
+            "--seconds", str(seconds), "--burst-packets", str(burst),
+        ]  # fmt: skip
+        env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=seconds + 60, env=env)
+        assert proc.returncode == 0, proc.stderr
+        sent = json.loads(proc.stdout)
+        deadline = time.monotonic() + 10  # let the receivers take in the last datagrams
+        while session.lidar.received < sent["lidar"] and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.2)
+    finally:
+        session.stop()
+        runner.join(timeout=30)
+    assert sent["lidar"] == int(seconds * 1508) + burst
+    # the file: every packet, in order, byte-identical
+    with open_drive(out) as d:
+        assert d.has_summary
+        packets = [p for _, s in d.decoded([lf.TOPIC_VELODYNE_PACKETS]) for p in s.packets]
+        positions = [r.data for _, r in d.decoded([lf.TOPIC_VELODYNE_POSITION])]
+        raw = b"".join(r.data for _, r in d.decoded([lf.TOPIC_INS_RAW]))
+        sols = [s for _, s in d.decoded([lf.TOPIC_INS_SOLUTION])]
+        stats = [s for _, s in d.decoded([lf.TOPIC_RECORDER_STATS])]
+        meta = d.metadata()
+    assert len(packets) == sent["lidar"]
+    assert packets == [data[k % len(data)] for k in range(sent["lidar"])]
+    assert positions == [pos[k % len(pos)] for k in range(sent["position"])]
+    frames = b"".join(ins_frame(i, 50.0, t0_ns) for i in range(sent["ins_frames"]))
+    assert raw == frames
+    assert len(sols) == sent["ins_frames"]
+    assert [s.device_time_ns for s in sols] == [t0_ns + i * 20_000_000 for i in range(len(sols))]
+    assert session.ins.parser.stats.frames == sent["ins_frames"] and session.ins.rejected == 0
+    final = stats[-1]
+    lidar = final.stream("lidar")
+    assert (lidar.received, lidar.written, lidar.malformed, lidar.dropped) == (
+        sent["lidar"],
+        sent["lidar"],
+        0,
+        0,
+    )
+    position = final.stream("position")
+    assert (position.received, position.written, position.dropped) == (sent["position"],) * 2 + (0,)
+    ins = final.stream("ins")
+    assert (ins.received, ins.written, ins.malformed) == (sent["ins_frames"], sent["ins_frames"], 0)
+    assert final.write_errors == 0
+    assert len(stats) >= int(seconds)
+    assert json.loads(meta[lf.METADATA_RECORDING][lf.KEY_CONFIG])["ins_protocol"] == "inertiallabs"
+
+
+def test_loopback_short_real_time_then_burst(tmp_path, veloview_pcap):
+    run_loopback(tmp_path, veloview_pcap, seconds=3.0, burst=15_000)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    os.environ.get("CANOPYCORR_SLOW_TESTS") != "1", reason="20 s real-time run: set CANOPYCORR_SLOW_TESTS=1"
+)
+def test_loopback_20_s_real_time_then_burst(tmp_path, veloview_pcap):
+    run_loopback(tmp_path, veloview_pcap, seconds=20.0, burst=60_320)

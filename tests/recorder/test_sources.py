@@ -1,0 +1,192 @@
+"""Live sources: endpoints, source filter, malformed packets, a pty INS that vanishes, clean stops."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from recorder import logformat as lf
+from recorder.clock import HostClock
+from recorder.reading import open_drive
+from recorder.sources.endpoints import EndpointError, parse_endpoint
+from recorder.sources.loopback import ins_frame, load_capture
+from recorder.sources.session import RecordConfig, RecordingSession
+from recorder.sources.udp import UdpReceiver
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def wait_for(cond, timeout: float = 5.0) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.02)
+    return cond()
+
+
+def test_endpoints_parse_and_name_errors():
+    ep = parse_endpoint("serial:///dev/ttyUSB0?baud=460800")
+    assert (ep.scheme, ep.path, ep.baud) == ("serial", "/dev/ttyUSB0", 460800)
+    ep = parse_endpoint("udp://0.0.0.0:2368?source=192.168.1.201")
+    assert (ep.host, ep.port, ep.source) == ("0.0.0.0", 2368, "192.168.1.201")
+    assert parse_endpoint("udp://:8308").host == "0.0.0.0"
+    assert parse_endpoint("tcp://10.0.0.5:23").port == 23
+    assert parse_endpoint("pty:///dev/pts/7").baud == 460800
+    with pytest.raises(EndpointError, match="scheme 'http' not one of"):
+        parse_endpoint("http://x:1")
+    with pytest.raises(EndpointError, match="baud 'fast' is not an integer"):
+        parse_endpoint("serial:///dev/ttyS0?baud=fast")
+    with pytest.raises(EndpointError, match="no port"):
+        parse_endpoint("udp://127.0.0.1")
+    with pytest.raises(EndpointError, match="unknown option"):
+        parse_endpoint("udp://127.0.0.1:5?rate=3")
+
+
+def test_source_filter_accepts_only_the_sensor_address():
+    got: list[bytes] = []
+    rx = UdpReceiver(
+        "lidar", parse_endpoint("udp://127.0.0.1:0?source=127.0.0.2"), lambda t, d: got.append(d), HostClock()
+    )
+    rx.start()
+    try:
+        assert rx.rcvbuf >= 1 << 20
+        other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sensor = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sensor.bind(("127.0.0.2", 0))
+        for i in range(5):
+            other.sendto(b"x%d" % i, ("127.0.0.1", rx.port))
+            sensor.sendto(b"s%d" % i, ("127.0.0.1", rx.port))
+        assert wait_for(lambda: rx.received + rx.filtered == 10)
+        assert got == [b"s%d" % i for i in range(5)] and rx.filtered == 5
+    finally:
+        rx.stop()
+
+
+def test_malformed_packets_counted_kept_and_never_a_crash(tmp_path, rust_example_pcap):
+    data, _ = load_capture(rust_example_pcap)
+    cfg = RecordConfig(
+        tmp_path / "m.mcap",
+        lidar=parse_endpoint("udp://127.0.0.1:0"),
+        position=parse_endpoint("udp://127.0.0.1:0"),
+    )
+    session = RecordingSession(cfg)
+    assert session.lidar is not None and session.position is not None
+    runner = threading.Thread(target=session.run)
+    runner.start()
+    bad_flag = bytearray(data[1])
+    bad_flag[500:502] = b"\x00\x00"
+    sends = [data[0], data[1][:600], bytes(bad_flag), b"", data[2]]
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    for p in sends:
+        s.sendto(p, ("127.0.0.1", session.lidar.port))
+    s.sendto(bytes(100), ("127.0.0.1", session.position.port))
+    assert wait_for(lambda: session.lidar.received == 5 and session.position.received == 1)
+    session.stop()
+    runner.join(10)
+    with open_drive(cfg.out) as d:
+        good = [p for _, sc in d.decoded([lf.TOPIC_VELODYNE_PACKETS]) for p in sc.packets]
+        bad = [(r.protocol, r.data) for _, r in d.decoded([lf.TOPIC_RECORDER_MALFORMED])]
+        final = [st for _, st in d.decoded([lf.TOPIC_RECORDER_STATS])][-1]
+    assert good == [data[0], data[2]]
+    assert bad == [
+        (lf.PROTOCOL_VLP16_DATA, data[1][:600]),
+        (lf.PROTOCOL_VLP16_DATA, bytes(bad_flag)),
+        (lf.PROTOCOL_VLP16_DATA, b""),
+        (lf.PROTOCOL_VLP16_POSITION, bytes(100)),
+    ]
+    lidar = final.stream("lidar")
+    assert (lidar.received, lidar.written, lidar.malformed) == (5, 2, 3)
+    assert final.stream("position").malformed == 1
+
+
+def test_pty_ins_that_vanishes_is_counted_and_lidar_keeps_recording(tmp_path, rust_example_pcap):
+    data, _ = load_capture(rust_example_pcap)
+    master, slave = os.openpty()
+    path = os.ttyname(slave)
+    cfg = RecordConfig(
+        tmp_path / "p.mcap",
+        lidar=parse_endpoint("udp://127.0.0.1:0"),
+        ins=parse_endpoint(f"pty://{path}?baud=460800"),
+        ins_protocol="inertiallabs",
+    )
+    session = RecordingSession(cfg)
+    os.close(slave)
+    assert session.lidar is not None and session.ins is not None and session.ins.connected
+    runner = threading.Thread(target=session.run)
+    runner.start()
+    t0 = time.time_ns() // 1_000_000 * 1_000_000
+    frames = [ins_frame(i, 50.0, t0) for i in range(20)]
+    corrupt = bytearray(frames[5])
+    corrupt[-1] ^= 0xFF  # bad checksum
+    stream = b"".join(frames[:5]) + bytes(corrupt) + b"".join(frames[6:])
+    for k in range(0, len(stream), 37):  # arbitrary chunking, as a UART delivers it
+        os.write(master, stream[k : k + 37])
+    assert wait_for(lambda: session.ins.solutions == 19)
+    os.close(master)  # the device vanishes
+    assert wait_for(lambda: session.ins.disconnects >= 1)
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    for p in data[:10]:
+        s.sendto(p, ("127.0.0.1", session.lidar.port))
+    assert wait_for(lambda: session.lidar.received == 10)
+    session.stop()
+    runner.join(10)
+    with open_drive(cfg.out) as d:
+        packets = [p for _, sc in d.decoded([lf.TOPIC_VELODYNE_PACKETS]) for p in sc.packets]
+        raw = b"".join(r.data for _, r in d.decoded([lf.TOPIC_INS_RAW]))
+        sols = [s for _, s in d.decoded([lf.TOPIC_INS_SOLUTION])]
+        final = [st for _, st in d.decoded([lf.TOPIC_RECORDER_STATS])][-1]
+    assert packets == data[:10]
+    assert raw == stream  # every byte as received, the corrupt frame included
+    assert len(sols) == 19 and sols[5].device_time_ns == t0 + 6 * 20_000_000
+    ins = final.stream("ins")
+    assert (ins.received, ins.written, ins.malformed) == (19, 19, 1)
+    assert ins.disconnects >= 1
+
+
+def test_duration_stops_the_session_by_itself(tmp_path):
+    cfg = RecordConfig(tmp_path / "d.mcap", lidar=parse_endpoint("udp://127.0.0.1:0"), duration_s=0.3)
+    report = RecordingSession(cfg).run()
+    assert 0.3 <= report.seconds < 3.0
+    with open_drive(cfg.out) as d:
+        assert d.has_summary
+        assert d.metadata()[lf.METADATA_RECORDING][lf.KEY_SOURCE] == "live"
+
+
+def test_sigterm_finishes_the_file_cleanly(tmp_path):
+    out = tmp_path / "sig.mcap"
+    env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "recorder.cli",
+            "record",
+            "--out",
+            str(out),
+            "--lidar",
+            "udp://127.0.0.1:0",
+            "--quiet",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    assert wait_for(lambda: out.exists() and out.stat().st_size > 0, timeout=20)
+    time.sleep(1.5)  # at least one stats message
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=20)
+    assert proc.returncode == 0, stderr
+    assert "wrote" in stdout and "lidar" in stdout
+    with open_drive(out) as d:
+        assert d.has_summary
+        assert d.message_counts()[lf.TOPIC_RECORDER_STATS] >= 1
