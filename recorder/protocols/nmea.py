@@ -44,6 +44,11 @@ def sentence(body: str) -> bytes:
     return f"${body}*{nmea_checksum(body):02X}\r\n".encode("ascii")
 
 
+def _heading(deg: float) -> str:
+    """Degrees in [0, 360) to 0.01, never printing 360.00."""
+    return f"{round(deg % 360.0, 2) % 360.0:.2f}"
+
+
 def _hhmmss(utc_ns: int, decimals: int) -> str:
     scale = 10**decimals
     ticks = (utc_ns % _DAY_NS) * scale // 1_000_000_000
@@ -87,7 +92,7 @@ def encode_pashr(
 ) -> bytes:
     """``$PASHR`` attitude sentence, angles to 0.01 degree, time to the millisecond."""
     body = (
-        f"PASHR,{_hhmmss(utc_ns, 3)},{heading_deg % 360.0:.2f},T,{roll_deg:+.2f},{pitch_deg:+.2f},"
+        f"PASHR,{_hhmmss(utc_ns, 3)},{_heading(heading_deg)},T,{roll_deg:+.2f},{pitch_deg:+.2f},"
         f"{heave_m:+.2f},{roll_std_deg:.3f},{pitch_std_deg:.3f},{heading_std_deg:.3f},{aiding},{imu_status}"
     )
     return sentence(body)
@@ -132,7 +137,7 @@ def encode_gprmc(
     body = (
         f"GPRMC,{_hhmmss(utc_ns, time_decimals)},{'A' if valid else 'V'},"
         f"{_lat(lat_deg, position_decimals)},{_lon(lon_deg, position_decimals)},"
-        f"{speed_mps / KNOT_MPS:.3f},{course_deg % 360.0:.2f},"
+        f"{speed_mps / KNOT_MPS:.3f},{_heading(course_deg)},"
         f"{date.tm_mday:02d}{date.tm_mon:02d}{date.tm_year % 100:02d},,,{mode}"
     )
     return sentence(body)
@@ -140,7 +145,7 @@ def encode_gprmc(
 
 def encode_gphdt(heading_deg: float) -> bytes:
     """``$GPHDT`` true heading to 0.01 degree."""
-    return sentence(f"GPHDT,{heading_deg % 360.0:.2f},T")
+    return sentence(f"GPHDT,{_heading(heading_deg)},T")
 
 
 @dataclass(frozen=True)
