@@ -15,6 +15,7 @@ import time
 from collections.abc import Callable
 
 import numpy as np
+import shapely
 from numpy.typing import NDArray
 
 from canopycorr.boundary import boundary_polygon, offtarget
@@ -148,6 +149,14 @@ def _run(n_points: int, repeats: int, pinned: bool) -> None:
     print(
         f"process_tree, 3 models x 3 distances:       {total_all:8.2f} ms  "
         f"= {total_all / baseline:,.0f}x baseline"
+    )
+    full_ms = _median_ms(lambda: boundary_polygon(canopy[:, [0, 2]]), 3)
+    exact = shapely.Polygon(boundary_polygon(canopy[:, [0, 2]]))
+    thinned = shapely.Polygon(poly_s)
+    differs = exact.symmetric_difference(thinned).area / exact.area * 100
+    print(
+        f"one boundary without thinning: {full_ms:.1f} ms; the thinned outline differs by "
+        f"{differs:.2f}% of its area (symmetric difference)"
     )
     print("breakdown (each step timed alone, median):")
     for name, ms in steps.items():
