@@ -97,12 +97,10 @@ def test_malformed_packets_counted_kept_and_never_a_crash(tmp_path, rust_example
         bad = [(r.protocol, r.data) for _, r in d.decoded([lf.TOPIC_RECORDER_MALFORMED])]
         final = [st for _, st in d.decoded([lf.TOPIC_RECORDER_STATS])][-1]
     assert good == [data[0], data[2]]
-    assert bad == [
-        (lf.PROTOCOL_VLP16_DATA, data[1][:600]),
-        (lf.PROTOCOL_VLP16_DATA, bytes(bad_flag)),
-        (lf.PROTOCOL_VLP16_DATA, b""),
-        (lf.PROTOCOL_VLP16_POSITION, bytes(100)),
-    ]
+    # the two sockets are read by two threads: order within each stream, not across them
+    assert [d for p, d in bad if p == lf.PROTOCOL_VLP16_DATA] == [data[1][:600], bytes(bad_flag), b""]
+    assert [d for p, d in bad if p == lf.PROTOCOL_VLP16_POSITION] == [bytes(100)]
+    assert len(bad) == 4
     lidar = final.stream("lidar")
     assert (lidar.received, lidar.written, lidar.malformed) == (5, 2, 3)
     assert final.stream("position").malformed == 1
