@@ -157,6 +157,15 @@ class RecordingSession:
         self._start_ns = 0
         self.last_stats: lf.RecorderStats | None = None
 
+    def written(self, stream: str) -> int:
+        """Messages of ``stream`` (``lidar``, ``position``, ``ins``) written so far."""
+        return self._counters[stream].written
+
+    @property
+    def backlog(self) -> int:
+        """Received items not yet written (the queue between receive threads and the writer)."""
+        return self._queue.qsize()
+
     # --- control -----------------------------------------------------------------------------------
     def stop(self) -> None:
         """Ask :meth:`run` to finish (safe from a signal handler or another thread)."""

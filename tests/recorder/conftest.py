@@ -8,6 +8,7 @@ from pathlib import Path
 
 import dpkt
 import pytest
+from rosbags.highlevel import AnyReader
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 SHARED_DATA = REPO_ROOT.parent / "shared" / "data"
@@ -68,3 +69,18 @@ def nebula_bag() -> Path:
 @pytest.fixture
 def udp_reader() -> Callable[[Path], list[UdpPacket]]:
     return read_udp
+
+
+def rosbags_deserialise_all(path: Path) -> dict[str, int]:
+    """Open a drive with rosbags' AnyReader, deserialise every message; messages per topic."""
+    counts: dict[str, int] = {}
+    with AnyReader([path]) as r:
+        for conn, _t, raw in r.messages():
+            r.deserialize(raw, conn.msgtype)
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+    return counts
+
+
+@pytest.fixture
+def rosbags_check() -> Callable[[Path], dict[str, int]]:
+    return rosbags_deserialise_all

@@ -26,7 +26,7 @@ from recorder.sources.session import RecordConfig, RecordingSession
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
-def run_loopback(tmp_path: Path, capture: Path, seconds: float, burst: int) -> None:
+def run_loopback(tmp_path: Path, capture: Path, seconds: float, burst: int, rosbags_check) -> None:
     data, pos = load_capture(capture)
     t0_ns = time.time_ns() // 1_000_000 * 1_000_000  # INS GPS ms-of-week resolves near the receive time
     out = tmp_path / "live.mcap"
@@ -92,15 +92,17 @@ def run_loopback(tmp_path: Path, capture: Path, seconds: float, burst: int) -> N
     assert final.write_errors == 0
     assert len(stats) >= int(seconds)
     assert json.loads(meta[lf.METADATA_RECORDING][lf.KEY_CONFIG])["ins_protocol"] == "inertiallabs"
+    with open_drive(out) as d:
+        assert rosbags_check(out) == d.message_counts()
 
 
-def test_loopback_short_real_time_then_burst(tmp_path, veloview_pcap):
-    run_loopback(tmp_path, veloview_pcap, seconds=3.0, burst=15_000)
+def test_loopback_short_real_time_then_burst(tmp_path, veloview_pcap, rosbags_check):
+    run_loopback(tmp_path, veloview_pcap, seconds=3.0, burst=15_000, rosbags_check=rosbags_check)
 
 
 @pytest.mark.slow
 @pytest.mark.skipif(
     os.environ.get("CANOPYCORR_SLOW_TESTS") != "1", reason="20 s real-time run: set CANOPYCORR_SLOW_TESTS=1"
 )
-def test_loopback_20_s_real_time_then_burst(tmp_path, veloview_pcap):
-    run_loopback(tmp_path, veloview_pcap, seconds=20.0, burst=60_320)
+def test_loopback_20_s_real_time_then_burst(tmp_path, veloview_pcap, rosbags_check):
+    run_loopback(tmp_path, veloview_pcap, seconds=20.0, burst=60_320, rosbags_check=rosbags_check)

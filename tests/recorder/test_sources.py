@@ -71,7 +71,7 @@ def test_source_filter_accepts_only_the_sensor_address():
         rx.stop()
 
 
-def test_malformed_packets_counted_kept_and_never_a_crash(tmp_path, rust_example_pcap):
+def test_malformed_packets_counted_kept_and_never_a_crash(tmp_path, rust_example_pcap, rosbags_check):
     data, _ = load_capture(rust_example_pcap)
     cfg = RecordConfig(
         tmp_path / "m.mcap",
@@ -104,6 +104,8 @@ def test_malformed_packets_counted_kept_and_never_a_crash(tmp_path, rust_example
     lidar = final.stream("lidar")
     assert (lidar.received, lidar.written, lidar.malformed) == (5, 2, 3)
     assert final.stream("position").malformed == 1
+    counts = rosbags_check(cfg.out)
+    assert counts[lf.TOPIC_RECORDER_MALFORMED] == 4 and counts[lf.TOPIC_RECORDER_STATS] >= 1
 
 
 def test_pty_ins_that_vanishes_is_counted_and_lidar_keeps_recording(tmp_path, rust_example_pcap):
