@@ -1,0 +1,1 @@
+"""Imports of recorded captures into drives: pcap/pcapng (+ INS CSV) and ROS 2 bags."""
