@@ -2,8 +2,9 @@
 
 Times are UTC epoch seconds (float64), positions world ENU metres about :attr:`GroundTruth.origin`.
 The row frame (s along the row, l to the left, z up) maps to the world by one rotation about z.
-A tree is *sensed* when the LiDAR's scan plane (across the row, through the LiDAR) passes its
-trunk, and *sprayed* from a nozzle ``d`` metres behind base_link when that nozzle passes it; the
+A tree is *sensed* when the LiDAR passes its trunk (same along-row position; the scan plane across
+the row then cuts the tree), and *sprayed* from a nozzle ``d`` metres behind base_link when that
+nozzle passes it (same along-row position); the
 true canopy points in the nozzle frame at that moment are what a correction must predict.
 """
 
@@ -157,7 +158,7 @@ class GroundTruth:
         return self.t_start_s + tk
 
     def sensing_time(self, tree_id: int) -> float:
-        """UTC seconds when the LiDAR's scan plane passes the tree's trunk."""
+        """UTC seconds when the LiDAR's along-row position equals the trunk's."""
         spec = self._tree_spec(tree_id)
         return self._along_row_time(spec.s, np.asarray(self.config.mount_translation, dtype=np.float64))
 

@@ -1,0 +1,61 @@
+"""SimConfig: validation with named fields, metadata round trip."""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from recorder.sim import ClockConfig, NoiseConfig, SimConfig, SimConfigError
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    site=st.sampled_from(["flat", "site1", "site2", "site3"]),
+    seed=st.integers(0, 2**31),
+    rpm=st.floats(300, 1200),
+    mode=st.sampled_from(["strongest", "last", "dual"]),
+    protocol=st.sampled_from(["inertiallabs", "nmea"]),
+    spacing=st.none() | st.floats(0.8, 3.0),
+    offset=st.floats(-1800, 1800),
+    bias=st.tuples(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1)),
+)
+def test_metadata_round_trip(site, seed, rpm, mode, protocol, spacing, offset, bias) -> None:  # type: ignore[no-untyped-def]
+    cfg = SimConfig(
+        site=site, seed=seed, rpm=rpm, return_mode=mode, ins_protocol=protocol, tree_spacing_m=spacing,
+        clock=ClockConfig(lidar_pps_locked=False, lidar_offset_s=offset),
+        noise=NoiseConfig(attitude_bias_deg=bias),
+        terrain_targets=((0.0, 1.0, 2.0, 3.0), (5.0, 2.0, 3.0, 4.0)),
+    )  # fmt: skip
+    meta = cfg.to_metadata()
+    assert all(isinstance(v, str) for v in meta.values())
+    assert SimConfig.from_metadata(meta) == cfg
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "message"),
+    [
+        ("site", "moon", "site 'moon'"),
+        ("rpm", 1500.0, "rpm 1500.0 outside 300..1200"),
+        ("return_mode", "first", "return_mode 'first'"),
+        ("ins_rate_hz", 400.0, "ins_rate_hz 400.0"),
+        ("duration_s", 0.0, "duration_s 0.0"),
+        ("ins_protocol", "ubx", "ins_protocol 'ubx'"),
+    ],
+)
+def test_invalid_values_name_the_field(field: str, value: object, message: str) -> None:
+    with pytest.raises(SimConfigError, match=message.replace("(", r"\(").replace(".", r"\.")):
+        SimConfig(**{field: value})  # type: ignore[arg-type]
+
+
+def test_from_metadata_rejects_unknown_or_missing_keys() -> None:
+    with pytest.raises(SimConfigError, match="no 'config' key"):
+        SimConfig.from_metadata({"site": "flat"})
+    with pytest.raises(SimConfigError, match=r"unknown keys \['warp'\]"):
+        SimConfig.from_json('{"warp": 9}')
+
+
+def test_site_spacing() -> None:
+    assert SimConfig(site="site2").spacing_m == 1.40
+    assert SimConfig(site="site1").spacing_m == 1.22
+    assert SimConfig(site="site1", tree_spacing_m=1.5).spacing_m == 1.5
