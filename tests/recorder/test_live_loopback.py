@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 import subprocess
 import sys
 import threading
@@ -106,3 +107,97 @@ def test_loopback_short_real_time_then_burst(tmp_path, veloview_pcap, rosbags_ch
 )
 def test_loopback_20_s_real_time_then_burst(tmp_path, veloview_pcap, rosbags_check):
     run_loopback(tmp_path, veloview_pcap, seconds=20.0, burst=60_320, rosbags_check=rosbags_check)
+
+
+_SIM_SENDER = """
+import json, struct, sys
+from recorder.sim.drive import SensorEvent
+from recorder.sim.stream import PtyTarget, UdpTarget, stream_events
+pty = PtyTarget()
+print(pty.name, flush=True)
+lidar_port, position_port = (int(x) for x in sys.stdin.readline().split())
+events = []
+with open(sys.argv[1], "rb") as f:
+    while head := f.read(13):
+        kind, t, n = struct.unpack("<BqI", head)
+        events.append(SensorEvent(("lidar", "position", "ins")[kind], t, t, f.read(n)))
+split = int(sys.argv[2])
+targets = {"lidar": UdpTarget(f"udp://127.0.0.1:{lidar_port}"),
+           "position": UdpTarget(f"udp://127.0.0.1:{position_port}"), "ins": pty}
+real_time = stream_events(events[:split], targets, rate=1.0)
+burst = stream_events(events[split:], targets, rate=20.0)
+sent = {k: real_time.sent.get(k, 0) + burst.sent.get(k, 0) for k in ("lidar", "position", "ins")}
+dropped = {k: real_time.dropped.get(k, 0) + burst.dropped.get(k, 0) for k in ("lidar", "position", "ins")}
+print(json.dumps({"sent": sent, "dropped": dropped, "burst_s": burst.wall_s}), flush=True)
+sys.stdin.readline()
+pty.close()
+"""
+
+
+def test_simulator_streams_real_time_then_a_20x_burst_into_the_recorder(tmp_path, rosbags_check):
+    """The simulator's own streamer (UDP for the VLP-16, a pty for the INS) feeds a live session."""
+    from recorder.sim import SimConfig, SimulatedDrive
+
+    events = list(SimulatedDrive(SimConfig(site="flat", duration_s=5.0, seed=3, return_mode="dual")).events())
+    split = next(i for i, e in enumerate(events) if e.host_time_ns - events[0].host_time_ns >= 2_000_000_000)
+    kinds = {"lidar": 0, "position": 1, "ins": 2}
+    blob = tmp_path / "events.bin"
+    with open(blob, "wb") as f:
+        for e in events:
+            f.write(struct.pack("<BqI", kinds[e.kind], e.host_time_ns, len(e.payload)) + e.payload)
+    env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
+    sender = subprocess.Popen(
+        [sys.executable, "-c", _SIM_SENDER, str(blob), str(split)],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    assert sender.stdin is not None and sender.stdout is not None
+    pty_path = sender.stdout.readline().strip()
+    cfg = RecordConfig(
+        tmp_path / "sim.mcap",
+        lidar=parse_endpoint("udp://127.0.0.1:0"),
+        position=parse_endpoint("udp://127.0.0.1:0"),
+        ins=parse_endpoint(f"pty://{pty_path}?baud=460800"),
+        ins_protocol="inertiallabs",
+    )
+    session = RecordingSession(cfg)
+    assert session.lidar is not None and session.position is not None and session.ins is not None
+    runner = threading.Thread(target=session.run)
+    runner.start()
+    try:
+        sender.stdin.write(f"{session.lidar.port} {session.position.port}\n")
+        sender.stdin.flush()
+        report = json.loads(sender.stdout.readline())
+        want = {k: [e.payload for e in events if e.kind == k] for k in kinds}
+        assert report["sent"] == {k: len(v) for k, v in want.items()} and not any(report["dropped"].values())
+        end = time.monotonic() + 10
+        while time.monotonic() < end and (
+            session.lidar.received < len(want["lidar"]) or session.ins.solutions < len(want["ins"])
+        ):
+            time.sleep(0.05)
+        time.sleep(0.2)
+    finally:
+        session.stop()
+        runner.join(timeout=30)
+        sender.communicate("done\n", timeout=10)
+    with open_drive(cfg.out) as d:
+        packets = [p for _, s in d.decoded([lf.TOPIC_VELODYNE_PACKETS]) for p in s.packets]
+        positions = [r.data for _, r in d.decoded([lf.TOPIC_VELODYNE_POSITION])]
+        raw = b"".join(r.data for _, r in d.decoded([lf.TOPIC_INS_RAW]))
+        n_sol = sum(1 for _ in d.messages([lf.TOPIC_INS_SOLUTION]))
+        final = [s for _, s in d.decoded([lf.TOPIC_RECORDER_STATS])][-1]
+        counts = d.message_counts()
+    assert packets == want["lidar"]  # every packet, in order, byte-identical
+    assert positions == want["position"]
+    assert raw == b"".join(want["ins"])
+    assert n_sol == len(want["ins"])
+    lidar = final.stream("lidar")
+    assert (lidar.received, lidar.written, lidar.malformed, lidar.dropped) == (len(want["lidar"]),) * 2 + (
+        0,
+        0,
+    )
+    ins = final.stream("ins")
+    assert (ins.written, ins.malformed, ins.disconnects) == (len(want["ins"]), 0, 0)
+    assert rosbags_check(cfg.out) == counts
