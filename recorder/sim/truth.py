@@ -132,8 +132,11 @@ class GroundTruth:
 
     def canopy_points_world(self, tree_id: int) -> FloatArray:
         """Centres of the tree's leaf voxels, world ENU (N, 3); empty for a missing tree."""
-        self._tree_spec(tree_id)
-        return self.row_to_world(self._orchard.target_leaves.voxels_of(tree_id + 1))
+        spec = self._tree_spec(tree_id)
+        half = spec.width_m
+        return self.row_to_world(
+            self._orchard.target_leaves.voxels_of(tree_id + 1, spec.s - half, spec.s + half)
+        )
 
     def canopy_points_body(self, tree_id: int, t_s: float) -> FloatArray:
         """The tree's canopy in base_link at time ``t_s``."""

@@ -11,6 +11,7 @@ is the same whatever the drive's length.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -25,6 +26,9 @@ VOXEL_M = 0.04
 ROW_HALF_WIDTH_M = 0.8
 CROWN_BOTTOM_M = 0.6
 LEAF_FILL = 0.75
+MAX_CLUSTER_RADIUS_M = 0.2
+TILE_VOXELS = 200  # 8 m of row
+MAX_TILES = 6
 WIRE_RADIUS_M = 0.002
 POLE_RADIUS_M = 0.06
 POLE_HEIGHT_M = 3.8
@@ -58,61 +62,140 @@ class Cylinders:
     material: NDArray[np.uint8]
 
 
-class LeafGrid:
-    """Leaf voxels of one row: occupancy and owning tree, indexed (s, l - l_row, z - ground)."""
+def _unit_hash(i: NDArray[np.int64], j: NDArray[np.int64], k: NDArray[np.int64], seed: int) -> FloatArray:
+    """A uniform [0, 1) number per global voxel (splitmix64 of its indices and the seed)."""
+    with np.errstate(over="ignore"):
+        x = (
+            i.astype(np.uint64) * np.uint64(0x9E3779B97F4A7C15)
+            ^ j.astype(np.uint64) * np.uint64(0xBF58476D1CE4E5B9)
+            ^ k.astype(np.uint64) * np.uint64(0x94D049BB133111EB)
+            ^ np.uint64(seed & 0xFFFFFFFFFFFF)
+        )
+        x ^= x >> np.uint64(30)
+        x *= np.uint64(0xBF58476D1CE4E5B9)
+        x ^= x >> np.uint64(27)
+        x *= np.uint64(0x94D049BB133111EB)
+        x ^= x >> np.uint64(31)
+    return (x >> np.uint64(11)).astype(np.float64) * (1.0 / 9007199254740992.0)
 
-    def __init__(self, terrain: Terrain, l_row: float, s_lo: float, s_hi: float, z_max: float) -> None:
+
+@dataclass(frozen=True)
+class Clusters:
+    """Leaf clusters of a row: centres (s, l, height above ground), radii, owning tree index + 1."""
+
+    s: FloatArray
+    lat: FloatArray
+    z: FloatArray
+    radius: FloatArray
+    owner: NDArray[np.int64]
+
+
+class LeafGrid:
+    """Leaf voxels of one row, indexed (s, l - l_row, z - ground), built in tiles along the row.
+
+    A tile of :data:`TILE_VOXELS` voxels along the row is rasterised from the clusters that touch it
+    the first time it is needed; a few tiles are kept, so memory does not grow with the drive. The
+    gaps inside a cluster come from a hash of the global voxel index, so a voxel is the same
+    whichever tile builds it.
+    """
+
+    def __init__(
+        self,
+        terrain: Terrain,
+        l_row: float,
+        s_lo: float,
+        s_hi: float,
+        z_max: float,
+        clusters: Clusters,
+        seed: int,
+    ) -> None:
         self.l_row = l_row
         self.s0 = s_lo
         self.ns = round((s_hi - s_lo) / VOXEL_M)
         self.nl = round(2 * ROW_HALF_WIDTH_M / VOXEL_M)
         self.nz = round(z_max / VOXEL_M)
-        self.owner = np.zeros((self.ns, self.nl, self.nz), dtype=np.int32)  # tree index + 1, 0 = empty
         s_centres = s_lo + VOXEL_M * (np.arange(self.ns, dtype=np.float64) + 0.5)
         self.ground = terrain.height_at(s_centres, np.full(self.ns, l_row))
         self.terrain = terrain
+        order = np.argsort(clusters.s, kind="stable")
+        self.clusters = Clusters(
+            *(np.asarray(getattr(clusters, f))[order] for f in Clusters.__dataclass_fields__)
+        )
+        self._seed = seed
+        self._tiles: OrderedDict[int, NDArray[np.int16]] = OrderedDict()
+        self.n_tiles = -(-self.ns // TILE_VOXELS)
 
     def ground_at(self, s: FloatArray) -> FloatArray:
         return self.terrain.height_at(s, np.full(np.shape(s), self.l_row))
 
-    def index(self, s: FloatArray, lat: FloatArray, z: FloatArray) -> NDArray[np.int64]:
-        """Flat voxel indices of points, -1 outside the grid."""
+    def tile(self, t: int) -> NDArray[np.int16]:
+        """Owner array (TILE_VOXELS, nl, nz) of tile ``t``: tree index + 1, 0 where empty."""
+        grid = self._tiles.get(t)
+        if grid is not None:
+            self._tiles.move_to_end(t)
+            return grid
+        grid = np.zeros((TILE_VOXELS, self.nl, self.nz), dtype=np.int16)
+        i0 = t * TILE_VOXELS
+        s_a, s_b = self.s0 + i0 * VOXEL_M, self.s0 + (i0 + TILE_VOXELS) * VOXEL_M
+        c = self.clusters
+        lo_k, hi_k = np.searchsorted(c.s, [s_a - MAX_CLUSTER_RADIUS_M, s_b + MAX_CLUSTER_RADIUS_M])
+        l0 = self.l_row - ROW_HALF_WIDTH_M
+        for n in range(lo_k, hi_k):
+            r = c.radius[n]
+            lo = np.floor((np.array([c.s[n] - self.s0, c.lat[n] - l0, c.z[n]]) - r) / VOXEL_M).astype(
+                np.int64
+            )
+            hi = np.ceil((np.array([c.s[n] - self.s0, c.lat[n] - l0, c.z[n]]) + r) / VOXEL_M).astype(np.int64)
+            lo = np.maximum(lo, [i0, 0, 0])
+            hi = np.minimum(hi, [i0 + TILE_VOXELS, self.nl, self.nz])
+            if np.any(hi <= lo):
+                continue
+            ii, jj, kk = np.arange(lo[0], hi[0]), np.arange(lo[1], hi[1]), np.arange(lo[2], hi[2])
+            gi = (ii + 0.5) * VOXEL_M + self.s0 - c.s[n]
+            gj = (jj + 0.5) * VOXEL_M + l0 - c.lat[n]
+            gk = (kk + 0.5) * VOXEL_M - c.z[n]
+            d2 = gi[:, None, None] ** 2 + gj[None, :, None] ** 2 + gk[None, None, :] ** 2
+            fill = _unit_hash(ii[:, None, None], jj[None, :, None], kk[None, None, :], self._seed)
+            keep = (d2 <= r * r) & (fill < LEAF_FILL)
+            block = grid[lo[0] - i0 : hi[0] - i0, lo[1] : hi[1], lo[2] : hi[2]]
+            block[keep & (block == 0)] = c.owner[n]
+        self._tiles[t] = grid
+        if len(self._tiles) > MAX_TILES:
+            self._tiles.popitem(last=False)
+        return grid
+
+    def occupied(self, s: FloatArray, lat: FloatArray, z: FloatArray) -> NDArray[np.bool_]:
+        """Whether each point lies in a leaf voxel."""
         i = np.floor((s - self.s0) * (1.0 / VOXEL_M)).astype(np.int64)
         ic = np.clip(i, 0, self.ns - 1)
         j = np.floor((lat - self.l_row + ROW_HALF_WIDTH_M) * (1.0 / VOXEL_M)).astype(np.int64)
         k = np.floor((z - self.ground[ic]) * (1.0 / VOXEL_M)).astype(np.int64)
         ok = (i == ic) & (j >= 0) & (j < self.nl) & (k >= 0) & (k < self.nz)
-        flat = (i * self.nl + j) * self.nz + k
-        return np.where(ok, flat, -1)
+        out = np.zeros(len(i), bool)
+        if not ok.any():
+            return out
+        t = ic // TILE_VOXELS
+        t_lo, t_hi = int(t[ok].min()), int(t[ok].max())
+        for tt in range(t_lo, t_hi + 1):
+            sel = ok & (t == tt) if t_hi > t_lo else ok
+            flat = self.tile(tt).reshape(-1)
+            idx = ((ic[sel] - tt * TILE_VOXELS) * self.nl + j[sel]) * self.nz + k[sel]
+            out[sel] = flat[idx] > 0
+        return out
 
-    def occupied(self, s: FloatArray, lat: FloatArray, z: FloatArray) -> NDArray[np.bool_]:
-        idx = self.index(s, lat, z)
-        flat = self.owner.reshape(-1)
-        return (idx >= 0) & (flat[np.maximum(idx, 0)] > 0)
-
-    def add_sphere(self, centre: FloatArray, radius: float, owner: int, rng: np.random.Generator) -> None:
-        """Rasterise a leaf cluster (centre in s, l, z-above-ground) with gaps."""
-        lo = np.floor((centre - radius - [self.s0, self.l_row - ROW_HALF_WIDTH_M, 0.0]) / VOXEL_M).astype(int)
-        hi = np.ceil((centre + radius - [self.s0, self.l_row - ROW_HALF_WIDTH_M, 0.0]) / VOXEL_M).astype(int)
-        lo = np.maximum(lo, 0)
-        hi = np.minimum(hi, [self.ns, self.nl, self.nz])
-        if np.any(hi <= lo):
-            return
-        gi = (np.arange(lo[0], hi[0]) + 0.5) * VOXEL_M + self.s0 - centre[0]
-        gj = (np.arange(lo[1], hi[1]) + 0.5) * VOXEL_M + self.l_row - ROW_HALF_WIDTH_M - centre[1]
-        gk = (np.arange(lo[2], hi[2]) + 0.5) * VOXEL_M - centre[2]
-        d2 = gi[:, None, None] ** 2 + gj[None, :, None] ** 2 + gk[None, None, :] ** 2
-        keep = (d2 <= radius * radius) & (rng.random(d2.shape) < LEAF_FILL)
-        block = self.owner[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]]
-        block[keep & (block == 0)] = owner
-
-    def voxels_of(self, owner: int) -> FloatArray:
-        """Row-frame centres (N, 3) of the voxels owned by tree ``owner - 1``."""
-        i, j, k = np.nonzero(self.owner == owner)
-        s = self.s0 + (i + 0.5) * VOXEL_M
-        lat = self.l_row - ROW_HALF_WIDTH_M + (j + 0.5) * VOXEL_M
-        z = self.ground[i] + (k + 0.5) * VOXEL_M
-        return np.stack([s, lat, z], -1)
+    def voxels_of(self, owner: int, s_lo: float, s_hi: float) -> FloatArray:
+        """Row-frame centres (N, 3) of the voxels of tree ``owner - 1`` between s_lo and s_hi."""
+        t_a = max(0, int((s_lo - self.s0) / VOXEL_M) // TILE_VOXELS)
+        t_b = min(self.n_tiles - 1, int((s_hi - self.s0) / VOXEL_M) // TILE_VOXELS)
+        parts = []
+        for t in range(t_a, t_b + 1):
+            i, j, k = np.nonzero(self.tile(t) == owner)
+            i = i + t * TILE_VOXELS
+            s = self.s0 + (i + 0.5) * VOXEL_M
+            lat = self.l_row - ROW_HALF_WIDTH_M + (j + 0.5) * VOXEL_M
+            z = self.ground[i] + (k + 0.5) * VOXEL_M
+            parts.append(np.stack([s, lat, z], -1))
+        return np.concatenate(parts) if parts else np.zeros((0, 3))
 
 
 class Orchard:
@@ -182,7 +265,7 @@ class Orchard:
 
     def _grid(self, trees: list[TreeSpec], l_row: float, row_id: int) -> LeafGrid:
         z_max = self.config.tree_height_m * 1.1 + 0.4
-        grid = LeafGrid(self.terrain, l_row, -1.5, self.s_hi, z_max)
+        parts: list[tuple[FloatArray, ...]] = []
         for tree in trees:
             if not tree.present:
                 continue
@@ -198,9 +281,10 @@ class Orchard:
             cs = tree.s + rad * np.cos(ang)
             cl = tree.lat + rad * np.sin(ang) * 0.8
             cz = CROWN_BOTTOM_M + zf * crown
-            for k in range(n_clusters):
-                grid.add_sphere(np.array([cs[k], cl[k], cz[k]]), float(cr[k]), tree.index + 1, rng)
-        return grid
+            parts.append((cs, cl, cz, cr, np.full(n_clusters, tree.index + 1.0)))
+        a = np.concatenate([np.stack(p, -1) for p in parts]) if parts else np.zeros((0, 5))
+        clusters = Clusters(a[:, 0], a[:, 1], a[:, 2], a[:, 3], a[:, 4].astype(np.int64))
+        return LeafGrid(self.terrain, l_row, -1.5, self.s_hi, z_max, clusters, self.config.seed * 7 + row_id)
 
     @cached_property
     def target_leaves(self) -> LeafGrid:
