@@ -3,7 +3,8 @@
 What it guarantees:
 
 * one ``velodyne_msgs/msg/VelodyneScan`` per rotation (cut where the block-0 azimuth wraps past
-  ``cut_azimuth_deg``, or after a receive gap), each packet with its own receive stamp;
+  ``cut_azimuth_deg``, after a receive gap, or at ``max_scan_packets``), each packet with its own
+  receive stamp;
 * ``log_time`` = host receive time, ``publish_time`` and header stamps = device time in UTC;
 * chunks closed, written and fsynced at least every ``flush_interval_s``, so a ``kill -9`` or a
   power cut loses at most that much;
@@ -18,7 +19,7 @@ import json
 import os
 import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from types import TracebackType
@@ -61,6 +62,7 @@ class DriveWriter:
         fsync: bool = True,
         cut_azimuth_deg: float = 0.0,
         max_scan_gap_s: float = 0.5,
+        max_scan_packets: int = 4000,
         lidar_frame_id: str = LIDAR_FRAME,
     ) -> None:
         if compression not in COMPRESSIONS:
@@ -73,6 +75,7 @@ class DriveWriter:
         self._flush_interval_s = flush_interval_s
         self._cut = round(cut_azimuth_deg * 100) % 36000
         self._max_scan_gap_ns = int(max_scan_gap_s * 1e9)
+        self._max_scan_packets = max_scan_packets  # bounds memory if the azimuth never wraps
         self._lidar_frame_id = lidar_frame_id
         self._file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 - closed in close()
         self._mcap = Writer(self._file, chunk_size=chunk_size, compression=COMPRESSIONS[compression])
@@ -155,13 +158,13 @@ class DriveWriter:
         return out
 
     # --- low level -------------------------------------------------------------------------------
-    def _guarded(self, op: object) -> bool:
+    def _guarded(self, op: Callable[[], object]) -> bool:
         """Run a write; on OSError count it, remember it and stop writing (never raise)."""
         if self._failed or self._closed:
             self.dropped_after_error += 1
             return False
         try:
-            op()  # type: ignore[operator]
+            op()
             return True
         except OSError as e:
             self._failed = True
@@ -233,7 +236,9 @@ class DriveWriter:
                 return False
             key = (lf.vlp16_first_azimuth(payload) - self._cut) % 36000
             if self._scan_packets and (
-                key < self._scan_last_key or receive_ns - self._scan_last_receive_ns > self._max_scan_gap_ns
+                key < self._scan_last_key
+                or receive_ns - self._scan_last_receive_ns > self._max_scan_gap_ns
+                or len(self._scan_packets) >= self._max_scan_packets
             ):
                 self._emit_scan_locked()
             if device_ns is None:

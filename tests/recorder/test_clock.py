@@ -87,3 +87,12 @@ def test_offset_estimator_median_jitter_and_minimum():
     assert e.offset_s == pytest.approx(-12e-9)
     assert e.min_offset_s == pytest.approx(-30e-9)
     assert e.jitter_s == pytest.approx((-5 - -20) / 2 * 1e-9)
+
+
+@given(st.integers(1_000_000_000 * 10**9, 3_000_000_000 * 10**9), st.integers(0, 604_799_999))
+def test_gps_time_agrees_with_the_protocol_parsers_conversion(ref, ms):
+    from recorder.protocols import gpstime
+
+    assert resolve_ms_of_week(ms, ref) == gpstime.resolve_ms_of_week(ms, ref)
+    week, _ = utc_ns_to_gps_time(ref)
+    assert gps_time_to_utc_ns(week, ms) == gpstime.gps_to_utc_ns(week, ms)

@@ -169,3 +169,19 @@ def test_bag_errors_are_named(tmp_path):
         w.write_ins_solution(10**18, InsSolution(10**18, 0.0, 0.0, 0.0, 40.0, -77.0, 1.0))
     with pytest.raises(BagError, match=r"no velodyne_msgs/msg/VelodyneScan topic \(found: /ins/fix"):
         import_rosbag(tmp_path / "ins_only.mcap", tmp_path / "o.mcap")
+
+
+def test_pcapng_capture_imports_the_same(tmp_path, rust_vlp16_pcap, udp_reader):
+    import dpkt
+
+    src = udp_reader(rust_vlp16_pcap)
+    ng = tmp_path / "c.pcapng"
+    with open(rust_vlp16_pcap, "rb") as f, open(ng, "wb") as g:
+        w = dpkt.pcapng.Writer(g)
+        for ts, buf in dpkt.pcap.Reader(f):
+            w.writepkt(buf, ts=ts)
+    report = import_pcap(ng, tmp_path / "ng.mcap")
+    assert (report.lidar_packets, report.position_packets) == (84, 16)
+    data, pos = drive_packets(tmp_path / "ng.mcap")
+    assert [p for _, p in data] == [p.payload for p in src if p.dport == 2368]
+    assert [p for _, p in pos] == [p.payload for p in src if p.dport == 8308]

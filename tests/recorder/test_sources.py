@@ -190,3 +190,43 @@ def test_sigterm_finishes_the_file_cleanly(tmp_path):
     with open_drive(out) as d:
         assert d.has_summary
         assert d.message_counts()[lf.TOPIC_RECORDER_STATS] >= 1
+
+
+def test_kill_9_of_a_live_recording_keeps_everything_up_to_the_last_flush(tmp_path, rust_example_pcap):
+    data, _ = load_capture(rust_example_pcap)
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    out = tmp_path / "killed.mcap"
+    env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
+    cmd = [
+        sys.executable,
+        "-m",
+        "recorder.cli",
+        "record",
+        "--out",
+        str(out),
+        "--lidar",
+        f"udp://127.0.0.1:{port}",
+    ]
+    proc = subprocess.Popen([*cmd, "--no-position", "--quiet"], env=env)
+    assert wait_for(lambda: out.exists() and out.stat().st_size > 0, timeout=20)
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sent_at: list[float] = []
+    start = time.monotonic()
+    while time.monotonic() - start < 3.0:  # about 750 packets/s
+        k = len(sent_at)
+        s.sendto(data[k % len(data)], ("127.0.0.1", port))
+        sent_at.append(time.monotonic())
+        time.sleep(0.0013)
+    killed_at = time.monotonic()
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=10)
+    with open_drive(out) as d:
+        assert not d.has_summary
+        got = [p for _, sc in d.decoded([lf.TOPIC_VELODYNE_PACKETS]) for p in sc.packets]
+    assert got == [data[k % len(data)] for k in range(len(got))]  # a prefix, byte-identical
+    # flushes come at least once a second; the open rotation (<= 0.1 s here) is the rest
+    must_have = sum(1 for t in sent_at if t < killed_at - 1.5)
+    assert must_have > 500 and len(got) >= must_have

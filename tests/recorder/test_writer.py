@@ -292,3 +292,21 @@ def test_bad_arguments_are_named(tmp_path):
         pytest.raises(TypeError, match=r"values of \['n'\] are not str"),
     ):
         w.add_metadata("x", {"n": 3})  # type: ignore[dict-item]
+
+
+def test_cut_azimuth_and_packet_cap(tmp_path, veloview_pcap, udp_reader):
+    data = [p for p in udp_reader(veloview_pcap) if p.dport == 2368][:400]
+    with DriveWriter(tmp_path / "c.mcap", cut_azimuth_deg=180.0) as w:
+        for p in data:
+            w.write_lidar_packet(p.time_ns, p.payload)
+    with open_drive(tmp_path / "c.mcap") as d:
+        scans = [s for _, s in d.decoded([lf.TOPIC_VELODYNE_PACKETS])]
+    for s in scans[1:]:  # every scan after the first starts just past azimuth 180 deg
+        assert 18000 <= lf.vlp16_first_azimuth(s.packets[0]) < 18000 + 1000
+    assert [p for s in scans for p in s.packets] == [p.payload for p in data]
+    with DriveWriter(tmp_path / "m.mcap", max_scan_packets=30) as w:
+        for p in data:
+            w.write_lidar_packet(p.time_ns, p.payload)
+    with open_drive(tmp_path / "m.mcap") as d:
+        sizes = [len(s.packets) for _, s in d.decoded([lf.TOPIC_VELODYNE_PACKETS])]
+    assert max(sizes) == 30 and sum(sizes) == 400
