@@ -84,3 +84,15 @@ def rosbags_deserialise_all(path: Path) -> dict[str, int]:
 @pytest.fixture
 def rosbags_check() -> Callable[[Path], dict[str, int]]:
     return rosbags_deserialise_all
+
+
+_CAPTURE_FIXTURES = {"veloview_pcap", "rust_example_pcap", "rust_vlp16_pcap", "nebula_bag"}
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark every test that reads a real capture ``realdata`` (select or skip with ``-m``)."""
+    for item in items:
+        params = getattr(getattr(item, "callspec", None), "params", {})
+        used = set(getattr(item, "fixturenames", ())) | {v for v in params.values() if isinstance(v, str)}
+        if _CAPTURE_FIXTURES & used:
+            item.add_marker(pytest.mark.realdata)
