@@ -230,3 +230,51 @@ def test_kill_9_of_a_live_recording_keeps_everything_up_to_the_last_flush(tmp_pa
     # flushes come at least once a second; the open rotation (<= 0.1 s here) is the rest
     must_have = sum(1 for t in sent_at if t < killed_at - 1.5)
     assert must_have > 500 and len(got) >= must_have
+
+
+def test_tcp_nmea_ins_reconnects_after_the_peer_goes_away(tmp_path):
+    from recorder.protocols.nmea import encode_gpgga, encode_gprmc, encode_pashr
+
+    server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    server.bind(("127.0.0.1", 0))
+    server.listen(2)
+    server.settimeout(10)
+    port = server.getsockname()[1]
+    t0 = time.time_ns() // 1_000_000_000 * 1_000_000_000
+
+    def epoch(i: int) -> bytes:
+        t = t0 + i * 100_000_000
+        return (
+            encode_gprmc(t, 39.93, -77.25, 1.25, 136.0)
+            + encode_pashr(t, 136.0 + i, 0.5, -1.0)
+            + encode_gpgga(t, 39.93, -77.25, 210.0)
+        )
+
+    cfg = RecordConfig(
+        tmp_path / "t.mcap", ins=parse_endpoint(f"tcp://127.0.0.1:{port}"), ins_protocol="nmea"
+    )
+    session = RecordingSession(cfg)
+    assert session.ins is not None
+    runner = threading.Thread(target=session.run)
+    runner.start()
+    try:
+        conn, _ = server.accept()
+        conn.sendall(b"".join(epoch(i) for i in range(5)))
+        assert wait_for(lambda: session.ins.solutions == 5)
+        conn.close()  # the peer goes away ...
+        assert wait_for(lambda: session.ins.disconnects == 1)
+        conn, _ = server.accept()  # ... and the reader reconnects
+        conn.sendall(b"".join(epoch(i) for i in range(5, 8)) + b"$GPHDT,136.0,T*00\r\n")
+        assert wait_for(lambda: session.ins.solutions == 8 and session.ins.rejected == 1)
+        conn.close()
+    finally:
+        session.stop()
+        runner.join(10)
+        server.close()
+    with open_drive(cfg.out) as d:
+        sols = [s for _, s in d.decoded([lf.TOPIC_INS_SOLUTION])]
+        raws = [r for _, r in d.decoded([lf.TOPIC_INS_RAW])]
+    assert [round(s.yaw_deg, 2) for s in sols] == [136.0 + i for i in range(8)]
+    assert [s.device_time_ns for s in sols] == [t0 + i * 100_000_000 for i in range(8)]
+    assert all(r.protocol == "nmea" for r in raws)
+    assert b"".join(r.data for r in raws).count(b"$PASHR") == 8
