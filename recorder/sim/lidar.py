@@ -120,7 +120,7 @@ class Vlp16:
         rng = np.random.default_rng([cfg.seed, 42, p0])
         o, d, _, az = self.rays(p0, p1)
         n_p = o.shape[0]
-        hits = cast(self.orchard, o.reshape(-1, 3), d.reshape(-1, 3), rng, cfg.max_range_m)
+        hits = cast(self.orchard, o.reshape(-1, 3), d.reshape(-1, 3), rng, cfg.max_range_m, group=16)
         noise = cfg.noise
         refl_table = np.zeros(8)
         for mat, value in REFLECTIVITY.items():

@@ -41,9 +41,18 @@ class Hits:
     e2: FloatArray
 
 
-def _ground(orchard: Orchard, o: FloatArray, d: FloatArray, max_range: float) -> FloatArray:
+def _ground(orchard: Orchard, o: FloatArray, d: FloatArray, max_range: float, group: int) -> FloatArray:
     terrain = orchard.terrain
-    h0, hs, hl = terrain.height_and_slope(o[:, 0], o[:, 1])
+    if group > 1 and len(o) % group == 0:
+        # the rays of one firing sequence share their origin to a few cm: one tangent plane each
+        h0, hs, hl = (np.repeat(v, group) for v in terrain.height_and_slope(o[::group, 0], o[::group, 1]))
+        h0 = (
+            h0
+            + hs * (o[:, 0] - np.repeat(o[::group, 0], group))
+            + hl * (o[:, 1] - np.repeat(o[::group, 1], group))
+        )
+    else:
+        h0, hs, hl = terrain.height_and_slope(o[:, 0], o[:, 1])
     denom = hs * d[:, 0] + hl * d[:, 1] - d[:, 2]
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.where(denom > 1e-6, (o[:, 2] - h0) / denom, np.inf)
@@ -52,7 +61,7 @@ def _ground(orchard: Orchard, o: FloatArray, d: FloatArray, max_range: float) ->
     tt = t[idx]
     oi, di = o[idx], d[idx]
     f = np.zeros_like(tt)
-    for _ in range(4):
+    for _ in range(3):
         s = oi[:, 0] + tt * di[:, 0]
         lat = oi[:, 1] + tt * di[:, 1]
         h, dhs, dhl = terrain.height_and_slope(s, lat)
@@ -60,6 +69,17 @@ def _ground(orchard: Orchard, o: FloatArray, d: FloatArray, max_range: float) ->
         fp = di[:, 2] - dhs * di[:, 0] - dhl * di[:, 1]
         fp = np.where(fp < -1e-6, fp, -1e-6)
         tt = np.clip(tt - f / fp, 0.0, max_range * 1.5)
+    slow = np.nonzero(np.abs(f) >= 1e-5)[0]
+    for _ in range(3):  # far, grazing rays: a few more Newton steps for those only
+        if len(slow) == 0:
+            break
+        s = oi[slow, 0] + tt[slow] * di[slow, 0]
+        l_ = oi[slow, 1] + tt[slow] * di[slow, 1]
+        h, dhs, dhl = terrain.height_and_slope(s, l_)
+        f[slow] = oi[slow, 2] + tt[slow] * di[slow, 2] - h
+        fp = di[slow, 2] - dhs * di[slow, 0] - dhl * di[slow, 1]
+        tt[slow] = np.clip(tt[slow] - f[slow] / np.where(fp < -1e-6, fp, -1e-6), 0.0, max_range * 1.5)
+        slow = slow[np.abs(f[slow]) >= 1e-5]
     good = (np.abs(f) < 2e-4) & (tt > 0)
     out = np.full(len(o), np.inf)
     out[idx[good]] = tt[good]
@@ -74,9 +94,11 @@ def _ground(orchard: Orchard, o: FloatArray, d: FloatArray, max_range: float) ->
     return out
 
 
-def _cylinders(orchard: Orchard, o: FloatArray, d: FloatArray, s_lo: float, s_hi: float):
+def _cylinders(
+    orchard: Orchard, o: FloatArray, d: FloatArray, s_lo: float, s_hi: float, l_row: float
+) -> tuple[FloatArray, NDArray[np.uint8]]:
     cyl = orchard.cylinders
-    sel = np.nonzero((cyl.s > s_lo) & (cyl.s < s_hi))[0]
+    sel = np.nonzero((cyl.s > s_lo) & (cyl.s < s_hi) & (np.abs(cyl.lat - l_row) < ROW_HALF_WIDTH_M))[0]
     n = len(o)
     best = np.full(n, np.inf)
     mat = np.zeros(n, np.uint8)
@@ -127,19 +149,17 @@ def _slab(grid: LeafGrid, o: FloatArray, d: FloatArray) -> tuple[FloatArray, Flo
     with np.errstate(divide="ignore", invalid="ignore"):
         t_a = (grid.l_row - ROW_HALF_WIDTH_M - o[:, 1]) / d[:, 1]
         t_b = (grid.l_row + ROW_HALF_WIDTH_M - o[:, 1]) / d[:, 1]
+    # a ray parallel to the row gives +-inf here (never nan: its origin is never on a slab face)
     t_in = np.maximum(np.minimum(t_a, t_b), 0.0)
-    t_out = np.maximum(t_a, t_b)
-    t_in = np.nan_to_num(t_in, nan=np.inf, posinf=np.inf, neginf=np.inf)
-    t_out = np.nan_to_num(t_out, nan=-np.inf, posinf=1e3, neginf=-np.inf)
-    t_out = np.minimum(t_out, 1e3)
+    t_out = np.minimum(np.maximum(t_a, t_b), 1e3)
     # clip to the leaf layer: height above the row's ground is close to linear along the ray
     ok = t_in < t_out
     idx = np.nonzero(ok)[0]
     if len(idx):
         ta, tb = t_in[idx], t_out[idx]
         oi, di = o[idx], d[idx]
-        za = oi[:, 2] + ta * di[:, 2] - grid.ground_at(oi[:, 0] + ta * di[:, 0])
-        zb = oi[:, 2] + tb * di[:, 2] - grid.ground_at(oi[:, 0] + tb * di[:, 0])
+        za = oi[:, 2] + ta * di[:, 2] - grid.voxel_ground(oi[:, 0] + ta * di[:, 0])
+        zb = oi[:, 2] + tb * di[:, 2] - grid.voxel_ground(oi[:, 0] + tb * di[:, 0])
         top = grid.nz * VOXEL_M
         dz = zb - za
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -147,7 +167,7 @@ def _slab(grid: LeafGrid, o: FloatArray, d: FloatArray) -> tuple[FloatArray, Flo
             u1 = np.where(np.abs(dz) > 1e-9, (top - za) / dz, np.where(za <= top, np.inf, -np.inf))
         lo = np.clip(np.maximum(np.minimum(u0, u1), 0.0), 0.0, 1.0)
         hi = np.clip(np.minimum(np.maximum(u0, u1), 1.0), 0.0, 1.0)
-        margin = 0.02
+        margin = 0.03
         new_in = ta + lo * (tb - ta) - margin
         new_out = ta + hi * (tb - ta) + margin
         empty = hi <= lo
@@ -164,52 +184,96 @@ def _woodcock(
     t_out: FloatArray,
     rng: np.random.Generator,
 ) -> FloatArray:
-    """Distance of the first leaf collision in [t_in, t_out) (inf if the beam passes)."""
+    """Distance of the first leaf collision in [t_in, t_out) (inf if the beam passes).
+
+    Inside a row's slab a ray is short and the ground under the row nearly straight, so the voxel
+    coordinates are linear in the distance along the ray: each step is three multiply-adds.
+    """
     n = len(o)
     out = np.full(n, np.inf)
     active = np.nonzero(t_in < t_out)[0]
-    t = t_in[active].copy()
+    if len(active) == 0:
+        return out
+    inv = 1.0 / VOXEL_M
+    oa, da, ta, tb = o[active], d[active], t_in[active], t_out[active]
+    g_a = grid.voxel_ground(oa[:, 0] + ta * da[:, 0])
+    g_b = grid.voxel_ground(oa[:, 0] + tb * da[:, 0])
+    slope = (g_b - g_a) / np.maximum(tb - ta, 1e-9)
+    # voxel coordinate = c0 + c1 * t for s, l and height above the row's ground
+    i0 = (oa[:, 0] - grid.s0) * inv
+    i1 = da[:, 0] * inv
+    j0 = (oa[:, 1] - grid.l_row + ROW_HALF_WIDTH_M) * inv
+    j1 = da[:, 1] * inv
+    k0 = (oa[:, 2] - g_a + slope * ta) * inv
+    k1 = (da[:, 2] - slope) * inv
+    # exact culling: rays whose side-view box over [t_in, t_out] holds no leaf cannot hit
+    ia, ib = np.floor(i0 + i1 * ta), np.floor(i0 + i1 * tb)
+    ka, kb = np.floor(k0 + k1 * ta), np.floor(k0 + k1 * tb)
+    empty = grid.side_view_empty(
+        np.minimum(ia, ib).astype(np.int64) - 1,
+        np.maximum(ia, ib).astype(np.int64) + 1,
+        np.minimum(ka, kb).astype(np.int64) - 1,
+        np.maximum(ka, kb).astype(np.int64) + 1,
+    )
+    if empty.any():
+        keep = ~empty
+        active, ta, tb = active[keep], ta[keep], tb[keep]
+        i0, i1, j0, j1, k0, k1 = i0[keep], i1[keep], j0[keep], j1[keep], k0[keep], k1[keep]
+    t = ta.copy()
     for _ in range(MAX_WOODCOCK_STEPS):
+        t += rng.exponential(1.0 / LEAF_EXTINCTION_PER_M, len(active))
+        inside = t < tb
+        if not inside.all():
+            active, t, tb = active[inside], t[inside], tb[inside]
+            i0, i1, j0, j1, k0, k1 = i0[inside], i1[inside], j0[inside], j1[inside], k0[inside], k1[inside]
         if len(active) == 0:
             break
-        t = t + rng.exponential(1.0 / LEAF_EXTINCTION_PER_M, len(active))
-        inside = t < t_out[active]
-        active, t = active[inside], t[inside]
-        p = o[active] + t[:, None] * d[active]
-        occ = grid.occupied(p[:, 0], p[:, 1], p[:, 2])
-        out[active[occ]] = t[occ]
-        keep = ~occ
-        active, t = active[keep], t[keep]
+        occ = grid.occupied_voxels(
+            np.floor(i0 + i1 * t).astype(np.int64),
+            np.floor(j0 + j1 * t).astype(np.int64),
+            np.floor(k0 + k1 * t).astype(np.int64),
+        )
+        if occ.any():
+            out[active[occ]] = t[occ]
+            keep = ~occ
+            active, t, tb = active[keep], t[keep], tb[keep]
+            i0, i1, j0, j1, k0, k1 = i0[keep], i1[keep], j0[keep], j1[keep], k0[keep], k1[keep]
     return out
 
 
-def cast(orchard: Orchard, o: FloatArray, d: FloatArray, rng: np.random.Generator, max_range: float) -> Hits:
-    """Cast rays from origins ``o`` along unit directions ``d`` (row frame, (N, 3))."""
+def cast(
+    orchard: Orchard, o: FloatArray, d: FloatArray, rng: np.random.Generator, max_range: float, group: int = 1
+) -> Hits:
+    """Cast rays from origins ``o`` along unit directions ``d`` (row frame, (N, 3)).
+
+    ``group``: consecutive rays that share (nearly) one origin, e.g. the 16 lasers of a firing.
+    """
     n = len(o)
-    t_solid = _ground(orchard, o, d, max_range)
+    t_solid = _ground(orchard, o, d, max_range, group)
     m_solid = np.where(np.isfinite(t_solid), GROUND, NONE).astype(np.uint8)
     s_lo, s_hi = float(o[:, 0].min()) - 2.5, float(o[:, 0].max()) + 2.5
     leaf_t = np.full(n, np.inf)
     grids = (orchard.target_leaves, orchard.neighbour_leaves)
     slabs = [_slab(g, o, d) for g in grids]
-    crossing = np.zeros(n, bool)
-    for t_in, t_out in slabs:
-        crossing |= (t_in < t_out) & (t_in < t_solid)
-    ci = np.nonzero(crossing)[0]
-    if len(ci):
+    for g, (t_in, t_out) in zip(grids, slabs, strict=True):
+        ci = np.nonzero((t_in < t_out) & (t_in < t_solid))[0]
+        if len(ci) == 0:
+            continue
         oc, dc = o[ci], d[ci]
-        tc, mc = _cylinders(orchard, oc, dc, s_lo, s_hi)
-        for g in grids:
-            tw = _wires(orchard, g, oc, dc, rng)
-            closer = tw < tc
-            tc = np.where(closer, tw, tc)
-            mc = np.where(closer, WIRE, mc).astype(np.uint8)
+        tc, mc = _cylinders(orchard, oc, dc, s_lo, s_hi, g.l_row)
+        tw = _wires(orchard, g, oc, dc, rng)
+        closer = tw < tc
+        tc = np.where(closer, tw, tc)
+        mc = np.where(closer, WIRE, mc).astype(np.uint8)
         closer = tc < t_solid[ci]
         t_solid[ci] = np.where(closer, tc, t_solid[ci])
         m_solid[ci] = np.where(closer, mc, m_solid[ci])
-        for g, (t_in, t_out) in zip(grids, slabs, strict=True):
-            tl = _woodcock(g, oc, dc, t_in[ci], np.minimum(t_out[ci], t_solid[ci]), rng)
-            leaf_t[ci] = np.minimum(leaf_t[ci], tl)
+    for g, (t_in, t_out) in zip(grids, slabs, strict=True):
+        ci = np.nonzero((t_in < t_out) & (t_in < t_solid))[0]
+        if len(ci) == 0:
+            continue
+        tl = _woodcock(g, o[ci], d[ci], t_in[ci], np.minimum(t_out[ci], t_solid[ci]), rng)
+        leaf_t[ci] = np.minimum(leaf_t[ci], tl)
     first_leaf = leaf_t < t_solid
     t1 = np.where(first_leaf, leaf_t, t_solid)
     m1 = np.where(first_leaf, LEAF, m_solid).astype(np.uint8)

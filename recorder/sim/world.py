@@ -123,10 +123,17 @@ class LeafGrid:
         )
         self._seed = seed
         self._tiles: OrderedDict[int, NDArray[np.int16]] = OrderedDict()
+        self._side: dict[int, NDArray[np.int32]] = {}
         self.n_tiles = -(-self.ns // TILE_VOXELS)
 
     def ground_at(self, s: FloatArray) -> FloatArray:
+        """Exact ground height under the row's centre line."""
         return self.terrain.height_at(s, np.full(np.shape(s), self.l_row))
+
+    def voxel_ground(self, s: FloatArray) -> FloatArray:
+        """The ground height the voxel heights count from (per voxel slice along the row)."""
+        i = np.clip(np.floor((s - self.s0) * (1.0 / VOXEL_M)).astype(np.int64), 0, self.ns - 1)
+        return self.ground[i]
 
     def tile(self, t: int) -> NDArray[np.int16]:
         """Owner array (TILE_VOXELS, nl, nz) of tile ``t``: tree index + 1, 0 where empty."""
@@ -160,9 +167,47 @@ class LeafGrid:
             block = grid[lo[0] - i0 : hi[0] - i0, lo[1] : hi[1], lo[2] : hi[2]]
             block[keep & (block == 0)] = c.owner[n]
         self._tiles[t] = grid
+        side = (grid > 0).any(axis=1).astype(np.int32)  # side view: any leaf across the row
+        sat = np.zeros((TILE_VOXELS + 1, self.nz + 1), dtype=np.int32)
+        sat[1:, 1:] = side.cumsum(0).cumsum(1)
+        self._side[t] = sat
         if len(self._tiles) > MAX_TILES:
-            self._tiles.popitem(last=False)
+            old, _ = self._tiles.popitem(last=False)
+            self._side.pop(old, None)
         return grid
+
+    def side_view_empty(
+        self,
+        i_lo: NDArray[np.int64],
+        i_hi: NDArray[np.int64],
+        k_lo: NDArray[np.int64],
+        k_hi: NDArray[np.int64],
+    ) -> NDArray[np.bool_]:
+        """True where the box [i_lo, i_hi] x [k_lo, k_hi] (voxels, inclusive) holds no leaf at any
+        distance across the row: a ray whose path stays in it cannot hit. Boxes spanning two tiles
+        are reported as not empty (conservative)."""
+        out = np.zeros(len(i_lo), bool)
+        i_lo = np.maximum(i_lo, 0)
+        i_hi = np.minimum(i_hi, self.ns - 1)
+        k_lo = np.clip(k_lo, 0, self.nz)
+        k_hi = np.clip(k_hi, -1, self.nz - 1)
+        outside = (i_hi < i_lo) | (k_hi < k_lo)
+        out[outside] = True
+        t = i_lo // TILE_VOXELS
+        same = ~outside & (t == i_hi // TILE_VOXELS)
+        if not same.any():
+            return out
+        for tt in np.unique(t[same]).tolist():
+            sel = np.nonzero(same & (t == tt))[0]
+            if tt not in self._side:
+                self.tile(tt)
+            sat = self._side[tt]
+            a0 = i_lo[sel] - tt * TILE_VOXELS
+            a1 = i_hi[sel] - tt * TILE_VOXELS + 1
+            b0, b1 = k_lo[sel], k_hi[sel] + 1
+            count = sat[a1, b1] - sat[a0, b1] - sat[a1, b0] + sat[a0, b0]
+            out[sel] = count == 0
+        return out
 
     def occupied(self, s: FloatArray, lat: FloatArray, z: FloatArray) -> NDArray[np.bool_]:
         """Whether each point lies in a leaf voxel."""
@@ -170,16 +215,22 @@ class LeafGrid:
         ic = np.clip(i, 0, self.ns - 1)
         j = np.floor((lat - self.l_row + ROW_HALF_WIDTH_M) * (1.0 / VOXEL_M)).astype(np.int64)
         k = np.floor((z - self.ground[ic]) * (1.0 / VOXEL_M)).astype(np.int64)
-        ok = (i == ic) & (j >= 0) & (j < self.nl) & (k >= 0) & (k < self.nz)
+        return self.occupied_voxels(np.where(i == ic, i, -1), j, k)
+
+    def occupied_voxels(
+        self, i: NDArray[np.int64], j: NDArray[np.int64], k: NDArray[np.int64]
+    ) -> NDArray[np.bool_]:
+        """Whether global voxels (i along the row, j across, k up from the ground) hold leaves."""
+        ok = (i >= 0) & (i < self.ns) & (j >= 0) & (j < self.nl) & (k >= 0) & (k < self.nz)
         out = np.zeros(len(i), bool)
         if not ok.any():
             return out
-        t = ic // TILE_VOXELS
+        t = i // TILE_VOXELS
         t_lo, t_hi = int(t[ok].min()), int(t[ok].max())
         for tt in range(t_lo, t_hi + 1):
             sel = ok & (t == tt) if t_hi > t_lo else ok
             flat = self.tile(tt).reshape(-1)
-            idx = ((ic[sel] - tt * TILE_VOXELS) * self.nl + j[sel]) * self.nz + k[sel]
+            idx = ((i[sel] - tt * TILE_VOXELS) * self.nl + j[sel]) * self.nz + k[sel]
             out[sel] = flat[idx] > 0
         return out
 
