@@ -69,6 +69,7 @@ class ReplayConfig:
     distance_method: str = "track"
     seed: int = 0
     workers: int = 1
+    decode_in_worker: bool = False
     lookahead_spacings: float = 3.0
 
     def __post_init__(self) -> None:
@@ -297,12 +298,18 @@ def band_scan(
     """The scan's target-row band in base_link, its along-row coordinates, deskewed if asked."""
     if scan.points.shape[0] == 0:
         return None
-    inside = (scan.times_s >= timeline.t_start) & (scan.times_s <= timeline.t_end)
-    body = mount.apply(scan.points[inside].astype(np.float64))
-    times = scan.times_s[inside]
+    # Band first (cheap, float32 in the velodyne frame mapped by the mount), then times of the few.
+    body_all = scan.points @ mount.rotation.T.astype(np.float32) + mount.translation.astype(np.float32)
     (y0, y1), (z0, z1) = config.row_band_y, config.band_z
-    band = (body[:, 1] >= y0) & (body[:, 1] <= y1) & (body[:, 2] >= z0) & (body[:, 2] <= z1)
-    body, times = body[band], times[band]
+    yb, zb = body_all[:, 1], body_all[:, 2]
+    band = (yb >= y0) & (yb <= y1) & (zb >= z0) & (zb <= z1)
+    if not band.any():
+        return None
+    times = scan.times(band)
+    body = mount.apply(scan.points[band].astype(np.float64))
+    inside = (times >= timeline.t_start) & (times <= timeline.t_end)
+    if not inside.all():
+        body, times = body[inside], times[inside]
     if body.shape[0] == 0:
         return None
     try:
@@ -361,8 +368,13 @@ def run_replay(
 
     executor: ProcessPoolExecutor | None = None
     if config.workers > 0 and timeline is not None:
+        from replay.decode_worker import context
+
         executor = ProcessPoolExecutor(
-            max_workers=config.workers, initializer=_init_worker, initargs=(timeline, truth, pconf)
+            max_workers=config.workers,
+            mp_context=context(),
+            initializer=_init_worker,
+            initargs=(timeline, truth, pconf),
         )
     pending: deque[tuple[TreeJob, Future[list[TreeOutcome] | str]]] = deque()
     outcomes: list[TreeOutcome] = []
@@ -434,7 +446,12 @@ def _scans(
     model = config.lidar_model
     if model is None and recorded_model is not None and is_decoder_model(recorded_model):
         model = recorded_model
-    yield from iter_scans(path, start_ns=start_ns, end_ns=end_ns, recover=config.recover, model=model)
+    if not config.decode_in_worker:
+        yield from iter_scans(path, start_ns=start_ns, end_ns=end_ns, recover=config.recover, model=model)
+        return
+    from replay.decode_worker import scans_in_worker
+
+    yield from scans_in_worker(path, start_ns=start_ns, end_ns=end_ns, recover=config.recover, model=model)
 
 
 def default_workers() -> int:

@@ -44,24 +44,32 @@ class NoInsError(ReplayInputError):
     """The drive holds no INS data (a LiDAR-only capture)."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Scan:
-    """One decoded rotation. ``points`` in the velodyne frame (float32), ``times_s`` per point."""
+    """One decoded rotation: points in the velodyne frame and each point's firing time.
+
+    Times are kept compact (``t0_s`` float64 + ``dt_s`` float32 offsets, 60 ns resolution over a
+    rotation) so a scan is cheap to hand between processes; :meth:`times` expands them.
+    """
 
     index: int
     stamp_ns: int
     points: NDArray[np.float32]
-    times_s: FloatArray
-    intensity: NDArray[np.float32]
-    ring: NDArray[np.uint16]
+    t0_s: float
+    dt_s: NDArray[np.float32]
     n_packets: int
+
+    def times(self, mask: NDArray[np.bool_] | None = None) -> FloatArray:
+        """Firing times (UTC seconds, float64) of all points, or of the masked ones."""
+        dt = self.dt_s if mask is None else self.dt_s[mask]
+        return self.t0_s + dt.astype(np.float64)
 
     @property
     def t_s(self) -> float:
-        """The scan's time: the median firing time of its points (or its log time when empty)."""
-        if self.times_s.size == 0:
+        """The scan's time: the middle firing time of its points (its log time when empty)."""
+        if self.dt_s.size == 0:
             return self.stamp_ns / _NS
-        return float(np.median(self.times_s))
+        return self.t0_s + float(self.dt_s[self.dt_s.size // 2])
 
 
 @dataclass(frozen=True)
@@ -237,18 +245,20 @@ def _scan_from_pieces(
     index: int, stamp_ns: int, pieces: list[tuple[float, np.ndarray]], n_packets: int
 ) -> Scan:
     if not pieces:
-        empty = np.zeros((0, 3), np.float32)
-        return Scan(index, stamp_ns, empty, np.zeros(0), np.zeros(0, np.float32), np.zeros(0, np.uint16), 0)
-    arrays = [p for _, p in pieces]
-    cloud = arrays[0] if len(arrays) == 1 else np.concatenate(arrays)
-    times = np.concatenate([host + arr[:, 4].astype(np.float64) for host, arr in pieces])
+        return Scan(index, stamp_ns, np.zeros((0, 3), np.float32), stamp_ns / _NS, np.zeros(0, np.float32), 0)
+    t0 = pieces[0][0]
+    if len(pieces) == 1:
+        cloud = pieces[0][1]
+        dt = cloud[:, 4]
+    else:
+        cloud = np.concatenate([arr for _, arr in pieces])
+        dt = np.concatenate([(arr[:, 4] + np.float32(host - t0)) for host, arr in pieces])
     return Scan(
         index=index,
         stamp_ns=stamp_ns,
         points=np.ascontiguousarray(cloud[:, :3]),
-        times_s=times,
-        intensity=np.ascontiguousarray(cloud[:, 3]),
-        ring=cloud[:, 6].astype(np.uint16),
+        t0_s=float(t0),
+        dt_s=np.ascontiguousarray(dt, dtype=np.float32),
         n_packets=n_packets,
     )
 

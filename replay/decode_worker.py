@@ -1,0 +1,102 @@
+"""Read and decode a drive's rotations in a second process, handing scans over shared memory.
+
+Decoding (MCAP read, decompression, velodyne-decoder) is about half of a replay's work; running it
+beside the main process (which logs, cuts bands and finds trees) uses the second core. Scans travel
+through a small ring of shared-memory slots (points and time offsets written once, copied out
+once), not through pickles; only a few scans are in flight, so memory stays bounded. An error in
+the reader comes back as the same one-line message.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+from collections.abc import Iterator
+from multiprocessing.context import BaseContext
+from multiprocessing.shared_memory import SharedMemory
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from replay.reader import ReplayInputError, Scan, iter_scans
+
+SLOTS = 6
+SLOT_POINTS = 160_000  # > a dual-return rotation at 300 RPM (about 116k points)
+_BYTES_PER_POINT = 16  # x, y, z, dt as float32
+
+
+def context() -> BaseContext:
+    """Processes forked from a clean server (none of the main process's threads, e.g. Rerun's)."""
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload(["replay.reader", "replay.engine"])
+    return ctx
+
+
+def _slot_views(shm: SharedMemory, slot: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    base = slot * SLOT_POINTS * _BYTES_PER_POINT
+    pts = np.ndarray((n, 3), np.float32, shm.buf, base)
+    dt = np.ndarray((n,), np.float32, shm.buf, base + SLOT_POINTS * 12)
+    return pts, dt
+
+
+def _produce(shm_name: str, free: Any, ready: Any, path: str, kwargs: dict[str, Any]) -> None:
+    shm = SharedMemory(name=shm_name)
+    try:
+        for scan in iter_scans(path, **kwargs):
+            n = scan.points.shape[0]
+            if n > SLOT_POINTS:  # too big for a slot: send it whole (rare, never wrong)
+                ready.put(("scan", scan))
+                continue
+            slot = free.get()
+            pts, dt = _slot_views(shm, slot, n)
+            pts[...] = scan.points
+            dt[...] = scan.dt_s
+            ready.put(("slot", (slot, n, scan.index, scan.stamp_ns, scan.t0_s, scan.n_packets)))
+        ready.put(("end", None))
+    except (ValueError, OSError) as exc:  # every reader error is a ValueError naming the problem
+        ready.put(("error", str(exc)))
+    finally:
+        shm.close()
+
+
+def scans_in_worker(
+    path: str | Path,
+    *,
+    start_ns: int | None = None,
+    end_ns: int | None = None,
+    recover: bool = False,
+    model: str | None = None,
+    ctx: BaseContext | None = None,
+) -> Iterator[Scan]:
+    """Like :func:`replay.reader.iter_scans`, decoded in a child process."""
+    ctx = ctx or context()
+    shm = SharedMemory(create=True, size=SLOTS * SLOT_POINTS * _BYTES_PER_POINT)
+    free = ctx.Queue()
+    ready = ctx.Queue(maxsize=SLOTS + 2)
+    for slot in range(SLOTS):
+        free.put(slot)
+    kwargs = {"start_ns": start_ns, "end_ns": end_ns, "recover": recover, "model": model}
+    proc = ctx.Process(target=_produce, args=(shm.name, free, ready, str(path), kwargs), daemon=True)  # type: ignore[attr-defined]
+    proc.start()
+    try:
+        while True:
+            kind, payload = ready.get()
+            if kind == "slot":
+                slot, n, index, stamp_ns, t0_s, n_packets = payload
+                pts, dt = _slot_views(shm, slot, n)
+                scan = Scan(index, stamp_ns, pts.copy(), t0_s, dt.copy(), n_packets)
+                del pts, dt
+                free.put(slot)
+                yield scan
+            elif kind == "scan":
+                yield payload
+            elif kind == "error":
+                raise ReplayInputError(payload)
+            else:
+                break
+    finally:
+        if proc.is_alive():
+            proc.terminate()
+        proc.join()
+        shm.close()
+        shm.unlink()
