@@ -17,7 +17,7 @@ from recorder.imports.ins_csv import InsCsvError
 from recorder.imports.pcap import MODELS, CaptureError, import_pcap
 from recorder.imports.rosbag import BagError, import_rosbag
 from recorder.info import drive_info, format_info
-from recorder.reading import DriveReadError
+from recorder.reading import DriveReadError, repair_drive
 from recorder.sources.endpoints import EndpointError, parse_endpoint
 from recorder.sources.session import RecordConfig, RecordingSession, default_status_stream
 from recorder.writer import COMPRESSIONS
@@ -120,9 +120,12 @@ def cmd_import(a: argparse.Namespace) -> int:
 def cmd_info(a: argparse.Namespace) -> int:
     try:
         info = drive_info(a.drive, recover=True if a.recover else None)
+        print(format_info(info))
+        if a.repair:
+            counts = repair_drive(a.drive, a.repair)
+            print(f"repaired copy with a summary: {a.repair} ({sum(counts.values())} messages)")
     except (DriveReadError, OSError) as e:
         return _fail(str(e))
-    print(format_info(info))
     return 0
 
 
@@ -160,6 +163,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("info", help="topics, counts, rates, gaps and clock offsets of a drive")
     p.add_argument("drive")
     p.add_argument("--recover", action="store_true", help="stream the records even if a summary exists")
+    p.add_argument("--repair", metavar="OUT", help="also write every readable record to OUT with a summary")
     p.set_defaults(func=cmd_info)
 
 

@@ -22,9 +22,11 @@ from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
+from mcap.writer import Writer
 
 from recorder import logformat as lf
 from recorder.clock import resolve_top_of_hour
+from recorder.writer import COMPRESSIONS
 
 
 class DriveReadError(ValueError):
@@ -260,6 +262,43 @@ def iter_decoded(
     """Convenience: open, iterate decoded messages of ``topics`` in log-time order, close."""
     with open_drive(path, recover=recover) as drive:
         yield from drive.decoded(topics, start_ns=start_ns, end_ns=end_ns)
+
+
+def repair_drive(src: str | Path, dst: str | Path, *, compression: str = "zstd") -> dict[str, int]:
+    """Rewrite every complete record of a drive that lost its summary into a new, indexed file.
+
+    Tools without a recover mode (rosbags, ROS 2) then read it. Schemas, channels, messages (in
+    file order, times untouched) and metadata records are copied. Returns messages per topic.
+    """
+    src, dst = Path(src), Path(dst)
+    if src.resolve() == dst.resolve():
+        raise DriveReadError(f"{src}: repair needs a different output file")
+    counts: dict[str, int] = {}
+    with open_drive(src, recover=True) as drive, open(dst, "wb") as f:
+        w = Writer(f, compression=COMPRESSIONS[compression])
+        w.start(profile=lf.PROFILE, library="canopycorr repair")
+        schema_ids: dict[int, int] = {}
+        channel_ids: dict[int, int] = {}
+        topics: dict[int, str] = {}
+        for rec in drive._stream_records():
+            if isinstance(rec, Schema):
+                schema_ids[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
+            elif isinstance(rec, Channel):
+                channel_ids[rec.id] = w.register_channel(
+                    rec.topic, rec.message_encoding, schema_ids.get(rec.schema_id, 0), rec.metadata
+                )
+                topics[rec.id] = rec.topic
+            elif isinstance(rec, Message) and rec.channel_id in channel_ids:
+                w.add_message(
+                    channel_ids[rec.channel_id], rec.log_time, rec.data, rec.publish_time, rec.sequence
+                )
+                topic = topics[rec.channel_id]
+                counts[topic] = counts.get(topic, 0) + 1
+            elif isinstance(rec, Metadata):
+                w.add_metadata(rec.name, dict(rec.metadata))
+        w.add_metadata("canopycorr.repair", {"source": src.name, "stopped": drive.report.stopped_reason})
+        w.finish()
+    return counts
 
 
 def packet_device_times_ns(scan: lf.VelodyneScanMsg) -> list[int]:

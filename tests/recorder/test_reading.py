@@ -8,7 +8,7 @@ import shutil
 import pytest
 
 from recorder import logformat as lf
-from recorder.reading import DriveReadError, iter_decoded, open_drive
+from recorder.reading import DriveReadError, iter_decoded, open_drive, repair_drive
 from recorder.records import InsSolution
 from recorder.writer import DriveWriter
 
@@ -94,3 +94,27 @@ def test_unknown_schema_decode_is_named(tmp_path):
 
     with pytest.raises(DriveReadError, match="no decoder for schema 'std_msgs/msg/String'"):
         DriveMessage("/x", "std_msgs/msg/String", 0, 0, 0, b"").decode()
+
+
+def test_repair_makes_a_cut_drive_readable_by_rosbags(tmp_path, rosbags_check):
+    path = tmp_path / "t.mcap"
+    write_jittered(path)
+    cut = tmp_path / "cut.mcap"
+    shutil.copy(path, cut)
+    with open(cut, "r+b") as f:
+        f.truncate(cut.stat().st_size // 2)
+    with pytest.raises(Exception, match="magic"):
+        rosbags_check(cut)
+    fixed = tmp_path / "fixed.mcap"
+    counts = repair_drive(cut, fixed)
+    with open_drive(cut) as d:
+        assert counts == d.message_counts()
+        want = [(m.topic, m.log_time_ns, m.data) for m in d.messages()]
+    with open_drive(fixed) as d:
+        assert d.has_summary
+        assert [(m.topic, m.log_time_ns, m.data) for m in d.messages()] == want
+        assert d.metadata()["canopycorr.repair"]["source"] == "cut.mcap"
+        assert lf.METADATA_RECORDING in d.metadata()
+    assert rosbags_check(fixed) == counts
+    with pytest.raises(DriveReadError, match="different output"):
+        repair_drive(cut, cut)
