@@ -153,6 +153,32 @@ def bare_receive_rate(n: int) -> float:
     return got / (time.perf_counter() - t0 - 2.0)
 
 
+def writer_rates(n: int = 60_000) -> tuple[float, float]:
+    """(DriveWriter packets/s, plain mcap.Writer one-message-per-packet/s), zstd, to a temp file."""
+    from mcap.writer import Writer
+
+    from recorder.writer import DriveWriter
+
+    data, _ = load_capture(CAPTURE)
+    with tempfile.TemporaryDirectory() as tmp:
+        t = time.perf_counter()
+        with DriveWriter(Path(tmp) / "w.mcap", fsync=False) as w:
+            for k in range(n):
+                w.write_lidar_packet(1_700_000_000_000_000_000 + k * 663_000, data[k % len(data)])
+        ours = n / (time.perf_counter() - t)
+        t = time.perf_counter()
+        with open(Path(tmp) / "b.mcap", "wb") as f:
+            b = Writer(f)
+            b.start()
+            sid = b.register_schema("raw", "", b"")
+            cid = b.register_channel("/raw", "raw", sid)
+            for k in range(n):
+                b.add_message(cid, 1_700_000_000_000_000_000 + k * 663_000, data[k % len(data)], 0)
+            b.finish()
+        base = n / (time.perf_counter() - t)
+    return ours, base
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(prog="python -m benchmarks.bench_recorder")
     p.add_argument("--quick", action="store_true", help="5 s real time instead of 20 s")
@@ -160,6 +186,11 @@ def main(argv: list[str] | None = None) -> None:
     if not CAPTURE.exists():
         print(f"skipped: real capture not available ({CAPTURE.name} under ../shared/data)")
         return
+    ours, base = writer_rates()
+    print(
+        f"writer alone (zstd, real packets): DriveWriter {ours:,.0f} packets/s vs plain mcap.Writer one "
+        f"message per packet {base:,.0f}/s (ratio {ours / base:.2f}); {ours / VLP16_DUAL_RATE_HZ:.0f}x 1508/s"
+    )
     rt = 5.0 if a.quick else 20.0
     rate = VLP16_DUAL_RATE_HZ
     print(f"real time: {rt:.0f} s at {rate:.0f} packets/s (+145/s position, 50 Hz OPVT), then a 20x burst")
