@@ -92,9 +92,6 @@ class Vlp16:
         t_fire = t_seq[..., None] + FIRING_S * np.arange(16)
         az = self.azimuth_deg(t_fire)
         az_r = np.deg2rad(az)
-        d_lidar = np.stack(
-            [_COS_EL * np.cos(az_r), -_COS_EL * np.sin(az_r), np.broadcast_to(_SIN_EL, az.shape)], -1
-        )
         flat_t = t_seq.reshape(-1)
         r_rb, p_b = self.drive.poses_row(flat_t)
         r_rl = r_rb @ self.r_bl
@@ -105,7 +102,12 @@ class Vlp16:
             _, p_b2 = self.drive.poses_row(flat_t + 1e-4)
             vel = (p_b2 + r_rb @ self.t_bl - p_l) / 1e-4
         m = len(flat_t)
-        d_row = np.einsum("mij,mlj->mli", r_rl, d_lidar.reshape(m, 16, 3))
+        # direction in the sensor frame (cos el cos az, -cos el sin az, sin el), rotated per sequence
+        ca = (np.cos(az_r) * _COS_EL).reshape(m, 16, 1)
+        sa = (np.sin(az_r) * _COS_EL).reshape(m, 16, 1)
+        d_row = (
+            ca * r_rl[:, None, :, 0] - sa * r_rl[:, None, :, 1] + _SIN_EL[None, :, None] * r_rl[:, None, :, 2]
+        )
         o_row = (
             p_l[:, None, :]
             + r_rl[:, None, :, 2] * _ORIGIN_Z[None, :, None]

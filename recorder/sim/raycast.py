@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from recorder.sim.world import ROW_HALF_WIDTH_M, VOXEL_M, WIRE_RADIUS_M, LeafGrid, Orchard
 
 FloatArray = NDArray[np.float64]
-LEAF_EXTINCTION_PER_M = 9.0
+LEAF_EXTINCTION_PER_M = 6.0
 PARTIAL_LEAF_RATE = 0.35
 MIN_RETURN_SEPARATION_M = 0.6
 MAX_WOODCOCK_STEPS = 40
@@ -95,30 +95,35 @@ def _ground(orchard: Orchard, o: FloatArray, d: FloatArray, max_range: float, gr
 
 
 def _cylinders(
-    orchard: Orchard, o: FloatArray, d: FloatArray, s_lo: float, s_hi: float, l_row: float
+    orchard: Orchard, o: FloatArray, d: FloatArray, t_in: FloatArray, t_out: FloatArray, l_row: float
 ) -> tuple[FloatArray, NDArray[np.uint8]]:
+    """Nearest trunk or pole hit of rays crossing a row's slab over [t_in, t_out]."""
     cyl = orchard.cylinders
-    sel = np.nonzero((cyl.s > s_lo) & (cyl.s < s_hi) & (np.abs(cyl.lat - l_row) < ROW_HALF_WIDTH_M))[0]
     n = len(o)
     best = np.full(n, np.inf)
     mat = np.zeros(n, np.uint8)
-    if len(sel) == 0 or n == 0:
+    if n == 0:
         return best, mat
-    cs, cl, r = cyl.s[sel], cyl.lat[sel], cyl.radius[sel]
-    ds, dl = d[:, 0:1], d[:, 1:2]
-    a = ds * ds + dl * dl
-    es, el = o[:, 0:1] - cs, o[:, 1:2] - cl
-    b = es * ds + el * dl
-    c = es * es + el * el - r * r
-    disc = b * b - a * c
-    with np.errstate(invalid="ignore", divide="ignore"):
-        t = (-b - np.sqrt(disc)) / a
-    z = o[:, 2:3] + t * d[:, 2:3]
-    hit = (disc > 0) & (t > 0) & (z >= cyl.z_lo[sel]) & (z <= cyl.z_hi[sel])
-    t = np.where(hit, t, np.inf)
-    k = np.argmin(t, axis=1)
-    best = t[np.arange(n), k]
-    mat = np.where(np.isfinite(best), cyl.material[sel][k], 0).astype(np.uint8)
+    s_a, s_b = o[:, 0] + t_in * d[:, 0], o[:, 0] + t_out * d[:, 0]
+    lo, hi = np.minimum(s_a, s_b), np.maximum(s_a, s_b)
+    in_row = np.abs(cyl.lat - l_row) < ROW_HALF_WIDTH_M
+    sel = np.nonzero(in_row & (cyl.s > lo.min() - 0.2) & (cyl.s < hi.max() + 0.2))[0]
+    for k in sel.tolist():
+        r = cyl.radius[k]
+        cand = np.nonzero((lo - r <= cyl.s[k]) & (hi + r >= cyl.s[k]))[0]
+        if len(cand) == 0:
+            continue
+        oc, dc = o[cand], d[cand]
+        es, el = oc[:, 0] - cyl.s[k], oc[:, 1] - cyl.lat[k]
+        a2 = dc[:, 0] ** 2 + dc[:, 1] ** 2
+        b2 = es * dc[:, 0] + el * dc[:, 1]
+        disc = b2 * b2 - a2 * (es * es + el * el - r * r)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            t = (-b2 - np.sqrt(disc)) / a2
+        z = oc[:, 2] + t * dc[:, 2]
+        hit = (disc > 0) & (t > 0) & (z >= cyl.z_lo[k]) & (z <= cyl.z_hi[k]) & (t < best[cand])
+        best[cand[hit]] = t[hit]
+        mat[cand[hit]] = cyl.material[k]
     return best, mat
 
 
@@ -251,7 +256,6 @@ def cast(
     n = len(o)
     t_solid = _ground(orchard, o, d, max_range, group)
     m_solid = np.where(np.isfinite(t_solid), GROUND, NONE).astype(np.uint8)
-    s_lo, s_hi = float(o[:, 0].min()) - 2.5, float(o[:, 0].max()) + 2.5
     leaf_t = np.full(n, np.inf)
     grids = (orchard.target_leaves, orchard.neighbour_leaves)
     slabs = [_slab(g, o, d) for g in grids]
@@ -260,7 +264,7 @@ def cast(
         if len(ci) == 0:
             continue
         oc, dc = o[ci], d[ci]
-        tc, mc = _cylinders(orchard, oc, dc, s_lo, s_hi, g.l_row)
+        tc, mc = _cylinders(orchard, oc, dc, t_in[ci], t_out[ci], g.l_row)
         tw = _wires(orchard, g, oc, dc, rng)
         closer = tw < tc
         tc = np.where(closer, tw, tc)

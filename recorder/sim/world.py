@@ -124,6 +124,8 @@ class LeafGrid:
         self._seed = seed
         self._tiles: OrderedDict[int, NDArray[np.int16]] = OrderedDict()
         self._side: dict[int, NDArray[np.int32]] = {}
+        self._last_t = -1
+        self._last_grid = np.zeros((0, 0, 0), dtype=np.int16)
         self.n_tiles = -(-self.ns // TILE_VOXELS)
 
     def ground_at(self, s: FloatArray) -> FloatArray:
@@ -137,9 +139,12 @@ class LeafGrid:
 
     def tile(self, t: int) -> NDArray[np.int16]:
         """Owner array (TILE_VOXELS, nl, nz) of tile ``t``: tree index + 1, 0 where empty."""
+        if t == self._last_t:
+            return self._last_grid
         grid = self._tiles.get(t)
         if grid is not None:
             self._tiles.move_to_end(t)
+            self._last_t, self._last_grid = t, grid
             return grid
         grid = np.zeros((TILE_VOXELS, self.nl, self.nz), dtype=np.int16)
         i0 = t * TILE_VOXELS
@@ -174,6 +179,7 @@ class LeafGrid:
         if len(self._tiles) > MAX_TILES:
             old, _ = self._tiles.popitem(last=False)
             self._side.pop(old, None)
+        self._last_t, self._last_grid = t, grid
         return grid
 
     def side_view_empty(
