@@ -93,6 +93,8 @@ def cmd_import(a: argparse.Namespace) -> int:
                 a.out,
                 model=a.model,
                 ins_csv=a.ins_csv,
+                lidar_port=a.lidar_port,
+                position_port=a.position_port,
                 compression=a.compression,
                 progress=not a.quiet,
             )
@@ -155,6 +157,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True)
     p.add_argument("--model", choices=MODELS, help="sensor model, overriding the packets' product id")
     p.add_argument("--ins-csv", help="INS solutions as CSV (columns: docs/log-format.md)")
+    p.add_argument("--lidar-port", type=int, default=2368, help="pcap: UDP port of the data packets")
+    p.add_argument("--position-port", type=int, default=8308, help="pcap: UDP port of the position packets")
     p.add_argument("--resplit", action="store_true", help="rosbag: re-cut rotations at the azimuth wrap")
     p.add_argument("--compression", choices=sorted(COMPRESSIONS), default="zstd")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

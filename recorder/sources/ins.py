@@ -140,6 +140,7 @@ class InsReader:
         self.bytes = 0
         self.solutions = 0
         self.disconnects = 0
+        self.parse_errors = 0
         self.connected = False
         self.last_error: str | None = None
         self._transport: _Transport | None = None
@@ -152,7 +153,7 @@ class InsReader:
 
     @property
     def rejected(self) -> int:
-        return rejected_count(self.parser)
+        return rejected_count(self.parser) + self.parse_errors
 
     def start(self) -> None:
         self._thread.start()
@@ -194,9 +195,13 @@ class InsReader:
             self.chunks += 1
             self.bytes += len(chunk)
             self._on_raw(t, chunk)
-            for _frame, sol in self.parser.feed(chunk, reference_ns=t):
-                self.solutions += 1
-                self._on_solution(t, sol)
+            try:
+                for _frame, sol in self.parser.feed(chunk, reference_ns=t):
+                    self.solutions += 1
+                    self._on_solution(t, sol)
+            except ValueError as e:  # a parser that gives up on a chunk: the raw bytes are kept
+                self.parse_errors += 1
+                self.last_error = f"INS {self.endpoint.url}: {e}"
 
     def stop(self) -> None:
         self._stop.set()

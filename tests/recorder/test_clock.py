@@ -96,3 +96,12 @@ def test_gps_time_agrees_with_the_protocol_parsers_conversion(ref, ms):
     assert resolve_ms_of_week(ms, ref) == gpstime.resolve_ms_of_week(ms, ref)
     week, _ = utc_ns_to_gps_time(ref)
     assert gps_time_to_utc_ns(week, ms) == gpstime.gps_to_utc_ns(week, ms)
+
+
+def test_host_clock_ignores_wall_clock_steps(monkeypatch):
+    clock = HostClock()
+    before = clock.now_ns()
+    monkeypatch.setattr("recorder.clock.time.time_ns", lambda: 0)  # the wall clock jumps to 1970
+    after = clock.now_ns()
+    assert after >= before
+    assert clock.drift_from_wall_ns() < -1_000_000_000 * 1_000_000_000
