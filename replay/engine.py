@@ -154,7 +154,14 @@ def _work(job: TreeJob) -> list[TreeOutcome] | str:
 def run_tree(
     job: TreeJob, timeline: InsTimeline, truth: TruthPoses | None, config: PipelineConfig
 ) -> list[TreeOutcome] | str:
-    """Pipeline + truth scoring for one tree; a one-line reason instead when it cannot be done."""
+    """Pipeline + truth scoring for one tree; a one-line reason instead when it cannot be done.
+
+    Distances whose spraying time lies past the end of the INS track are left out (near the end
+    of a drive); the tree is skipped only when none is left.
+    """
+    config = _reachable(job.frame, timeline, config)
+    if isinstance(config, str):
+        return config
     try:
         results = process_tree(job.frame, timeline, config)
     except CanopycorrError as exc:
@@ -175,6 +182,24 @@ def run_tree(
         out.append(TreeOutcome(r, mean_error(r.scanned_points, true), mean_error(r.corrected_points, true)))
         del k
     return out
+
+
+def _reachable(frame: TreeFrame, timeline: InsTimeline, config: PipelineConfig) -> PipelineConfig | str:
+    try:
+        s_ref = float(timeline.distance_at(frame.t_ref_s))
+    except CanopycorrError as exc:
+        return f"tree {frame.tree_id}: {exc}"
+    end = float(timeline.distance_m[-1])
+    keep = [k for k, d in enumerate(config.distances_m) if s_ref + d <= end]
+    if len(keep) == len(config.distances_m):
+        return config
+    if not keep:
+        return f"tree {frame.tree_id}: the INS track ends {end - s_ref:.2f} m after it, before every nozzle"
+    return replace(
+        config,
+        distances_m=tuple(config.distances_m[k] for k in keep),
+        nozzles=tuple(config.nozzle(k) for k in keep),
+    )
 
 
 # ------------------------------------------------------------------------------------ tree finder
@@ -469,7 +494,6 @@ __all__ = [
     "TreeTracker",
     "default_workers",
     "pipeline_config",
-    "replace",
     "run_replay",
     "run_tree",
 ]

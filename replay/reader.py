@@ -364,7 +364,19 @@ def read_ins(path: str | Path, *, recover: bool = False) -> tuple[np.ndarray, li
     return np.asarray(times, dtype=np.int64), sols, source
 
 
-def build_timeline(times_ns: np.ndarray, sols: list[InsSolution], *, max_gap_s: float = 0.2) -> InsTimeline:
+#: Odometer deadband (m): INS positions are quantised to about 1 cm (Inertial Labs OPVT: 1e-7 deg,
+#: 1 cm altitude), which at 50 Hz and 4.5 km/h (2.5 cm steps) inflates the raw 3D arc length by
+#: about 3 %; counting only moves of 10 cm or more brings it within 0.5 % of the true track.
+ODOMETER_STEP_M = 0.1
+
+
+def build_timeline(
+    times_ns: np.ndarray,
+    sols: list[InsSolution],
+    *,
+    max_gap_s: float = 0.2,
+    min_step_m: float = ODOMETER_STEP_M,
+) -> InsTimeline:
     """The canopycorr INS timeline on the shared clock; repeated receive times are dropped."""
     order = np.argsort(times_ns, kind="stable")
     t = times_ns[order]
@@ -382,6 +394,7 @@ def build_timeline(times_ns: np.ndarray, sols: list[InsSolution], *, max_gap_s: 
             geo[:, 1],
             geo[:, 2],
             max_gap_s=max_gap_s,
+            min_step_m=min_step_m,
         )
     except CanopycorrError as exc:
         raise ReplayInputError(f"INS timeline: {exc}") from exc
