@@ -164,6 +164,7 @@ def import_pcap(
         }
     bar = tqdm(total=pcap.stat().st_size, unit="B", unit_scale=True, desc=pcap.name, disable=not progress)
     ins_i = 0
+    other_ports: dict[int, int] = {}
     with DriveWriter(out, metadata=metadata, compression=compression) as w:
         for d in iter_udp(pcap):
             bar.update(len(d.payload) + 58)
@@ -187,11 +188,18 @@ def import_pcap(
                     report.malformed += 1
             else:
                 report.other_packets += 1
+                other_ports[d.dport] = other_ports.get(d.dport, 0) + 1
         for row in ins_rows[ins_i:]:
             w.write_ins_solution(row.receive_ns, row.solution)
         report.ins_solutions = len(ins_rows)
     bar.close()
     report.rotations = w.rotations_written
+    if other_ports:
+        seen = ", ".join(f"{port} ({n})" for port, n in sorted(other_ports.items()))
+        report.notes.append(
+            f"{report.other_packets} UDP datagrams on other ports ignored: {seen}; "
+            f"data port {lidar_port}, position port {position_port}"
+        )
     if w.write_errors:
         report.notes.append(f"write errors: {w.write_errors} ({w.last_error})")
     return report

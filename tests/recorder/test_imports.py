@@ -185,3 +185,11 @@ def test_pcapng_capture_imports_the_same(tmp_path, rust_vlp16_pcap, udp_reader):
     data, pos = drive_packets(tmp_path / "ng.mcap")
     assert [p for _, p in data] == [p.payload for p in src if p.dport == 2368]
     assert [p for _, p in pos] == [p.payload for p in src if p.dport == 8308]
+
+
+def test_datagrams_on_other_ports_are_reported(tmp_path, rust_vlp16_pcap):
+    report = import_pcap(rust_vlp16_pcap, tmp_path / "d.mcap", lidar_port=9999)
+    assert (report.lidar_packets, report.position_packets, report.other_packets) == (0, 16, 84)
+    assert report.notes == [
+        "84 UDP datagrams on other ports ignored: 2368 (84); data port 9999, position port 8308"
+    ]
