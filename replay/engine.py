@@ -159,9 +159,10 @@ def run_tree(
     Distances whose spraying time lies past the end of the INS track are left out (near the end
     of a drive); the tree is skipped only when none is left.
     """
-    config = _reachable(job.frame, timeline, config)
-    if isinstance(config, str):
-        return config
+    reachable = _reachable(job.frame, timeline, config)
+    if isinstance(reachable, str):
+        return reachable
+    config = reachable
     try:
         results = process_tree(job.frame, timeline, config)
     except CanopycorrError as exc:
