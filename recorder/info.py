@@ -2,9 +2,9 @@
 
 Works on files that lost their summary too (recover mode streams the records). Per stream: message
 count, span, rate, and gaps (intervals longer than ``gap_factor`` times the median interval; for
-the LiDAR, measured between the packets' own device stamps, with the number of packets the gaps
-hide). Clock offsets are
-measured from the data: header/publish time (device, UTC) minus receive time.
+sensor streams, measured on the devices' own stamps, as receive times on a network come in bursts,
+with the number of messages the gaps hide). Clock offsets are measured from the data:
+header/publish time (device, UTC) minus receive time.
 """
 
 from __future__ import annotations
@@ -18,6 +18,10 @@ import numpy as np
 from recorder import logformat as lf
 from recorder.clock import TOP_OF_HOUR_US_MAX, resolve_top_of_hour
 from recorder.reading import open_drive
+
+
+_DEVICE_STAMPED = {lf.TOPIC_VELODYNE_POSITION, lf.TOPIC_INS_SOLUTION, lf.TOPIC_INS_IMU, lf.TOPIC_INS_FIX}
+"""Topics whose gaps and rates are measured on device time (receive times are bursty on a network)."""
 
 
 @dataclass(frozen=True)
@@ -103,7 +107,8 @@ def drive_info(path: str | Path, *, gap_factor: float = 3.0, recover: bool | Non
                 if scan.packets:
                     offsets.setdefault(m.topic, []).append(scan.stamp_ns - int(scan.packet_stamps_ns[0]))
                 continue
-            times.setdefault(m.topic, []).append(m.log_time_ns)
+            device_stamped = m.topic in _DEVICE_STAMPED
+            times.setdefault(m.topic, []).append(m.publish_time_ns if device_stamped else m.log_time_ns)
             if m.topic in (lf.TOPIC_INS_SOLUTION, lf.TOPIC_VELODYNE_POSITION):
                 offsets.setdefault(m.topic, []).append(m.publish_time_ns - m.log_time_ns)
             if m.topic == lf.TOPIC_RECORDER_STATS:
@@ -161,13 +166,13 @@ def format_info(info: DriveInfo) -> str:
         lines.append(f"  lidar model {lidar.get(lf.KEY_MODEL, '?')} ({lidar.get('model_source', 'given')})")
     lines.append(
         f"  {'topic':<22}{'schema':<34}{'msgs':>8}{'items':>9}{'rate Hz':>10}{'gaps':>6}{'max gap s':>11}"
-        f"{'missing':>9}{'offset s':>15}"
+        f"{'missing':>9}{'offset s':>19}"
     )
     for s in info.streams:
         off = f"{s.clock_offset_s:+.6f}" if s.clock_offset_s is not None else "-"
         lines.append(
             f"  {s.topic:<22}{s.schema:<34}{s.messages:>8}{s.items:>9}{s.rate_hz:>10.2f}{s.gaps:>6}"
-            f"{s.max_gap_s:>11.4f}{s.missing_estimate:>9}{off:>15}"
+            f"{s.max_gap_s:>11.4f}{s.missing_estimate:>9}{off:>19}"
         )
     if info.last_stats is not None:
         st = info.last_stats
