@@ -19,7 +19,6 @@ from recorder import logformat as lf
 from recorder.clock import TOP_OF_HOUR_US_MAX, resolve_top_of_hour
 from recorder.reading import open_drive
 
-
 _DEVICE_STAMPED = {lf.TOPIC_VELODYNE_POSITION, lf.TOPIC_INS_SOLUTION, lf.TOPIC_INS_IMU, lf.TOPIC_INS_FIX}
 """Topics whose gaps and rates are measured on device time (receive times are bursty on a network)."""
 
