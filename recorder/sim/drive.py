@@ -28,7 +28,7 @@ from recorder.sim.world import Orchard
 KIND_LIDAR = "lidar"
 KIND_POSITION = "position"
 KIND_INS = "ins"
-LIDAR_BATCH_PACKETS = 150
+LIDAR_BATCH_PACKETS = 300
 
 
 @dataclass(frozen=True)

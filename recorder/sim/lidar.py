@@ -127,18 +127,16 @@ class Vlp16:
         refl_table = np.zeros(8)
         for mat, value in REFLECTIVITY.items():
             refl_table[mat] = value
-        t1 = (
-            hits.t1 + rng.normal(0.0, noise.range_noise_m, hits.t1.shape)
-            if noise.range_noise_m > 0
-            else hits.t1
-        )
-        t2 = (
-            hits.t2 + rng.normal(0.0, noise.range_noise_m, hits.t2.shape)
-            if noise.range_noise_m > 0
-            else hits.t2
-        )
-        r1 = refl_table[hits.m1] * hits.e1 + rng.normal(0.0, noise.reflectivity_noise, hits.t1.shape)
-        r2 = refl_table[hits.m2] * hits.e2 + rng.normal(0.0, noise.reflectivity_noise, hits.t1.shape)
+        t1, t2 = hits.t1.copy(), hits.t2.copy()
+        r1 = refl_table[hits.m1] * hits.e1
+        r2 = refl_table[hits.m2] * hits.e2
+        has1, has2_i = np.nonzero(np.isfinite(t1))[0], np.nonzero(np.isfinite(t2))[0]
+        if noise.range_noise_m > 0:
+            t1[has1] += rng.normal(0.0, noise.range_noise_m, len(has1))
+            t2[has2_i] += rng.normal(0.0, noise.range_noise_m, len(has2_i))
+        if noise.reflectivity_noise > 0:
+            r1[has1] += rng.normal(0.0, noise.reflectivity_noise, len(has1))
+            r2[has2_i] += rng.normal(0.0, noise.reflectivity_noise, len(has2_i))
         has2 = np.isfinite(t2)
         strongest_is_2 = has2 & (r2 > r1)
         t_last = np.where(has2, t2, t1)

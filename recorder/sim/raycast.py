@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 from recorder.sim.world import ROW_HALF_WIDTH_M, VOXEL_M, WIRE_RADIUS_M, LeafGrid, Orchard
 
 FloatArray = NDArray[np.float64]
-LEAF_EXTINCTION_PER_M = 6.0
+LEAF_EXTINCTION_PER_M = 5.0
 PARTIAL_LEAF_RATE = 0.35
 MIN_RETURN_SEPARATION_M = 0.6
 MAX_WOODCOCK_STEPS = 40
@@ -150,7 +150,21 @@ def _wires(orchard: Orchard, grid: LeafGrid, o: FloatArray, d: FloatArray, rng: 
     return out
 
 
+def _slab_towards(grid: LeafGrid, o: FloatArray, d: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """:func:`_slab` for the rays heading towards the row (origins lie outside every slab)."""
+    n = len(o)
+    t_in, t_out = np.full(n, np.inf), np.full(n, -np.inf)
+    side = o[:, 1] < grid.l_row - ROW_HALF_WIDTH_M
+    towards = np.nonzero(
+        np.where(side, d[:, 1] > 0, d[:, 1] < 0) | (np.abs(o[:, 1] - grid.l_row) <= ROW_HALF_WIDTH_M)
+    )[0]
+    if len(towards):
+        t_in[towards], t_out[towards] = _slab(grid, o[towards], d[towards])
+    return t_in, t_out
+
+
 def _slab(grid: LeafGrid, o: FloatArray, d: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """[t_in, t_out) of each ray inside the row's slab and its leaf layer (empty: t_in >= t_out)."""
     with np.errstate(divide="ignore", invalid="ignore"):
         t_a = (grid.l_row - ROW_HALF_WIDTH_M - o[:, 1]) / d[:, 1]
         t_b = (grid.l_row + ROW_HALF_WIDTH_M - o[:, 1]) / d[:, 1]
@@ -258,7 +272,7 @@ def cast(
     m_solid = np.where(np.isfinite(t_solid), GROUND, NONE).astype(np.uint8)
     leaf_t = np.full(n, np.inf)
     grids = (orchard.target_leaves, orchard.neighbour_leaves)
-    slabs = [_slab(g, o, d) for g in grids]
+    slabs = [_slab_towards(g, o, d) for g in grids]
     for g, (t_in, t_out) in zip(grids, slabs, strict=True):
         ci = np.nonzero((t_in < t_out) & (t_in < t_solid))[0]
         if len(ci) == 0:

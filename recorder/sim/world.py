@@ -227,7 +227,8 @@ class LeafGrid:
         self, i: NDArray[np.int64], j: NDArray[np.int64], k: NDArray[np.int64]
     ) -> NDArray[np.bool_]:
         """Whether global voxels (i along the row, j across, k up from the ground) hold leaves."""
-        ok = (i >= 0) & (i < self.ns) & (j >= 0) & (j < self.nl) & (k >= 0) & (k < self.nz)
+        # one unsigned compare per axis also rejects negative indices
+        ok = (i.view(np.uint64) < self.ns) & (j.view(np.uint64) < self.nl) & (k.view(np.uint64) < self.nz)
         out = np.zeros(len(i), bool)
         if not ok.any():
             return out
