@@ -141,6 +141,21 @@ class SimConfig:
             BODY_FRAME, LIDAR_FRAME, np.array(self.mount_rotation), np.array(self.mount_translation)
         )
 
+    @property
+    def mount(self) -> Transform:
+        """``base_link_T_velodyne`` (alias of :attr:`body_T_lidar`)."""
+        return self.body_T_lidar
+
+    def with_mount(self, base_link_T_velodyne: Transform) -> SimConfig:
+        """A copy with another LiDAR mount extrinsic."""
+        r = base_link_T_velodyne.rotation
+        t = base_link_T_velodyne.translation
+        return replace(
+            self,
+            mount_rotation=tuple((float(a), float(b), float(c)) for a, b, c in r.tolist()),
+            mount_translation=(float(t[0]), float(t[1]), float(t[2])),
+        )
+
     def with_(self, **changes: Any) -> SimConfig:
         """A copy with some fields changed."""
         return replace(self, **changes)

@@ -59,3 +59,14 @@ def test_site_spacing() -> None:
     assert SimConfig(site="site2").spacing_m == 1.40
     assert SimConfig(site="site1").spacing_m == 1.22
     assert SimConfig(site="site1", tree_spacing_m=1.5).spacing_m == 1.5
+
+
+def test_mount_round_trip() -> None:
+    from canopycorr.frames import BODY_FRAME, LIDAR_FRAME, Transform, rot_z, study_mount
+
+    assert SimConfig().mount.name == study_mount().name
+    assert (SimConfig().mount.rotation == study_mount().rotation).all()
+    other = Transform(BODY_FRAME, LIDAR_FRAME, rot_z(0.3) @ study_mount().rotation, [0.1, 0.0, 0.05])
+    cfg = SimConfig().with_mount(other)
+    assert abs(cfg.mount.rotation - other.rotation).max() < 1e-15
+    assert SimConfig.from_metadata(cfg.to_metadata()) == cfg
