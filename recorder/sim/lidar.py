@@ -70,6 +70,8 @@ class Vlp16:
         self.n_packets = int(np.floor((config.duration_s - self.t_first) / self.period_s)) + 1
         mount = config.body_T_lidar
         self.r_bl, self.t_bl = mount.rotation, mount.translation
+        step = np.deg2rad(self.omega_deg_s * FIRING_S * np.arange(16))
+        self._cos_step, self._sin_step = np.cos(step), np.sin(step)
 
     def packet_times(self, p0: int, p1: int) -> FloatArray:
         """Simulation times of the first firing of packets p0..p1-1."""
@@ -84,14 +86,15 @@ class Vlp16:
     def rays(self, p0: int, p1: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """Row-frame origins and directions of every firing of packets p0..p1-1.
 
-        Returns (origins (P,K,16,3), directions (P,K,16,3), firing times (P,K,16), azimuths deg).
+        Returns (origins (P,K,16,3), directions (P,K,16,3), firing times (P,K,16), azimuth of
+        each sequence's first firing in degrees (P,K)).
         """
         tp = self.packet_times(p0, p1)
         k = self.sequences
         t_seq = tp[:, None] + SEQUENCE_S * np.arange(k)
         t_fire = t_seq[..., None] + FIRING_S * np.arange(16)
-        az = self.azimuth_deg(t_fire)
-        az_r = np.deg2rad(az)
+        az = self.azimuth_deg(t_seq)
+        az_r = np.deg2rad(az).reshape(-1, 1)
         flat_t = t_seq.reshape(-1)
         r_rb, p_b = self.drive.poses_row(flat_t)
         r_rl = r_rb @ self.r_bl
@@ -103,8 +106,10 @@ class Vlp16:
             vel = (p_b2 + r_rb @ self.t_bl - p_l) / 1e-4
         m = len(flat_t)
         # direction in the sensor frame (cos el cos az, -cos el sin az, sin el), rotated per sequence
-        ca = (np.cos(az_r) * _COS_EL).reshape(m, 16, 1)
-        sa = (np.sin(az_r) * _COS_EL).reshape(m, 16, 1)
+        # each laser's azimuth is the sequence's plus its 2.304 us of spin (angle addition)
+        c0, s0 = np.cos(az_r), np.sin(az_r)
+        ca = ((c0 * self._cos_step - s0 * self._sin_step) * _COS_EL).reshape(m, 16, 1)
+        sa = ((s0 * self._cos_step + c0 * self._sin_step) * _COS_EL).reshape(m, 16, 1)
         d_row = (
             ca * r_rl[:, None, :, 0] - sa * r_rl[:, None, :, 1] + _SIN_EL[None, :, None] * r_rl[:, None, :, 2]
         )
@@ -162,12 +167,12 @@ class Vlp16:
             do, ro = quantise(t_odd, r_odd)
             dist = np.stack([dl.reshape(n_p, 6, 32), do.reshape(n_p, 6, 32)], 2).reshape(n_p, 12, 32)
             refl = np.stack([rl.reshape(n_p, 6, 32), ro.reshape(n_p, 6, 32)], 2).reshape(n_p, 12, 32)
-            block_az = np.repeat(az[:, 0::2, 0], 2, axis=1)
+            block_az = np.repeat(az[:, 0::2], 2, axis=1)
         else:
             t_sel, r_sel = (t_last, r_last) if cfg.return_mode == "last" else (t_strong, r_strong)
             dd, rr = quantise(t_sel, r_sel)
             dist, refl = dd.reshape(n_p, 12, 32), rr.reshape(n_p, 12, 32)
-            block_az = az[:, 0::2, 0]
+            block_az = az[:, 0::2]
         blocks["azimuth"] = np.round(block_az * 100.0).astype(np.int64) % 36000
         blocks["channels"]["distance"] = dist
         blocks["channels"]["reflectivity"] = refl

@@ -239,24 +239,24 @@ def _woodcock(
         active, ta, tb = active[keep], ta[keep], tb[keep]
         i0, i1, j0, j1, k0, k1 = i0[keep], i1[keep], j0[keep], j1[keep], k0[keep], k1[keep]
     t = ta.copy()
+    live = np.ones(len(active), bool)
     for _ in range(MAX_WOODCOCK_STEPS):
         t += rng.exponential(1.0 / LEAF_EXTINCTION_PER_M, len(active))
-        inside = t < tb
-        if not inside.all():
-            active, t, tb = active[inside], t[inside], tb[inside]
-            i0, i1, j0, j1, k0, k1 = i0[inside], i1[inside], j0[inside], j1[inside], k0[inside], k1[inside]
-        if len(active) == 0:
-            break
-        occ = grid.occupied_voxels(
+        live &= t < tb
+        occ = live & grid.occupied_voxels(
             np.floor(i0 + i1 * t).astype(np.int64),
             np.floor(j0 + j1 * t).astype(np.int64),
             np.floor(k0 + k1 * t).astype(np.int64),
         )
-        if occ.any():
-            out[active[occ]] = t[occ]
-            keep = ~occ
-            active, t, tb = active[keep], t[keep], tb[keep]
-            i0, i1, j0, j1, k0, k1 = i0[keep], i1[keep], j0[keep], j1[keep], k0[keep], k1[keep]
+        out[active[occ]] = t[occ]
+        live &= ~occ
+        n_live = int(np.count_nonzero(live))
+        if n_live == 0:
+            break
+        if n_live < 0.6 * len(active):  # compact now and then, not every step
+            active, t, tb = active[live], t[live], tb[live]
+            i0, i1, j0, j1, k0, k1 = i0[live], i1[live], j0[live], j1[live], k0[live], k1[live]
+            live = np.ones(len(active), bool)
     return out
 
 
