@@ -7,7 +7,9 @@ Measured in the same run:
   packets, INS frames, merged in host order (``SimulatedDrive.events()``);
 * baseline 1: filling and serialising the same number of 1206-byte packets with numpy and
   nothing else (the floor for any packet generator in Python);
-* baseline 2: velodyne-decoder decoding the simulated packets (what a reader pays per packet).
+* baseline 2: velodyne-decoder decoding the simulated packets (what a reader pays per packet);
+* the streaming INS parsers on the simulated INS bytes (64-byte chunks) against a bare loop
+  that only unpacks and checksums each OPVT frame / splits each NMEA sentence.
 
 Printed: seconds, x real time (target >= 5x, i.e. <= 12 s for 60 s) and the ratios.
 """
@@ -15,6 +17,7 @@ Printed: seconds, x real time (target >= 5x, i.e. <= 12 s for 60 s) and the rati
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import time
 
@@ -23,10 +26,8 @@ import numpy as np
 
 def _pin_one_core() -> None:
     if hasattr(os, "sched_setaffinity"):
-        try:
+        with contextlib.suppress(OSError):
             os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
-        except OSError:
-            pass
 
 
 def main() -> None:
@@ -85,11 +86,52 @@ def main() -> None:
             points += len(r[1])
     t_dec = time.perf_counter() - t0
 
+    ins = _parser_rates(args.duration)
+
     print(f"simulated drive: {args.duration:g} s on {args.site} at {args.rpm:g} RPM, one core")
     print(f"  events: {counts}  ({points} decoded points)")
     print(f"  simulation        {t_sim:7.2f} s   {args.duration / t_sim:6.1f} x real time  (target >= 5x)")
     print(f"  baseline pack     {t_pack:7.2f} s   simulation / pack   = {t_sim / t_pack:6.1f}")
     print(f"  baseline decode   {t_dec:7.2f} s   simulation / decode = {t_sim / t_dec:6.1f}")
+    for name, (rate, base) in ins.items():
+        print(
+            f"  {name:<12} parser {rate:9.0f} epochs/s   bare loop {base:9.0f}/s   ratio {base / rate:5.1f}"
+        )
+
+
+def _parser_rates(duration: float) -> dict[str, tuple[float, float]]:
+    """Streaming INS parsers on the simulated bytes (fed in 64-byte chunks) vs bare unpacking."""
+    import struct
+
+    from recorder.protocols.inertiallabs import FrameParser
+    from recorder.protocols.nmea import NmeaParser
+    from recorder.sim import SimConfig, SimulatedDrive
+
+    out = {}
+    for protocol in ("inertiallabs", "nmea"):
+        sd = SimulatedDrive(SimConfig(site="flat", duration_s=min(duration, 60.0), ins_protocol=protocol))
+        data = b"".join(s.payload for s in sd.ins_samples) * 5
+        n = len(sd.ins_samples) * 5
+        parser = FrameParser() if protocol == "inertiallabs" else NmeaParser()
+        t0 = time.perf_counter()
+        got = 0
+        for i in range(0, len(data), 64):
+            got += sum(1 for _ in parser.feed(data[i : i + 64], reference_ns=sd.clocks.start_ns))
+        rate = got / (time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        if protocol == "inertiallabs":
+            unpack = struct.Struct("<2sBBH92sH").unpack_from
+            view = memoryview(data)
+            for k in range(n):  # what any reader must do: the checksum and one unpack per frame
+                fields = unpack(data, k * 100)
+                _ = sum(view[k * 100 + 2 : k * 100 + 98]) & 0xFFFF == fields[-1]
+        else:
+            for line in data.split(b"\r\n"):  # split each sentence into fields, no checksum
+                line.split(b",")
+            n = data.count(b"$PASHR")
+        base = n / (time.perf_counter() - t0)
+        out[protocol] = (rate, base)
+    return out
 
 
 if __name__ == "__main__":

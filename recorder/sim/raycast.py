@@ -150,30 +150,21 @@ def _wires(orchard: Orchard, grid: LeafGrid, o: FloatArray, d: FloatArray, rng: 
     return out
 
 
-def _slab_towards(grid: LeafGrid, o: FloatArray, d: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """:func:`_slab` for the rays heading towards the row (origins lie outside every slab)."""
-    n = len(o)
-    t_in, t_out = np.full(n, np.inf), np.full(n, -np.inf)
-    side = o[:, 1] < grid.l_row - ROW_HALF_WIDTH_M
-    towards = np.nonzero(
-        np.where(side, d[:, 1] > 0, d[:, 1] < 0) | (np.abs(o[:, 1] - grid.l_row) <= ROW_HALF_WIDTH_M)
-    )[0]
-    if len(towards):
-        t_in[towards], t_out[towards] = _slab(grid, o[towards], d[towards])
-    return t_in, t_out
-
-
-def _slab(grid: LeafGrid, o: FloatArray, d: FloatArray) -> tuple[FloatArray, FloatArray]:
+def _slab(
+    grid: LeafGrid, o: FloatArray, d: FloatArray, inv_dl: FloatArray | None = None
+) -> tuple[FloatArray, FloatArray]:
     """[t_in, t_out) of each ray inside the row's slab and its leaf layer (empty: t_in >= t_out)."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_a = (grid.l_row - ROW_HALF_WIDTH_M - o[:, 1]) / d[:, 1]
-        t_b = (grid.l_row + ROW_HALF_WIDTH_M - o[:, 1]) / d[:, 1]
+    if inv_dl is None:
+        with np.errstate(divide="ignore"):
+            inv_dl = 1.0 / d[:, 1]
+    rel = grid.l_row - o[:, 1]
     # a ray parallel to the row gives +-inf here (never nan: its origin is never on a slab face)
+    t_a = (rel - ROW_HALF_WIDTH_M) * inv_dl
+    t_b = (rel + ROW_HALF_WIDTH_M) * inv_dl
     t_in = np.maximum(np.minimum(t_a, t_b), 0.0)
     t_out = np.minimum(np.maximum(t_a, t_b), 1e3)
     # clip to the leaf layer: height above the row's ground is close to linear along the ray
-    ok = t_in < t_out
-    idx = np.nonzero(ok)[0]
+    idx = np.nonzero(t_in < t_out)[0]
     if len(idx):
         ta, tb = t_in[idx], t_out[idx]
         oi, di = o[idx], d[idx]
@@ -181,17 +172,16 @@ def _slab(grid: LeafGrid, o: FloatArray, d: FloatArray) -> tuple[FloatArray, Flo
         zb = oi[:, 2] + tb * di[:, 2] - grid.voxel_ground(oi[:, 0] + tb * di[:, 0])
         top = grid.nz * VOXEL_M
         dz = zb - za
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u0 = np.where(np.abs(dz) > 1e-9, (0.0 - za) / dz, np.where(za >= 0, -np.inf, np.inf))
-            u1 = np.where(np.abs(dz) > 1e-9, (top - za) / dz, np.where(za <= top, np.inf, -np.inf))
-        lo = np.clip(np.maximum(np.minimum(u0, u1), 0.0), 0.0, 1.0)
-        hi = np.clip(np.minimum(np.maximum(u0, u1), 1.0), 0.0, 1.0)
+        dz = np.where(np.abs(dz) > 1e-9, dz, 1e-9)  # level rays: u far outside [0, 1] unless inside
+        u0 = -za / dz
+        u1 = (top - za) / dz
+        lo = np.clip(np.minimum(u0, u1), 0.0, 1.0)
+        hi = np.clip(np.maximum(u0, u1), 0.0, 1.0)
         margin = 0.03
-        new_in = ta + lo * (tb - ta) - margin
-        new_out = ta + hi * (tb - ta) + margin
+        span = tb - ta
         empty = hi <= lo
-        t_in[idx] = np.where(empty, np.inf, np.maximum(new_in, ta))
-        t_out[idx] = np.where(empty, -np.inf, np.minimum(new_out, tb))
+        t_in[idx] = np.where(empty, np.inf, np.maximum(ta + lo * span - margin, ta))
+        t_out[idx] = np.where(empty, -np.inf, np.minimum(ta + hi * span + margin, tb))
     return t_in, t_out
 
 
@@ -272,7 +262,9 @@ def cast(
     m_solid = np.where(np.isfinite(t_solid), GROUND, NONE).astype(np.uint8)
     leaf_t = np.full(n, np.inf)
     grids = (orchard.target_leaves, orchard.neighbour_leaves)
-    slabs = [_slab_towards(g, o, d) for g in grids]
+    with np.errstate(divide="ignore"):
+        inv_dl = 1.0 / d[:, 1]
+    slabs = [_slab(g, o, d, inv_dl) for g in grids]
     for g, (t_in, t_out) in zip(grids, slabs, strict=True):
         ci = np.nonzero((t_in < t_out) & (t_in < t_solid))[0]
         if len(ci) == 0:
