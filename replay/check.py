@@ -16,7 +16,7 @@ from typing import Any
 import polars as pl
 
 from replay.engine import ReplayConfig, run_replay
-from replay.reader import ReplayInputError, TimeRange
+from replay.reader import TimeRange
 from replay.results import COLUMNS, KEY_COLUMNS, results_table
 
 GOLDEN_VERSION = 1
@@ -101,10 +101,16 @@ def config_from_json(d: dict[str, Any], *, workers: int = 1) -> ReplayConfig:
 
 
 def golden_document(
-    table: pl.DataFrame, config: ReplayConfig, *, n_scans: int, n_points: int
+    table: pl.DataFrame,
+    config: ReplayConfig,
+    *,
+    n_scans: int,
+    n_points: int,
+    drive: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     return {
         "version": GOLDEN_VERSION,
+        "drive": drive or {},
         "replay": config_to_json(config),
         "tolerances": TOLERANCES,
         "totals": {"scans": n_scans, "points": n_points, "rows": table.height},
@@ -174,8 +180,13 @@ def check_drive(
     config: ReplayConfig | None = None,
     recover: bool = False,
     workers: int = 1,
+    drive_info: dict[str, Any] | None = None,
 ) -> CheckResult:
-    """Replay ``drive`` headless and compare with (or with ``update``, rewrite) the golden file."""
+    """Replay ``drive`` headless and compare with (or with ``update``, rewrite) the golden file.
+
+    ``drive_info`` (with ``update``) records how the drive was made, e.g. the simulator's site and
+    seed, so the golden file says what it is the golden of.
+    """
     gpath = Path(golden_path)
     if update:
         cfg = config
@@ -192,15 +203,14 @@ def check_drive(
         from dataclasses import replace
 
         cfg = replace(cfg, recover=True)
-    try:
-        out = run_replay(drive, cfg)
-    except ReplayInputError:
-        raise
+    out = run_replay(drive, cfg)
     table = results_table(out.outcomes)
     totals = {"scans": out.stats.scans, "points": out.stats.points, "rows": table.height}
     if update:
         gpath.parent.mkdir(parents=True, exist_ok=True)
-        doc = golden_document(table, cfg, n_scans=out.stats.scans, n_points=out.stats.points)
+        doc = golden_document(
+            table, cfg, n_scans=out.stats.scans, n_points=out.stats.points, drive=drive_info
+        )
         gpath.write_text(json.dumps(doc, indent=1, sort_keys=False) + "\n")
         return CheckResult([], table.height, True)
     return CheckResult(compare(golden, table, totals), table.height, False)

@@ -366,8 +366,8 @@ def read_ins(path: str | Path, *, recover: bool = False) -> tuple[np.ndarray, li
 
 #: Odometer deadband (m): INS positions are quantised to about 1 cm (Inertial Labs OPVT: 1e-7 deg,
 #: 1 cm altitude), which at 50 Hz and 4.5 km/h (2.5 cm steps) inflates the raw 3D arc length by
-#: about 3 %; counting only moves of 10 cm or more brings it within 0.5 % of the true track.
-ODOMETER_STEP_M = 0.1
+#: about 3 %; counting only moves of 20 cm or more brings it within about 0.3 % of the true track.
+ODOMETER_STEP_M = 0.2
 
 
 def build_timeline(

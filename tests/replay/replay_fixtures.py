@@ -104,14 +104,15 @@ def decoder_point_count(packets: list[tuple[float, bytes]], *, relabel_vlp16: bo
     return n + (len(res[1]) if res is not None else 0)
 
 
-def rrd_entity_rows(rrd: Path, entity: str) -> tuple[int, int, set[str]]:
-    """(rows, instances of the first data column, timelines) of an entity in an .rrd."""
+def rrd_entity_rows(rrd: Path, entity: str, *, static: bool = False) -> tuple[int, int, set[str]]:
+    """(rows, instances of the first data column, timelines) of an entity's temporal (or static)
+    data in an .rrd."""
     reader = rc.RrdReader(str(rrd))
     store = reader.store(store=reader.recordings()[0])
     rows = inst = 0
     timelines: set[str] = set()
     for ch in store.stream().filter(content=entity).to_chunks():
-        if ch.entity_path != entity:
+        if ch.entity_path != entity or ch.is_static != static:
             continue
         rb = ch.to_record_batch()
         rows += ch.num_rows
@@ -121,3 +122,35 @@ def rrd_entity_rows(rrd: Path, entity: str) -> tuple[int, int, set[str]]:
                 break
         timelines.update(n for n in rb.schema.names if ":" not in n and not n.startswith("rerun"))
     return rows, inst, timelines
+
+
+# --- simulated drives, shared by every test (and xdist worker) of one session ----------------------
+SIM_SECONDS = 10.0
+SIM_SEEDS = {"site1": 101, "site2": 202, "site3": 303}
+
+
+def sim_drive(cache: Path, site: str, *, seconds: float = SIM_SECONDS, seed: int | None = None) -> Path:
+    """A short simulated drive, simulated once per session: the first caller writes it under an
+    exclusive lock file, the others wait for the finished file."""
+    import os
+    import time
+
+    from recorder.sim import SimConfig, write_drive
+
+    seed = SIM_SEEDS[site] if seed is None else seed
+    out = cache / f"{site}-{seconds:g}s-seed{seed}.mcap"
+    lock = out.with_suffix(".lock")
+    deadline = time.monotonic() + 240.0
+    while not out.exists():
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"waited too long for {out} to be simulated") from None
+            time.sleep(0.2)
+            continue
+        os.close(fd)
+        part = out.with_suffix(".part")
+        write_drive(SimConfig(site=site, duration_s=seconds, seed=seed), part)
+        part.rename(out)
+    return out

@@ -1,0 +1,105 @@
+"""The shipped golden files: simulated and real drives replay to them, and a perturbed model fails."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+from replay_fixtures import (
+    NEBULA_BAG,
+    PCAPS,
+    SIM_SECONDS,
+    SIM_SEEDS,
+    drive_from_bag,
+    drive_from_pcap,
+    need,
+    sim_drive,
+)
+
+import replay.engine as engine
+from replay.check import GoldenFileError, check_drive, compare, drift_report, load_golden
+from replay.cli import EXIT_DRIFT, main
+
+GOLDEN = Path(engine.__file__).with_name("golden")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("site", ["site1", "site2", "site3"])
+def test_simulated_drive_matches_its_golden(site: str, sim_cache: Path) -> None:
+    golden = GOLDEN / f"sim_{site}.json"
+    doc = load_golden(golden)
+    assert doc["drive"]["simulated"] == {"site": site, "duration_s": SIM_SECONDS, "seed": SIM_SEEDS[site]}
+    assert len(doc["rows"]) >= 9
+    result = check_drive(sim_drive(sim_cache, site), golden, workers=0)
+    assert not result.drifts, drift_report(result.drifts)
+
+
+@pytest.mark.realdata
+@pytest.mark.parametrize("name", sorted(PCAPS))
+def test_real_capture_matches_its_golden(name: str, tmp_path: Path) -> None:
+    drive = drive_from_pcap(need(PCAPS[name]), tmp_path / f"{name}.mcap")
+    result = check_drive(drive, GOLDEN / f"real_{name}.json", workers=0)
+    assert not result.drifts, drift_report(result.drifts)
+
+
+@pytest.mark.realdata
+def test_real_bag_matches_its_golden(tmp_path: Path) -> None:
+    drive = drive_from_bag(need(NEBULA_BAG), tmp_path / "nebula.mcap")
+    result = check_drive(drive, GOLDEN / "real_nebula_dual.json", workers=0)
+    assert not result.drifts, drift_report(result.drifts)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("change", "column"),
+    [
+        ({"shrink": 0.55}, "area_scanned_m2"),  # boundary shrink factor
+        ({"distance_method": "constant_speed"}, "d_pitch_deg"),  # spraying time by the study's constant speed
+        ({"ground_max_distance_m": 0.16}, "n_points"),  # MSAC inlier distance
+    ],
+)
+def test_perturbed_model_parameter_fails_the_check(
+    change: dict[str, object], column: str, sim_cache: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    original = engine.pipeline_config
+    monkeypatch.setattr(engine, "pipeline_config", lambda config: replace(original(config), **change))
+    result = check_drive(sim_drive(sim_cache, "site3"), GOLDEN / "sim_site3.json", workers=0)
+    assert result.drifts
+    assert column in {d.column for d in result.drifts}
+    assert column in drift_report(result.drifts)
+
+
+def test_cli_check_exits_nonzero_with_a_table(
+    sim_cache: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    doc = json.loads((GOLDEN / "sim_site2.json").read_text())
+    doc["rows"][0]["offtarget_pct"] += 0.5
+    del doc["rows"][1]
+    golden = tmp_path / "g.json"
+    golden.write_text(json.dumps(doc))
+    code = main(["check", str(sim_drive(sim_cache, "site2")), "--golden", str(golden), "--workers", "0"])
+    out = capsys.readouterr().out
+    assert code == EXIT_DRIFT
+    assert "offtarget_pct" in out and "extra" in out and "golden" in out.splitlines()[1]
+
+
+def test_compare_reports_missing_rows_and_totals() -> None:
+    import polars as pl
+
+    from replay.results import COLUMNS
+
+    golden = {"totals": {"scans": 3}, "rows": [dict.fromkeys(COLUMNS, 1.0) | {"model": "paper"}]}
+    empty = pl.DataFrame(schema={c: (pl.Utf8 if c == "model" else pl.Float64) for c in COLUMNS})
+    drifts = compare(golden, empty, {"scans": 4})
+    assert {d.column for d in drifts} == {"scans", "(row)"}
+
+
+def test_broken_golden_names_the_problem(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"version": 99, "rows": []}))
+    with pytest.raises(GoldenFileError, match="not a version 1 golden file"):
+        load_golden(bad)
+    with pytest.raises(GoldenFileError, match="no such golden file"):
+        load_golden(tmp_path / "missing.json")

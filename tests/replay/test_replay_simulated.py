@@ -1,0 +1,84 @@
+"""Replays of simulated drives scored against their ground truth, and read back from the .rrd."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import polars as pl
+import pytest
+from replay_fixtures import rrd_entity_rows, sim_drive
+
+from blueprints import paths
+from blueprints.review import blueprint_views, build_blueprint
+from replay.engine import ReplayConfig, run_replay
+from replay.results import results_table, summarize
+from replay.run import replay_drive
+
+ALL_MODELS = ("paper", "so3", "rigid")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("site", ["site1", "site2", "site3"])
+def test_rigid_cuts_the_error_five_fold(site: str, sim_cache: Path) -> None:
+    """Every model scored against the truth; rigid (with per-point deskew) at least 5x closer."""
+    drive = sim_drive(sim_cache, site)
+    out = run_replay(drive, ReplayConfig(models=ALL_MODELS, workers=0, deskew=True))
+    table = results_table(out.outcomes)
+    assert table["tree_id"].n_unique() >= 3
+    assert table["error_corrected_m"].null_count() == 0
+    summary = summarize(table)["models"]
+    figures = {m: (s["mean_error_uncorrected_m"], s["mean_error_corrected_m"]) for m, s in summary.items()}
+    print(f"\n{site}: " + ", ".join(f"{m} {c:.4f} m (none {u:.4f} m)" for m, (u, c) in figures.items()))
+    unc, rigid = figures["rigid"]
+    assert rigid * 5 <= unc, f"{site}: rigid {rigid:.4f} m vs uncorrected {unc:.4f} m"
+    # At every distance on its own rigid is at least twice as close as no correction.
+    for d, agg in summary["rigid"]["by_distance"].items():
+        assert agg["mean_error_corrected_m"] * 2 <= agg["mean_error_uncorrected_m"], d
+
+
+@pytest.mark.slow
+def test_rrd_holds_every_stage(sim_cache: Path, tmp_path: Path) -> None:
+    drive = sim_drive(sim_cache, "site3")
+    rrd = tmp_path / "replay.rrd"
+    files = replay_drive(drive, ReplayConfig(models=("paper", "rigid"), workers=1), rrd=rrd, progress=False)
+    stats, table = files.output.stats, files.table
+    assert stats.simulated and stats.ins_source == "/ins/solution"
+
+    rows, instances, timelines = rrd_entity_rows(rrd, paths.LIDAR_SCAN)
+    assert (rows, instances) == (stats.scans, stats.points)
+    assert {paths.TIMELINE_CLOCK, paths.TIMELINE_SCAN, paths.TIMELINE_ROW_DISTANCE} <= timelines
+
+    for tree_id in table["tree_id"].unique().to_list():
+        sub = table.filter(pl.col("tree_id") == tree_id)
+        n_canopy = int(sub["n_points"][0])
+        assert rrd_entity_rows(rrd, paths.tree_scanned(tree_id))[:2] == (1, n_canopy)
+        for model, dist in sub.select(["model", "distance_m"]).iter_rows():
+            assert rrd_entity_rows(rrd, paths.tree_corrected(tree_id, model, dist))[:2] == (1, n_canopy)
+
+    n_rows = table.filter(pl.col("model") == "rigid").filter(pl.col("distance_m") == 2.44).height
+    off_rows, off_values, _ = rrd_entity_rows(rrd, paths.offtarget_series("rigid", 2.44))
+    assert off_rows == off_values == n_rows
+    err_rows = rrd_entity_rows(rrd, paths.error_series("rigid", 2.44))[0]
+    assert err_rows == n_rows
+    att_rows = rrd_entity_rows(rrd, paths.attitude_series("roll"))[0]
+    assert att_rows == files.output.timeline.t_s.size  # type: ignore[union-attr]
+    assert rrd_entity_rows(rrd, paths.VEHICLE)[0] == att_rows
+    assert rrd_entity_rows(rrd, paths.RESULTS, static=True)[0] == 1
+
+    fresh = tmp_path / "fresh.rbl"
+    build_blueprint().save(paths.APP_ID, fresh)
+    assert blueprint_views(rrd) == blueprint_views(fresh)
+
+
+@pytest.mark.slow
+def test_deskew_lowers_the_rigid_error(sim_cache: Path) -> None:
+    drive = sim_drive(sim_cache, "site3")
+    plain = results_table(run_replay(drive, ReplayConfig(models=("rigid",), workers=0)).outcomes)
+    deskew = results_table(
+        run_replay(drive, ReplayConfig(models=("rigid",), workers=0, deskew=True)).outcomes
+    )
+    a = float(np.mean(plain["error_corrected_m"].to_numpy()))
+    b = float(np.mean(deskew["error_corrected_m"].to_numpy()))
+    print(f"\nsite3 rigid: {a:.4f} m plain, {b:.4f} m deskewed")
+    assert b < a
