@@ -61,7 +61,7 @@ def _ground(orchard: Orchard, o: FloatArray, d: FloatArray, max_range: float, gr
     tt = t[idx]
     oi, di = o[idx], d[idx]
     f = np.zeros_like(tt)
-    for _ in range(3):
+    for _ in range(2):
         s = oi[:, 0] + tt * di[:, 0]
         lat = oi[:, 1] + tt * di[:, 1]
         h, dhs, dhl = terrain.height_and_slope(s, lat)
@@ -70,7 +70,7 @@ def _ground(orchard: Orchard, o: FloatArray, d: FloatArray, max_range: float, gr
         fp = np.where(fp < -1e-6, fp, -1e-6)
         tt = np.clip(tt - f / fp, 0.0, max_range * 1.5)
     slow = np.nonzero(np.abs(f) >= 1e-5)[0]
-    for _ in range(3):  # far, grazing rays: a few more Newton steps for those only
+    for _ in range(4):  # far, grazing rays: a few more Newton steps for those only
         if len(slow) == 0:
             break
         s = oi[slow, 0] + tt[slow] * di[slow, 0]

@@ -230,6 +230,13 @@ class LeafGrid:
         # one unsigned compare per axis also rejects negative indices
         ok = (i.view(np.uint64) < self.ns) & (j.view(np.uint64) < self.nl) & (k.view(np.uint64) < self.nz)
         out = np.zeros(len(i), bool)
+        if len(i) == 0:
+            return out
+        i_min, i_max = int(i.min()), int(i.max())
+        if i_min >= 0 and i_max < self.ns and i_min // TILE_VOXELS == i_max // TILE_VOXELS:
+            tt = i_min // TILE_VOXELS  # the usual case: every point in one tile
+            idx = ((i - tt * TILE_VOXELS) * self.nl + j) * self.nz + k
+            return ok & (self.tile(tt).reshape(-1)[np.where(ok, idx, 0)] > 0)
         if not ok.any():
             return out
         t = i // TILE_VOXELS
