@@ -58,6 +58,13 @@ class GroundTruth:
         self.t_start_s = clocks.start_ns * 1e-9
         self.t_end_s = self.t_start_s + config.duration_s
 
+    @cached_property
+    def _coarse_track(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Row-frame body poses every 20 ms over the simulated span, for pass-time searches."""
+        t = self._drive.t_grid[::20]
+        rot, pos = self._drive.poses_row(t)
+        return t, rot, pos
+
     @property
     def row_direction(self) -> FloatArray:
         """Unit ENU vector along the row, in the direction of travel."""
@@ -145,9 +152,7 @@ class GroundTruth:
 
     def _along_row_time(self, s_target: float, offset_body: FloatArray) -> float:
         """First time the body point ``offset_body`` reaches along-row ``s_target``."""
-        grid = self._drive.t_grid
-        t = grid[::20]
-        rot, pos = self._drive.poses_row(t)
+        t, rot, pos = self._coarse_track
         s = pos[:, 0] + rot[:, 0, :] @ offset_body
         if not s[0] <= s_target <= s[-1]:
             raise TruthError(f"along-row position {s_target:.2f} m never reached in the simulated span")
