@@ -47,6 +47,7 @@ def main() -> None:
 
     config = SimConfig(site=args.site, duration_s=args.duration, rpm=args.rpm, seed=1)
     t0 = time.perf_counter()
+    c0 = time.process_time()
     drive = SimulatedDrive(config)
     counts: dict[str, int] = {}
     lidar: list[bytes] = []
@@ -60,6 +61,7 @@ def main() -> None:
             last_print = now
             print(f"\r  simulating ... {len(lidar)} packets", end="", flush=True)
     t_sim = time.perf_counter() - t0
+    cpu_sim = time.process_time() - c0
     print("\r" + " " * 40 + "\r", end="")
     n = len(lidar)
 
@@ -91,6 +93,7 @@ def main() -> None:
     print(f"simulated drive: {args.duration:g} s on {args.site} at {args.rpm:g} RPM, one core")
     print(f"  events: {counts}  ({points} decoded points)")
     print(f"  simulation        {t_sim:7.2f} s   {args.duration / t_sim:6.1f} x real time  (target >= 5x)")
+    print(f"  simulation (CPU)  {cpu_sim:7.2f} s   {args.duration / cpu_sim:6.1f} x real time")
     print(f"  baseline pack     {t_pack:7.2f} s   simulation / pack   = {t_sim / t_pack:6.1f}")
     print(f"  baseline decode   {t_dec:7.2f} s   simulation / decode = {t_sim / t_dec:6.1f}")
     for name, (rate, base) in ins.items():
