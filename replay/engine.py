@@ -70,6 +70,7 @@ class ReplayConfig:
     seed: int = 0
     workers: int = 1
     decode_in_worker: bool = False
+    keep_points: bool = False
     lookahead_spacings: float = 3.0
 
     def __post_init__(self) -> None:
@@ -183,6 +184,15 @@ def run_tree(
         out.append(TreeOutcome(r, mean_error(r.scanned_points, true), mean_error(r.corrected_points, true)))
         del k
     return out
+
+
+_NO_POINTS = np.zeros((0, 3))
+
+
+def _light(o: TreeOutcome) -> TreeOutcome:
+    """The outcome without its point clouds (figures, polygons and density maps stay)."""
+    r = replace(o.result, scanned_points=_NO_POINTS, corrected_points=_NO_POINTS)
+    return TreeOutcome(r, o.error_uncorrected_m, o.error_corrected_m)
 
 
 def _reachable(frame: TreeFrame, timeline: InsTimeline, config: PipelineConfig) -> PipelineConfig | str:
@@ -422,9 +432,10 @@ def run_replay(
             skipped.append(res)
             return
         processed += 1
-        outcomes.extend(res)
         if sink is not None and timeline is not None:
             sink.tree(job, res, timeline)
+        # Once logged, the point clouds are dropped so memory does not grow with the drive.
+        outcomes.extend(res if config.keep_points else [_light(o) for o in res])
 
     def drain(block: bool) -> None:
         while pending and (block or pending[0][1].done()):

@@ -123,10 +123,7 @@ def per_tree_table(table: pl.DataFrame) -> str:
 
 def run_demo(out_dir: Path, *, duration_s: float = 20.0, seed: int = 7, site: str = "site3") -> str:
     """Simulate a short drive, replay it with every model, write .rrd/results/summary, return a report."""
-    import importlib
-
-    sim = importlib.import_module("recorder.sim")
-    SimConfig, write_drive = sim.SimConfig, sim.write_drive
+    from recorder.sim import SimConfig, write_drive
 
     out_dir.mkdir(parents=True, exist_ok=True)
     drive = out_dir / f"{site}.mcap"
@@ -145,8 +142,8 @@ def run_demo(out_dir: Path, *, duration_s: float = 20.0, seed: int = 7, site: st
         unc, cor = agg["mean_error_uncorrected_m"], agg["mean_error_corrected_m"]
         if unc is not None and cor is not None:
             lines.append(
-                f"{model:>6}: mean error {cor:.4f} m vs {unc:.4f} m uncorrected "
-                f"({unc / cor:.1f}x less), mean off-target {agg['mean_offtarget_pct']:.2f} %"
+                f"{model:>6}: mean error {cor:.4f} m against the truth, {unc:.4f} m uncorrected "
+                f"(none/{model} = {unc / cor:.1f}), mean off-target {agg['mean_offtarget_pct']:.2f} %"
             )
     lines += ["", f"open the recording with:  rerun {out_dir / 'replay.rrd'}"]
     return "\n".join(lines)

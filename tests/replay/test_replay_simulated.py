@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import polars as pl
 import pytest
+from polars.testing import assert_frame_equal
 from replay_fixtures import rrd_entity_rows, sim_drive
 
 from blueprints import paths
@@ -82,3 +83,51 @@ def test_deskew_lowers_the_rigid_error(sim_cache: Path) -> None:
     b = float(np.mean(deskew["error_corrected_m"].to_numpy()))
     print(f"\nsite3 rigid: {a:.4f} m plain, {b:.4f} m deskewed")
     assert b < a
+
+
+def _without_solutions(src: Path, out: Path) -> Path:
+    """The same drive with /ins/solution (and its viewer copies) left out: only the raw INS bytes."""
+    from recorder import logformat as lf
+    from recorder.reading import open_drive
+    from recorder.writer import DriveWriter
+
+    with open_drive(src) as drive:
+        meta = drive.metadata()
+        meta.pop(lf.METADATA_CLOSE, None)
+        with DriveWriter(out, metadata=meta, fsync=False) as w:
+            for m in drive.messages([lf.TOPIC_VELODYNE_PACKETS, lf.TOPIC_INS_RAW, lf.TOPIC_TRUTH_POSE]):
+                msg = m.decode()
+                if m.topic == lf.TOPIC_VELODYNE_PACKETS:
+                    w.write_velodyne_scan(
+                        m.log_time_ns, msg.stamp_ns, msg.packet_stamps_ns.tolist(), msg.packets
+                    )
+                elif m.topic == lf.TOPIC_INS_RAW:
+                    w.write_ins_raw(msg.receive_ns, msg.data, msg.protocol)
+                else:
+                    w.write_truth_pose(msg.stamp_ns, msg.rotation, msg.translation)
+    return out
+
+
+@pytest.mark.slow
+def test_ins_raw_alone_gives_the_same_results(sim_cache: Path, tmp_path: Path) -> None:
+    drive = sim_drive(sim_cache, "site2")
+    raw_only = _without_solutions(drive, tmp_path / "raw_only.mcap")
+    config = ReplayConfig(models=("rigid",), workers=0)
+    a = run_replay(drive, config)
+    b = run_replay(raw_only, config)
+    assert (a.stats.ins_source, b.stats.ins_source) == ("/ins/solution", "/ins/raw")
+    ta, tb = results_table(a.outcomes), results_table(b.outcomes)
+    assert ta.height > 0
+    # Identical up to the truth poses' quaternion round trip through the copied file.
+    assert_frame_equal(ta, tb, check_exact=False, abs_tol=1e-12, rel_tol=0)
+
+
+@pytest.mark.slow
+def test_time_range_limits_the_scans(sim_cache: Path) -> None:
+    from replay.reader import TimeRange
+
+    drive = sim_drive(sim_cache, "site3")
+    whole = run_replay(drive, ReplayConfig(workers=0)).stats.scans
+    part = run_replay(drive, ReplayConfig(workers=0, window=TimeRange(2.0, 6.0))).stats.scans
+    assert whole == 50  # 10 s at 300 RPM
+    assert part == 20  # [2 s, 6 s) after the first rotation: 4 s at 5 rotations a second
