@@ -16,7 +16,6 @@ study's table.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -124,20 +123,21 @@ class Terrain:
         """Ground height at row-frame (s, l)."""
         return self._lerp(self.height, s) + np.asarray(lat) * self._lerp(self.cross, s)
 
-    @cached_property
-    def _pairs(self) -> FloatArray:
-        """(n, 8): height, grade, cross, cross rate at grid point i and at i + 1, for one gather."""
-        tab = np.stack([self.height, self.grade, self.cross, self.cross_rate], -1)
-        return np.concatenate([tab, np.vstack([tab[1:], tab[-1:]])], -1)
-
     def height_and_slope(self, s: FloatArray, lat: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(h, dh/ds, dh/dl) at (s, l), for Newton steps of the ray intersection."""
         x = (np.asarray(s, dtype=np.float64) - self.s0) * (1.0 / self.step)
         i = np.clip(x.astype(np.int64), 0, len(self.height) - 2)
-        w = np.clip(x - i, 0.0, 1.0)[:, None]
-        g = self._pairs[i]
-        a = g[:, :4] + (g[:, 4:] - g[:, :4]) * w
-        return a[:, 0] + lat * a[:, 2], a[:, 1] + lat * a[:, 3], a[:, 2]
+        w = np.clip(x - i, 0.0, 1.0)
+        w1 = 1.0 - w
+        i1 = i + 1
+        t = self.cross[i] * w1 + self.cross[i1] * w
+        h = self.height[i] * w1 + self.height[i1] * w + lat * t
+        dhs = (
+            self.grade[i] * w1
+            + self.grade[i1] * w
+            + lat * (self.cross_rate[i] * w1 + self.cross_rate[i1] * w)
+        )
+        return h, dhs, t
 
     def path_at(self, s: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Vehicle path (lateral position, its slope dP/ds) at ``s``."""
