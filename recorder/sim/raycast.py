@@ -41,56 +41,53 @@ class Hits:
     e2: FloatArray
 
 
-def _ground(orchard: Orchard, o: FloatArray, d: FloatArray, max_range: float, group: int) -> FloatArray:
+Components = tuple[FloatArray, FloatArray, FloatArray]
+
+
+def _ground(orchard: Orchard, o: Components, d: Components, max_range: float, group: int) -> FloatArray:
+    """Distance to the ground (grass top) along each ray, inf where it does not come down."""
     terrain = orchard.terrain
-    if group > 1 and len(o) % group == 0:
+    ox, oy, oz = o
+    dx, dy, dz = d
+    n = len(ox)
+    if group > 1 and n % group == 0:
         # the rays of one firing sequence share their origin to a few cm: one tangent plane each
-        h0, hs, hl = (np.repeat(v, group) for v in terrain.height_and_slope(o[::group, 0], o[::group, 1]))
-        h0 = (
-            h0
-            + hs * (o[:, 0] - np.repeat(o[::group, 0], group))
-            + hl * (o[:, 1] - np.repeat(o[::group, 1], group))
-        )
+        gx, gy = ox[::group], oy[::group]
+        h0, hs, hl = (np.repeat(v, group) for v in terrain.height_and_slope(gx, gy))
+        h0 = h0 + hs * (ox - np.repeat(gx, group)) + hl * (oy - np.repeat(gy, group))
     else:
-        h0, hs, hl = terrain.height_and_slope(o[:, 0], o[:, 1])
-    denom = hs * d[:, 0] + hl * d[:, 1] - d[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.where(denom > 1e-6, (o[:, 2] - h0) / denom, np.inf)
-    ok = np.isfinite(t) & (t > 0) & (t < max_range * 1.5)
-    idx = np.nonzero(ok)[0]
-    tt = t[idx]
-    oi, di = o[idx], d[idx]
+        h0, hs, hl = terrain.height_and_slope(ox, oy)
+    denom = hs * dx + hl * dy - dz
+    idx = np.nonzero(denom > 1e-6)[0]
+    tt = (oz[idx] - h0[idx]) / denom[idx]
+    keep = (tt > 0) & (tt < max_range * 1.5)
+    idx, tt = idx[keep], tt[keep]
+    ax, ay, az = ox[idx], oy[idx], oz[idx]
+    bx, by, bz = dx[idx], dy[idx], dz[idx]
     f = np.zeros_like(tt)
     for _ in range(2):
-        s = oi[:, 0] + tt * di[:, 0]
-        lat = oi[:, 1] + tt * di[:, 1]
-        h, dhs, dhl = terrain.height_and_slope(s, lat)
-        f = oi[:, 2] + tt * di[:, 2] - h
-        fp = di[:, 2] - dhs * di[:, 0] - dhl * di[:, 1]
-        fp = np.where(fp < -1e-6, fp, -1e-6)
+        h, dhs, dhl = terrain.height_and_slope(ax + tt * bx, ay + tt * by)
+        f = az + tt * bz - h
+        fp = np.minimum(bz - dhs * bx - dhl * by, -1e-6)
         tt = np.clip(tt - f / fp, 0.0, max_range * 1.5)
     slow = np.nonzero(np.abs(f) >= 1e-5)[0]
     for _ in range(4):  # far, grazing rays: a few more Newton steps for those only
         if len(slow) == 0:
             break
-        s = oi[slow, 0] + tt[slow] * di[slow, 0]
-        l_ = oi[slow, 1] + tt[slow] * di[slow, 1]
-        h, dhs, dhl = terrain.height_and_slope(s, l_)
-        f[slow] = oi[slow, 2] + tt[slow] * di[slow, 2] - h
-        fp = di[slow, 2] - dhs * di[slow, 0] - dhl * di[slow, 1]
-        tt[slow] = np.clip(tt[slow] - f[slow] / np.where(fp < -1e-6, fp, -1e-6), 0.0, max_range * 1.5)
+        ts = tt[slow]
+        h, dhs, dhl = terrain.height_and_slope(ax[slow] + ts * bx[slow], ay[slow] + ts * by[slow])
+        f[slow] = az[slow] + ts * bz[slow] - h
+        fp = np.minimum(bz[slow] - dhs * bx[slow] - dhl * by[slow], -1e-6)
+        tt[slow] = np.clip(ts - f[slow] / fp, 0.0, max_range * 1.5)
         slow = slow[np.abs(f[slow]) >= 1e-5]
     good = (np.abs(f) < 2e-4) & (tt > 0)
-    out = np.full(len(o), np.inf)
-    out[idx[good]] = tt[good]
-    # grass: the beam stops at the grass top, moved back along the ray
-    gi = idx[good]
+    out = np.full(n, np.inf)
+    gi, tg = idx[good], tt[good]
     if orchard.config.grass_height_m > 0 and len(gi):
-        tg = out[gi]
-        p = o[gi] + tg[:, None] * d[gi]
-        gh = orchard.grass_height(p[:, 0], p[:, 1])
-        back = np.minimum(gh / np.maximum(-d[gi, 2], 0.05), 0.5)
-        out[gi] = tg - back
+        # grass: the beam stops at the grass top, moved back along the ray
+        gh = orchard.grass_height(ax[good] + tg * bx[good], ay[good] + tg * by[good])
+        tg = tg - np.minimum(gh / np.maximum(-bz[good], 0.05), 0.5)
+    out[gi] = tg
     return out
 
 
@@ -154,10 +151,19 @@ def _slab(
     grid: LeafGrid, o: FloatArray, d: FloatArray, inv_dl: FloatArray | None = None
 ) -> tuple[FloatArray, FloatArray]:
     """[t_in, t_out) of each ray inside the row's slab and its leaf layer (empty: t_in >= t_out)."""
+    return _slab_c(grid, (o[:, 0], o[:, 1], o[:, 2]), (d[:, 0], d[:, 1], d[:, 2]), inv_dl)
+
+
+def _slab_c(
+    grid: LeafGrid, o: Components, d: Components, inv_dl: FloatArray | None = None
+) -> tuple[FloatArray, FloatArray]:
+    """:func:`_slab` on ray components."""
+    ox, oy, oz = o
+    dx, dy, dz = d
     if inv_dl is None:
         with np.errstate(divide="ignore"):
-            inv_dl = 1.0 / d[:, 1]
-    rel = grid.l_row - o[:, 1]
+            inv_dl = 1.0 / dy
+    rel = grid.l_row - oy
     # a ray parallel to the row gives +-inf here (never nan: its origin is never on a slab face)
     t_a = (rel - ROW_HALF_WIDTH_M) * inv_dl
     t_b = (rel + ROW_HALF_WIDTH_M) * inv_dl
@@ -167,14 +173,14 @@ def _slab(
     idx = np.nonzero(t_in < t_out)[0]
     if len(idx):
         ta, tb = t_in[idx], t_out[idx]
-        oi, di = o[idx], d[idx]
-        za = oi[:, 2] + ta * di[:, 2] - grid.voxel_ground(oi[:, 0] + ta * di[:, 0])
-        zb = oi[:, 2] + tb * di[:, 2] - grid.voxel_ground(oi[:, 0] + tb * di[:, 0])
+        sx, sz, ex, ez = ox[idx], oz[idx], dx[idx], dz[idx]
+        za = sz + ta * ez - grid.voxel_ground(sx + ta * ex)
+        zb = sz + tb * ez - grid.voxel_ground(sx + tb * ex)
         top = grid.nz * VOXEL_M
-        dz = zb - za
-        dz = np.where(np.abs(dz) > 1e-9, dz, 1e-9)  # level rays: u far outside [0, 1] unless inside
-        u0 = -za / dz
-        u1 = (top - za) / dz
+        dzz = zb - za
+        dzz = np.where(np.abs(dzz) > 1e-9, dzz, 1e-9)  # level rays: u far outside [0, 1] unless inside
+        u0 = -za / dzz
+        u1 = (top - za) / dzz
         lo = np.clip(np.minimum(u0, u1), 0.0, 1.0)
         hi = np.clip(np.maximum(u0, u1), 0.0, 1.0)
         margin = 0.03
@@ -258,13 +264,15 @@ def cast(
     ``group``: consecutive rays that share (nearly) one origin, e.g. the 16 lasers of a firing.
     """
     n = len(o)
-    t_solid = _ground(orchard, o, d, max_range, group)
+    o3 = (np.ascontiguousarray(o[:, 0]), np.ascontiguousarray(o[:, 1]), np.ascontiguousarray(o[:, 2]))
+    d3 = (np.ascontiguousarray(d[:, 0]), np.ascontiguousarray(d[:, 1]), np.ascontiguousarray(d[:, 2]))
+    t_solid = _ground(orchard, o3, d3, max_range, group)
     m_solid = np.where(np.isfinite(t_solid), GROUND, NONE).astype(np.uint8)
     leaf_t = np.full(n, np.inf)
     grids = (orchard.target_leaves, orchard.neighbour_leaves)
     with np.errstate(divide="ignore"):
-        inv_dl = 1.0 / d[:, 1]
-    slabs = [_slab(g, o, d, inv_dl) for g in grids]
+        inv_dl = 1.0 / d3[1]
+    slabs = [_slab_c(g, o3, d3, inv_dl) for g in grids]
     for g, (t_in, t_out) in zip(grids, slabs, strict=True):
         ci = np.nonzero((t_in < t_out) & (t_in < t_solid))[0]
         if len(ci) == 0:
