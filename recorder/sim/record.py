@@ -20,6 +20,7 @@ from recorder.protocols.inertiallabs import FrameParser
 from recorder.protocols.nmea import NmeaParser
 from recorder.sim.config import SimConfig
 from recorder.sim.drive import KIND_INS, KIND_LIDAR, KIND_POSITION, SimulatedDrive
+from recorder.writer import DriveWriter
 
 TRUTH_RATE_HZ = 200.0
 SOURCE = "simulator"
@@ -54,8 +55,6 @@ def drive_metadata(drive: SimulatedDrive) -> dict[str, dict[str, str]]:
 
 def write_drive(config: SimConfig, path: str | os.PathLike[str], *, progress: bool = False) -> Path:
     """Simulate ``config`` and write it to ``path`` (MCAP); returns the path."""
-    from recorder.writer import DriveWriter
-
     drive = SimulatedDrive(config)
     out = Path(path)
     t_truth_ns = drive.clocks.start_ns + np.arange(

@@ -155,6 +155,11 @@ def test_dual_return_blocks(drive: SimulatedDrive) -> None:
     both = (last > 0) & (other > 0)
     assert np.all(last[both] >= other[both])  # the even block holds the last return
     assert np.count_nonzero(both & (last > other)) > 100  # real second returns through leaves
+    # velodyne-decoder reads them as dual-return packets: strongest, last and both labels
+    tp = sd.lidar.packets(p0, p1)[0]
+    clouds = _decode(pk, sd.truth.t_start_s + tp)
+    labels = set(np.concatenate([c[:, 7] for _, c in clouds]).astype(int).tolist())
+    assert labels == {1, 2, 3}
 
 
 def test_same_seed_same_bytes_different_seed_different_bytes() -> None:
