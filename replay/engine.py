@@ -45,10 +45,12 @@ from replay.reader import (
     read_truth,
     window_ns,
 )
-from replay.truth import TruthCoverageError, TruthPoses, mean_error, true_nozzle_points
+from replay.truth import TruthCoverageError, TruthPoses, mean_error, true_nozzle_points, true_world_points
 
 FloatArray = NDArray[np.float64]
 DEFAULT_SPACING_M = 1.22
+#: Trees handed to the workers and not yet back; beyond this the reader waits (bounded memory).
+MAX_TREES_IN_FLIGHT = 8
 _NS = 1_000_000_000
 
 
@@ -170,20 +172,38 @@ def run_tree(
         return f"tree {job.frame.tree_id}: {exc}"
     if truth is None or not results:
         return [TreeOutcome(r, None, None) for r in results]
-    # Canopy points are rows of the frame: find them to recover their raw points and times.
-    index = cKDTree(job.frame.points_body).query(results[0].scanned_points, k=1)[1]
+    index = _canopy_rows(job.frame, results[0], config)
     raw, times = job.raw_body[index], job.times_s[index]
+    try:
+        world = true_world_points(truth, raw, times)
+    except TruthCoverageError:
+        return [TreeOutcome(r, None, None) for r in results]
     out: list[TreeOutcome] = []
-    for k, r in enumerate(results):
+    for r in results:
         try:
             nozzle = config.nozzle(config.distances_m.index(r.distance_m))
-            true = true_nozzle_points(truth, raw, times, r.t_ref_s, r.distance_m, nozzle)
+            true = true_nozzle_points(truth, raw, times, r.t_ref_s, r.distance_m, nozzle, world=world)
         except TruthCoverageError:
             out.append(TreeOutcome(r, None, None))
             continue
         out.append(TreeOutcome(r, mean_error(r.scanned_points, true), mean_error(r.corrected_points, true)))
-        del k
     return out
+
+
+def _canopy_rows(frame: TreeFrame, result: TreeResult, config: PipelineConfig) -> NDArray[np.intp]:
+    """Rows of the frame that became the canopy points: the ROI crop minus the ground inliers.
+
+    Checked against the points themselves; a nearest-neighbour match is the fallback should the
+    pipeline ever reorder or alter them.
+    """
+    rows = np.flatnonzero(config.roi.mask(frame.points_body))
+    if rows.size == result.ground.inliers.size:
+        rows = rows[~result.ground.inliers]
+        if rows.size == result.scanned_points.shape[0] and np.array_equal(
+            frame.points_body[rows], result.scanned_points
+        ):
+            return rows
+    return np.asarray(cKDTree(frame.points_body).query(result.scanned_points, k=1)[1], dtype=np.intp)
 
 
 _NO_POINTS = np.zeros((0, 3))
@@ -438,7 +458,8 @@ def run_replay(
         outcomes.extend(res if config.keep_points else [_light(o) for o in res])
 
     def drain(block: bool) -> None:
-        while pending and (block or pending[0][1].done()):
+        # Also wait when too many trees are in flight: a slow worker must not let them pile up.
+        while pending and (block or pending[0][1].done() or len(pending) > MAX_TREES_IN_FLIGHT):
             job, fut = pending.popleft()
             handle(job, fut.result())
 

@@ -48,11 +48,17 @@ class TruthPoses:
                 f"{self.t_s[0]:.6f}..{self.t_s[-1]:.6f} s"
             )
 
-    def poses(self, t: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """(R (N,3,3), p (N,3)) at times t; slerp once per unique time."""
+    def poses(self, t: FloatArray, *, step_s: float | None = None) -> tuple[FloatArray, FloatArray]:
+        """(R (N,3,3), p (N,3)) at times t; slerp once per unique time, or per node of a
+        ``step_s`` grid (each time takes its nearest node: at most ``step_s / 2`` off)."""
         q = np.asarray(t, dtype=np.float64).ravel()
         self._check(q)
-        nodes, inverse = np.unique(q, return_inverse=True)
+        if step_s is None:
+            nodes, inverse = np.unique(q, return_inverse=True)
+        else:
+            t0 = float(q.min())
+            keys, inverse = np.unique(np.rint((q - t0) / step_s).astype(np.int64), return_inverse=True)
+            nodes = np.clip(t0 + keys * step_s, self.t_s[0], self.t_s[-1])
         rot = self._slerp(nodes).as_matrix()  # type: ignore[attr-defined]
         pos = np.stack([np.interp(nodes, self.t_s, self.translation[:, j]) for j in range(3)], -1)
         return rot[inverse], pos[inverse]
@@ -69,6 +75,17 @@ class TruthPoses:
         return float(np.interp(target, s, self.t_s))
 
 
+#: Grid for the truth poses at the points' firing times: one VLP-16 firing sequence (55.296 us),
+#: so a point's pose is at most 28 us (35 um at 4.5 km/h) off its exact time.
+TRUTH_STEP_S = 55.296e-6
+
+
+def true_world_points(truth: TruthPoses, points_body: FloatArray, times_s: FloatArray) -> FloatArray:
+    """Measured body points mapped to the world with the true pose at each firing time."""
+    rot, pos = truth.poses(times_s, step_s=TRUTH_STEP_S)
+    return np.einsum("nij,nj->ni", rot, points_body) + pos
+
+
 def true_nozzle_points(
     truth: TruthPoses,
     points_body: FloatArray,
@@ -76,10 +93,15 @@ def true_nozzle_points(
     t_ref_s: float,
     distance_m: float,
     body_T_nozzle: Transform,
+    *,
+    world: FloatArray | None = None,
 ) -> FloatArray:
-    """True (N, 3) positions in the nozzle frame at the true pass time of measured body points."""
-    rot, pos = truth.poses(times_s)
-    world = np.einsum("nij,nj->ni", rot, points_body) + pos
+    """True (N, 3) positions in the nozzle frame at the true pass time of measured body points.
+
+    ``world`` (from :func:`true_world_points`) saves recomputing them for every distance.
+    """
+    if world is None:
+        world = true_world_points(truth, points_body, times_s)
     t_pass = truth.time_after(t_ref_s, distance_m)
     r_pass, p_pass = truth.poses(np.array([t_pass]))
     world_T_nozzle = Transform("world", "base_link", r_pass[0], p_pass[0]) @ body_T_nozzle
