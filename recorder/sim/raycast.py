@@ -161,12 +161,13 @@ def _slab_c(
     ox, oy, oz = o
     dx, dy, dz = d
     if inv_dl is None:
-        with np.errstate(divide="ignore"):
+        with np.errstate(divide="ignore", over="ignore"):
             inv_dl = 1.0 / dy
     rel = grid.l_row - oy
     # a ray parallel to the row gives +-inf here (never nan: its origin is never on a slab face)
-    t_a = (rel - ROW_HALF_WIDTH_M) * inv_dl
-    t_b = (rel + ROW_HALF_WIDTH_M) * inv_dl
+    with np.errstate(over="ignore", invalid="ignore"):
+        t_a = (rel - ROW_HALF_WIDTH_M) * inv_dl
+        t_b = (rel + ROW_HALF_WIDTH_M) * inv_dl
     t_in = np.maximum(np.minimum(t_a, t_b), 0.0)
     t_out = np.minimum(np.maximum(t_a, t_b), 1e3)
     # clip to the leaf layer: height above the row's ground is close to linear along the ray
@@ -270,7 +271,7 @@ def cast(
     m_solid = np.where(np.isfinite(t_solid), GROUND, NONE).astype(np.uint8)
     leaf_t = np.full(n, np.inf)
     grids = (orchard.target_leaves, orchard.neighbour_leaves)
-    with np.errstate(divide="ignore"):
+    with np.errstate(divide="ignore", over="ignore"):
         inv_dl = 1.0 / d3[1]
     slabs = [_slab_c(g, o3, d3, inv_dl) for g in grids]
     for g, (t_in, t_out) in zip(grids, slabs, strict=True):
