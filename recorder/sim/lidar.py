@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from recorder.sim.clocks import Clocks
 from recorder.sim.config import SimConfig
-from recorder.sim.raycast import REFLECTIVITY, cast
+from recorder.sim.raycast import REFLECTIVITY, cast_components
 from recorder.sim.vehicle import Drive
 from recorder.sim.world import Orchard
 
@@ -83,11 +83,19 @@ class Vlp16:
             self.config.azimuth0_deg + self.omega_deg_s * np.asarray(t_rel, dtype=np.float64), 360.0
         )
 
-    def rays(self, p0: int, p1: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        """Row-frame origins and directions of every firing of packets p0..p1-1.
+    def ray_components(
+        self, p0: int, p1: int
+    ) -> tuple[
+        tuple[FloatArray, FloatArray, FloatArray],
+        tuple[FloatArray, FloatArray, FloatArray],
+        FloatArray,
+        FloatArray,
+    ]:
+        """Row-frame origins and directions of every firing of packets p0..p1-1, as contiguous
+        (x, y, z) arrays of P*K*16 firings (packet, sequence, laser order).
 
-        Returns (origins (P,K,16,3), directions (P,K,16,3), firing times (P,K,16), azimuth of
-        each sequence's first firing in degrees (P,K)).
+        Also returns the firing times (P,K,16) and the azimuth of each sequence's first firing in
+        degrees (P,K).
         """
         tp = self.packet_times(p0, p1)
         k = self.sequences
@@ -104,30 +112,34 @@ class Vlp16:
         else:
             _, p_b2 = self.drive.poses_row(flat_t + 1e-4)
             vel = (p_b2 + r_rb @ self.t_bl - p_l) / 1e-4
-        m = len(flat_t)
-        # direction in the sensor frame (cos el cos az, -cos el sin az, sin el), rotated per sequence
-        # each laser's azimuth is the sequence's plus its 2.304 us of spin (angle addition)
+        # direction in the sensor frame (cos el cos az, -cos el sin az, sin el), rotated per
+        # sequence; each laser's azimuth is the sequence's plus its 2.304 us of spin
         c0, s0 = np.cos(az_r), np.sin(az_r)
-        ca = ((c0 * self._cos_step - s0 * self._sin_step) * _COS_EL).reshape(m, 16, 1)
-        sa = ((s0 * self._cos_step + c0 * self._sin_step) * _COS_EL).reshape(m, 16, 1)
-        d_row = (
-            ca * r_rl[:, None, :, 0] - sa * r_rl[:, None, :, 1] + _SIN_EL[None, :, None] * r_rl[:, None, :, 2]
-        )
-        o_row = (
-            p_l[:, None, :]
-            + r_rl[:, None, :, 2] * _ORIGIN_Z[None, :, None]
-            + vel[:, None, :] * (FIRING_S * np.arange(16))[None, :, None]
-        )
-        shape = (len(tp), k, 16, 3)
-        return o_row.reshape(shape), d_row.reshape(shape), t_fire, az
+        ca = (c0 * self._cos_step - s0 * self._sin_step) * _COS_EL
+        sa = (s0 * self._cos_step + c0 * self._sin_step) * _COS_EL
+        dt = FIRING_S * np.arange(16)
+        dirs, origins = [], []
+        for axis in range(3):
+            r0, r1, r2 = (r_rl[:, axis, c : c + 1] for c in range(3))
+            dirs.append((ca * r0 - sa * r1 + _SIN_EL * r2).reshape(-1))
+            origins.append(
+                (p_l[:, axis : axis + 1] + r2 * _ORIGIN_Z + vel[:, axis : axis + 1] * dt).reshape(-1)
+            )
+        return (origins[0], origins[1], origins[2]), (dirs[0], dirs[1], dirs[2]), t_fire, az
+
+    def rays(self, p0: int, p1: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """:meth:`ray_components` as (P,K,16,3) origin and direction arrays."""
+        o3, d3, t_fire, az = self.ray_components(p0, p1)
+        shape = (*t_fire.shape, 3)
+        return np.stack(o3, -1).reshape(shape), np.stack(d3, -1).reshape(shape), t_fire, az
 
     def packets(self, p0: int, p1: int) -> tuple[FloatArray, NDArray[np.void]]:
         """(packet times, structured packet array of dtype :data:`PACKET_DTYPE`) for p0..p1-1."""
         cfg = self.config
         rng = np.random.default_rng([cfg.seed, 42, p0])
-        o, d, _, az = self.rays(p0, p1)
-        n_p = o.shape[0]
-        hits = cast(self.orchard, o.reshape(-1, 3), d.reshape(-1, 3), rng, cfg.max_range_m, group=16)
+        o3, d3, t_fire, az = self.ray_components(p0, p1)
+        n_p = t_fire.shape[0]
+        hits = cast_components(self.orchard, o3, d3, rng, cfg.max_range_m, group=16)
         noise = cfg.noise
         refl_table = np.zeros(8)
         for mat, value in REFLECTIVITY.items():

@@ -91,17 +91,23 @@ def _ground(orchard: Orchard, o: Components, d: Components, max_range: float, gr
     return out
 
 
+def _take(c: Components, idx: NDArray[np.int64]) -> Components:
+    return c[0][idx], c[1][idx], c[2][idx]
+
+
 def _cylinders(
-    orchard: Orchard, o: FloatArray, d: FloatArray, t_in: FloatArray, t_out: FloatArray, l_row: float
+    orchard: Orchard, o: Components, d: Components, t_in: FloatArray, t_out: FloatArray, l_row: float
 ) -> tuple[FloatArray, NDArray[np.uint8]]:
     """Nearest trunk or pole hit of rays crossing a row's slab over [t_in, t_out]."""
     cyl = orchard.cylinders
-    n = len(o)
+    ox, oy, oz = o
+    dx, dy, dz = d
+    n = len(ox)
     best = np.full(n, np.inf)
     mat = np.zeros(n, np.uint8)
     if n == 0:
         return best, mat
-    s_a, s_b = o[:, 0] + t_in * d[:, 0], o[:, 0] + t_out * d[:, 0]
+    s_a, s_b = ox + t_in * dx, ox + t_out * dx
     lo, hi = np.minimum(s_a, s_b), np.maximum(s_a, s_b)
     in_row = np.abs(cyl.lat - l_row) < ROW_HALF_WIDTH_M
     sel = np.nonzero(in_row & (cyl.s > lo.min() - 0.2) & (cyl.s < hi.max() + 0.2))[0]
@@ -110,32 +116,37 @@ def _cylinders(
         cand = np.nonzero((lo - r <= cyl.s[k]) & (hi + r >= cyl.s[k]))[0]
         if len(cand) == 0:
             continue
-        oc, dc = o[cand], d[cand]
-        es, el = oc[:, 0] - cyl.s[k], oc[:, 1] - cyl.lat[k]
-        a2 = dc[:, 0] ** 2 + dc[:, 1] ** 2
-        b2 = es * dc[:, 0] + el * dc[:, 1]
+        cx, cy = dx[cand], dy[cand]
+        es, el = ox[cand] - cyl.s[k], oy[cand] - cyl.lat[k]
+        a2 = cx * cx + cy * cy
+        b2 = es * cx + el * cy
         disc = b2 * b2 - a2 * (es * es + el * el - r * r)
         with np.errstate(invalid="ignore", divide="ignore"):
             t = (-b2 - np.sqrt(disc)) / a2
-        z = oc[:, 2] + t * dc[:, 2]
+        z = oz[cand] + t * dz[cand]
         hit = (disc > 0) & (t > 0) & (z >= cyl.z_lo[k]) & (z <= cyl.z_hi[k]) & (t < best[cand])
         best[cand[hit]] = t[hit]
         mat[cand[hit]] = cyl.material[k]
     return best, mat
 
 
-def _wires(orchard: Orchard, grid: LeafGrid, o: FloatArray, d: FloatArray, rng: np.random.Generator):
-    n = len(o)
+def _wires(
+    orchard: Orchard, grid: LeafGrid, o: Components, d: Components, rng: np.random.Generator
+) -> FloatArray:
+    """Trellis wire hits: where the ray crosses the row's plane within a beam radius of a wire."""
+    ox, oy, oz = o
+    dx, dy, dz = d
+    n = len(ox)
     out = np.full(n, np.inf)
     heights = orchard.config.wire_heights_m
     if not heights or n == 0:
         return out
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = (grid.l_row - o[:, 1]) / d[:, 1]
+        t = (grid.l_row - oy) / dy
     ok = np.isfinite(t) & (t > 0) & (t < 1e3)
     t = np.where(ok, t, 0.0)
-    s = o[:, 0] + t * d[:, 0]
-    z = o[:, 2] + t * d[:, 2] - grid.ground_at(s)
+    s = ox + t * dx
+    z = oz + t * dz - grid.ground_at(s)
     s_lo, s_hi = orchard.wire_span
     beam = 0.0045 + 0.0015 * np.abs(t)
     ok &= (s > s_lo) & (s < s_hi)
@@ -148,16 +159,9 @@ def _wires(orchard: Orchard, grid: LeafGrid, o: FloatArray, d: FloatArray, rng: 
 
 
 def _slab(
-    grid: LeafGrid, o: FloatArray, d: FloatArray, inv_dl: FloatArray | None = None
-) -> tuple[FloatArray, FloatArray]:
-    """[t_in, t_out) of each ray inside the row's slab and its leaf layer (empty: t_in >= t_out)."""
-    return _slab_c(grid, (o[:, 0], o[:, 1], o[:, 2]), (d[:, 0], d[:, 1], d[:, 2]), inv_dl)
-
-
-def _slab_c(
     grid: LeafGrid, o: Components, d: Components, inv_dl: FloatArray | None = None
 ) -> tuple[FloatArray, FloatArray]:
-    """:func:`_slab` on ray components."""
+    """[t_in, t_out) of each ray inside the row's slab and its leaf layer (empty: t_in >= t_out)."""
     ox, oy, oz = o
     dx, dy, dz = d
     if inv_dl is None:
@@ -194,8 +198,8 @@ def _slab_c(
 
 def _woodcock(
     grid: LeafGrid,
-    o: FloatArray,
-    d: FloatArray,
+    o: Components,
+    d: Components,
     t_in: FloatArray,
     t_out: FloatArray,
     rng: np.random.Generator,
@@ -205,23 +209,24 @@ def _woodcock(
     Inside a row's slab a ray is short and the ground under the row nearly straight, so the voxel
     coordinates are linear in the distance along the ray: each step is three multiply-adds.
     """
-    n = len(o)
+    n = len(o[0])
     out = np.full(n, np.inf)
     active = np.nonzero(t_in < t_out)[0]
     if len(active) == 0:
         return out
     inv = 1.0 / VOXEL_M
-    oa, da, ta, tb = o[active], d[active], t_in[active], t_out[active]
-    g_a = grid.voxel_ground(oa[:, 0] + ta * da[:, 0])
-    g_b = grid.voxel_ground(oa[:, 0] + tb * da[:, 0])
+    (ax, ay, az), (bx, by, bz) = _take(o, active), _take(d, active)
+    ta, tb = t_in[active], t_out[active]
+    g_a = grid.voxel_ground(ax + ta * bx)
+    g_b = grid.voxel_ground(ax + tb * bx)
     slope = (g_b - g_a) / np.maximum(tb - ta, 1e-9)
     # voxel coordinate = c0 + c1 * t for s, l and height above the row's ground
-    i0 = (oa[:, 0] - grid.s0) * inv
-    i1 = da[:, 0] * inv
-    j0 = (oa[:, 1] - grid.l_row + ROW_HALF_WIDTH_M) * inv
-    j1 = da[:, 1] * inv
-    k0 = (oa[:, 2] - g_a + slope * ta) * inv
-    k1 = (da[:, 2] - slope) * inv
+    i0 = (ax - grid.s0) * inv
+    i1 = bx * inv
+    j0 = (ay - grid.l_row + ROW_HALF_WIDTH_M) * inv
+    j1 = by * inv
+    k0 = (az - g_a + slope * ta) * inv
+    k1 = (bz - slope) * inv
     # exact culling: rays whose side-view box over [t_in, t_out] holds no leaf cannot hit
     ia, ib = np.floor(i0 + i1 * ta), np.floor(i0 + i1 * tb)
     ka, kb = np.floor(k0 + k1 * ta), np.floor(k0 + k1 * tb)
@@ -264,21 +269,33 @@ def cast(
 
     ``group``: consecutive rays that share (nearly) one origin, e.g. the 16 lasers of a firing.
     """
-    n = len(o)
     o3 = (np.ascontiguousarray(o[:, 0]), np.ascontiguousarray(o[:, 1]), np.ascontiguousarray(o[:, 2]))
     d3 = (np.ascontiguousarray(d[:, 0]), np.ascontiguousarray(d[:, 1]), np.ascontiguousarray(d[:, 2]))
+    return cast_components(orchard, o3, d3, rng, max_range, group)
+
+
+def cast_components(
+    orchard: Orchard,
+    o3: Components,
+    d3: Components,
+    rng: np.random.Generator,
+    max_range: float,
+    group: int = 1,
+) -> Hits:
+    """:func:`cast` on contiguous (x, y, z) component arrays (what the LiDAR model produces)."""
+    n = len(o3[0])
     t_solid = _ground(orchard, o3, d3, max_range, group)
     m_solid = np.where(np.isfinite(t_solid), GROUND, NONE).astype(np.uint8)
     leaf_t = np.full(n, np.inf)
     grids = (orchard.target_leaves, orchard.neighbour_leaves)
     with np.errstate(divide="ignore", over="ignore"):
         inv_dl = 1.0 / d3[1]
-    slabs = [_slab_c(g, o3, d3, inv_dl) for g in grids]
+    slabs = [_slab(g, o3, d3, inv_dl) for g in grids]
     for g, (t_in, t_out) in zip(grids, slabs, strict=True):
         ci = np.nonzero((t_in < t_out) & (t_in < t_solid))[0]
         if len(ci) == 0:
             continue
-        oc, dc = o[ci], d[ci]
+        oc, dc = _take(o3, ci), _take(d3, ci)
         tc, mc = _cylinders(orchard, oc, dc, t_in[ci], t_out[ci], g.l_row)
         tw = _wires(orchard, g, oc, dc, rng)
         closer = tw < tc
@@ -291,7 +308,7 @@ def cast(
         ci = np.nonzero((t_in < t_out) & (t_in < t_solid))[0]
         if len(ci) == 0:
             continue
-        tl = _woodcock(g, o[ci], d[ci], t_in[ci], np.minimum(t_out[ci], t_solid[ci]), rng)
+        tl = _woodcock(g, _take(o3, ci), _take(d3, ci), t_in[ci], np.minimum(t_out[ci], t_solid[ci]), rng)
         leaf_t[ci] = np.minimum(leaf_t[ci], tl)
     first_leaf = leaf_t < t_solid
     t1 = np.where(first_leaf, leaf_t, t_solid)
@@ -307,9 +324,10 @@ def cast(
         start = t1[partial] + MIN_RETURN_SEPARATION_M
         end = t_solid[partial]
         best = np.full(len(partial), np.inf)
+        op, dp = _take(o3, partial), _take(d3, partial)
         for g in grids:
-            _, t_out = _slab(g, o[partial], d[partial])
-            best = np.minimum(best, _woodcock(g, o[partial], d[partial], start, np.minimum(t_out, end), rng))
+            _, t_out = _slab(g, op, dp)
+            best = np.minimum(best, _woodcock(g, op, dp, start, np.minimum(t_out, end), rng))
         second_leaf = best < end
         t_second = np.where(second_leaf, best, end)
         valid = np.isfinite(t_second) & (t_second >= start)
