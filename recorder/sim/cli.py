@@ -65,7 +65,11 @@ def run_simulate(args: argparse.Namespace) -> int:
         print("simulate: give --out DRIVE.mcap and/or a --stream-* target", file=sys.stderr)
         return EXIT_BAD_INPUT
     if args.out is not None:
-        path = write_drive(config, Path(args.out), progress=True)
+        try:
+            path = write_drive(config, Path(args.out), progress=True)
+        except OSError as exc:
+            print(f"simulate: cannot write {args.out}: {exc.strerror or exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
         print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB, {config.duration_s:g} s on {config.site})")
     if any(streams.values()):
         targets: dict[str, Target] = {}

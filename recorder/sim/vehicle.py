@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from canopycorr.frames import matrix_to_attitude, wrap_deg
-from recorder.sim.config import SimConfig
+from recorder.sim.config import SimConfig, SimConfigError
 from recorder.sim.terrain import GRID_STEP_M, SITE_TARGETS, Pattern, Terrain
 
 FloatArray = NDArray[np.float64]
@@ -77,8 +77,9 @@ def site_targets(config: SimConfig) -> NDArray[np.float64]:
     elif config.terrain_targets is None:
         t[:, 3] += config.heading_deg - 136.0
     if t.ndim != 2 or t.shape[1] != 4 or t.shape[0] < 2 or t[0, 0] != 0.0 or np.any(np.diff(t[:, 0]) <= 0):
-        raise ValueError(
-            "terrain targets must be >= 2 rows (distance, roll, pitch, yaw) from distance 0 upwards"
+        raise SimConfigError(
+            "SimConfig: terrain_targets must be >= 2 rows (distance, roll, pitch, yaw), distances "
+            f"increasing from 0; got {rows!r}"
         )
     return t
 

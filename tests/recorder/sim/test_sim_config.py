@@ -70,3 +70,10 @@ def test_mount_round_trip() -> None:
     cfg = SimConfig().with_mount(other)
     assert abs(cfg.mount.rotation - other.rotation).max() < 1e-15
     assert SimConfig.from_metadata(cfg.to_metadata()) == cfg
+
+
+def test_bad_terrain_targets_are_named() -> None:
+    from recorder.sim import SimulatedDrive
+
+    with pytest.raises(SimConfigError, match="terrain_targets"):
+        SimulatedDrive(SimConfig(terrain_targets=((1.0, 0.0, 0.0, 136.0), (2.0, 0.0, 0.0, 136.0))))

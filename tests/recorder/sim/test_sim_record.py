@@ -85,3 +85,8 @@ def test_cli_writes_a_drive_and_rejects_bad_input(tmp_path: Path, capsys: pytest
     bad_target = _parse(["simulate", "--duration", "0.2", "--stream-lidar", "tcp://x"])
     assert run_simulate(bad_target) == 2
     assert "udp://HOST:PORT" in capsys.readouterr().err
+    unwritable = _parse(
+        ["simulate", "--duration", "0.2", "--out", str(tmp_path / "no" / "such" / "dir.mcap")]
+    )
+    assert run_simulate(unwritable) == 2
+    assert "cannot write" in capsys.readouterr().err
