@@ -41,7 +41,7 @@ from replay.reader import (
     is_decoder_model,
     iter_scans,
     read_drive_info,
-    read_ins,
+    read_ins_and_truth,
     read_truth,
     window_ns,
 )
@@ -403,14 +403,16 @@ def run_replay(
     """Replay a drive: every tree through the pipeline (and the truth), every stage to ``sink``."""
     path = Path(path)
     info = read_drive_info(path, recover=config.recover)
+    if config.workers > 0:
+        _warm_up_workers()
     timeline: InsTimeline | None = None
     ins_source = "none"
+    truth_track = None
     try:
-        t_ins, sols, ins_source = read_ins(path, recover=config.recover)
+        t_ins, sols, ins_source, truth_track = read_ins_and_truth(path, recover=config.recover)
         timeline = build_timeline(t_ins, sols)
     except NoInsError:
-        pass  # a LiDAR-only capture: raw scans replay, trees need the INS
-    truth_track = read_truth(path, recover=config.recover)
+        truth_track = read_truth(path, recover=config.recover)  # a LiDAR-only capture: no trees
     truth = (
         TruthPoses(truth_track.t_s, truth_track.rotation, truth_track.translation)
         if truth_track is not None and truth_track.t_s.size >= 2
@@ -510,6 +512,16 @@ def _scans(
     from replay.decode_worker import scans_in_worker
 
     yield from scans_in_worker(path, start_ns=start_ns, end_ns=end_ns, recover=config.recover, model=model)
+
+
+def _warm_up_workers() -> None:
+    """Start the fork server now, so its imports overlap reading the INS, not the first tree."""
+    from multiprocessing import forkserver
+
+    from replay.decode_worker import context
+
+    context()
+    forkserver.ensure_running()
 
 
 def default_workers() -> int:

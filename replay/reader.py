@@ -15,17 +15,20 @@ import json
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import velodyne_decoder as vd
 from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
 
 from canopycorr.errors import CanopycorrError
 from canopycorr.frames import BODY_FRAME, LIDAR_FRAME, Transform, study_mount
 from canopycorr.timeline import InsTimeline
 from recorder import logformat as lf
-from recorder.reading import DriveMessage, DriveReadError, open_drive
+from recorder.reading import DriveReadError, open_drive
 from recorder.records import InsSolution
+from replay.indexed import iter_indexed
 
 FloatArray = NDArray[np.float64]
 
@@ -107,6 +110,14 @@ class DriveInfo:
     simulated: bool
 
 
+class RawMessage(NamedTuple):
+    """A stored message: topic, MCAP log time (ns, the shared host clock), CDR payload."""
+
+    topic: str
+    log_time_ns: int
+    data: bytes
+
+
 def iter_messages(
     path: str | Path,
     topics: list[str],
@@ -114,13 +125,23 @@ def iter_messages(
     start_ns: int | None = None,
     end_ns: int | None = None,
     recover: bool = False,
-) -> Iterator[DriveMessage]:
-    """Messages of ``topics`` in log-time order through the recorder's reader (bounded memory).
+) -> Iterator[RawMessage]:
+    """Messages of ``topics`` with ``start_ns <= log_time < end_ns``, with bounded memory.
 
-    A file without summary needs ``recover`` (it is refused otherwise, naming the file).
+    A cleanly closed file is read through its message indexes (:mod:`replay.indexed`; chunk by
+    chunk, which for each topic of a recorder-written file is log-time order); otherwise through
+    the recorder's reader. A file without summary needs ``recover`` (it is refused otherwise,
+    naming the file).
     """
+    fast = None if recover else iter_indexed(path, topics)
+    if fast is not None:
+        for topic, t, data in fast:
+            if (start_ns is None or t >= start_ns) and (end_ns is None or t < end_ns):
+                yield RawMessage(topic, t, data)
+        return
     with open_drive(path, recover=recover) as drive:
-        yield from drive.messages(topics, start_ns=start_ns, end_ns=end_ns)
+        for m in drive.messages(topics, start_ns=start_ns, end_ns=end_ns):
+            yield RawMessage(m.topic, m.log_time_ns, m.data)
 
 
 def read_drive_info(path: str | Path, *, recover: bool = False) -> DriveInfo:
@@ -344,14 +365,27 @@ def _solutions_from_raw(path: str | Path, recover: bool) -> tuple[list[int], lis
 
 def read_ins(path: str | Path, *, recover: bool = False) -> tuple[np.ndarray, list[InsSolution], str]:
     """INS receive times (ns) and solutions, from ``/ins/solution`` or else ``/ins/raw``; and the source."""
+    times, sols, source, _ = read_ins_and_truth(path, recover=recover, truth=False)
+    return times, sols, source
+
+
+def read_ins_and_truth(
+    path: str | Path, *, recover: bool = False, truth: bool = True
+) -> tuple[np.ndarray, list[InsSolution], str, TruthTrack | None]:
+    """The INS (as :func:`read_ins`) and the truth track (as :func:`read_truth`) in one pass."""
+    topics = [lf.TOPIC_INS_SOLUTION] + ([lf.TOPIC_TRUTH_POSE] if truth else [])
     times: list[int] = []
     sols: list[InsSolution] = []
-    for raw in iter_messages(path, [lf.TOPIC_INS_SOLUTION], recover=recover):
+    poses: list[lf.PoseMsg] = []
+    for raw in iter_messages(path, topics, recover=recover):
         try:
-            sols.append(lf.decode_ins_solution(raw.data))
+            if raw.topic == lf.TOPIC_INS_SOLUTION:
+                sols.append(lf.decode_ins_solution(raw.data))
+                times.append(raw.log_time_ns)
+            else:
+                poses.append(lf.decode_pose_stamped(raw.data))
         except lf.LogFormatError as exc:
-            raise ReplayInputError(f"{path}: /ins/solution at log time {raw.log_time_ns} ns: {exc}") from exc
-        times.append(raw.log_time_ns)
+            raise ReplayInputError(f"{path}: {raw.topic} at log time {raw.log_time_ns} ns: {exc}") from exc
     source = lf.TOPIC_INS_SOLUTION
     if not sols:
         times, sols = _solutions_from_raw(path, recover)
@@ -361,7 +395,18 @@ def read_ins(path: str | Path, *, recover: bool = False) -> tuple[np.ndarray, li
             f"{path}: no INS data (neither {lf.TOPIC_INS_SOLUTION} nor {lf.TOPIC_INS_RAW}); "
             "the correction needs the vehicle's attitude"
         )
-    return np.asarray(times, dtype=np.int64), sols, source
+    return np.asarray(times, dtype=np.int64), sols, source, _truth_track(poses)
+
+
+def _truth_track(poses: list[lf.PoseMsg]) -> TruthTrack | None:
+    if not poses:
+        return None
+    t = np.array([p.stamp_ns for p in poses], dtype=np.int64)
+    quat = np.array([p.quaternion_xyzw for p in poses], dtype=np.float64)
+    pos = np.array([p.translation for p in poses], dtype=np.float64)
+    order = np.argsort(t, kind="stable")
+    rot = Rotation.from_quat(quat[order]).as_matrix()  # all at once, not one Rotation per message
+    return TruthTrack(t[order] / _NS, rot, pos[order])
 
 
 #: Odometer deadband (m): INS positions are quantised to about 1 cm (Inertial Labs OPVT: 1e-7 deg,
@@ -402,19 +447,10 @@ def build_timeline(
 
 def read_truth(path: str | Path, *, recover: bool = False) -> TruthTrack | None:
     """True base_link poses from ``/truth/pose`` (simulated drives), or None when absent."""
-    t: list[int] = []
-    rot: list[np.ndarray] = []
-    pos: list[np.ndarray] = []
-    for raw in iter_messages(path, [lf.TOPIC_TRUTH_POSE], recover=recover):
-        pose = lf.decode_pose_stamped(raw.data)
-        t.append(pose.stamp_ns)
-        rot.append(pose.rotation)
-        pos.append(pose.translation)
-    if not t:
-        return None
-    ts = np.asarray(t, dtype=np.int64)
-    order = np.argsort(ts, kind="stable")
-    return TruthTrack(ts[order] / _NS, np.asarray(rot)[order], np.asarray(pos)[order])
+    poses = [
+        lf.decode_pose_stamped(m.data) for m in iter_messages(path, [lf.TOPIC_TRUTH_POSE], recover=recover)
+    ]
+    return _truth_track(poses)
 
 
 __all__ = [
