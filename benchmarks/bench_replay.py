@@ -69,7 +69,7 @@ def decode_only(drive: Path) -> dict[str, float]:
     return {"seconds": time.perf_counter() - t0, "scans": scans, "points": points}
 
 
-def full_replay(drive: Path) -> dict[str, float]:
+def full_replay(drive: Path, *, decode_in_worker: bool = False) -> dict[str, float]:
     """Everything: decode, trees, correction, density, off-target, .rrd with all points."""
     from replay.engine import ReplayConfig, default_workers, run_replay
     from replay.rerun_log import RerunLogger, open_recording
@@ -78,7 +78,8 @@ def full_replay(drive: Path) -> dict[str, float]:
         rrd = Path(tmp) / "bench.rrd"
         t0 = time.perf_counter()
         logger = RerunLogger(open_recording(rrd=rrd))
-        out = run_replay(drive, ReplayConfig(workers=default_workers()), logger)
+        config = ReplayConfig(workers=default_workers(), decode_in_worker=decode_in_worker)
+        out = run_replay(drive, config, logger)
         logger.close()
         seconds = time.perf_counter() - t0
         size = rrd.stat().st_size
@@ -89,6 +90,7 @@ def full_replay(drive: Path) -> dict[str, float]:
         "trees": out.stats.trees_processed,
         "rows": len(out.outcomes),
         "rrd_mb": size / 1e6,
+        "tree_worker_peak_mb": out.stats.worker_peak_mb,
     }
 
 
@@ -116,14 +118,17 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--minutes", type=float, default=10.0, help="length of the long drive")
     parser.add_argument("--short-minutes", type=float, default=2.0, help="length of the memory-check drive")
     parser.add_argument("--site", default="site3")
-    parser.add_argument("--pass", dest="kind", choices=("decode", "full"), help=argparse.SUPPRESS)
+    parser.add_argument("--pass", dest="kind", choices=("decode", "full", "full2"), help=argparse.SUPPRESS)
     parser.add_argument("--drive", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
 
     if args.kind is not None:  # a measured pass inside its own process
-        result = decode_only(args.drive) if args.kind == "decode" else full_replay(args.drive)
+        if args.kind == "decode":
+            result = decode_only(args.drive)
+        else:
+            result = full_replay(args.drive, decode_in_worker=args.kind == "full2")
         own, kids = _peak_mb()
-        result |= {"peak_mb": own, "worker_peak_mb": kids}
+        result |= {"peak_mb": own, "worker_peak_mb": max(kids, result.get("tree_worker_peak_mb", 0.0))}
         print(json.dumps(result))
         return
 
@@ -150,6 +155,12 @@ def main(argv: list[str] | None = None) -> None:
     )
     print(f"ratio full / decode-only: {ratio:.2f}x (target <= 1.5x)")
     print(f"real-time factor: {span / full['seconds']:.1f}x (target >= 20x)", flush=True)
+    alt = _run_pass("full2", long_drive)
+    print(
+        f"variant, decoding in a second process: {alt['seconds']:.1f} s, "
+        f"ratio {alt['seconds'] / base['seconds']:.2f}x, peak {alt['peak_mb']:.0f} MB",
+        flush=True,
+    )
     short = _run_pass("full", short_drive)
     print(
         f"memory vs length: {args.short_minutes:g}-minute drive peak {short['peak_mb']:.0f} MB "

@@ -85,11 +85,40 @@ class ReplayConfig:
             raise ReplayInputError(f"workers must be >= 0, got {self.workers}")
 
 
+@dataclass(frozen=True)
+class TreeSummary:
+    """The scalar figures of a :class:`TreeResult` (what the results table holds), nothing heavy."""
+
+    tree_id: int
+    t_ref_s: float
+    t_spray_s: float
+    distance_m: float
+    model: str
+    d_roll_deg: float
+    d_pitch_deg: float
+    d_yaw_deg: float
+    mean_abs_change_m: tuple[float, float, float]
+    n_points_frame: int
+    n_points_canopy: int
+    area_scanned_m2: float
+    area_corrected_m2: float
+    area_intersection_m2: float
+    offtarget_pct: float
+
+    @classmethod
+    def of(cls, r: TreeResult) -> TreeSummary:
+        return cls(**{f: getattr(r, f) for f in cls.__dataclass_fields__})
+
+
 @dataclass(frozen=True, eq=False)
 class TreeOutcome:
-    """One pipeline result plus, on simulated drives, its mean error against the truth (m)."""
+    """One pipeline result plus, on simulated drives, its mean error against the truth (m).
 
-    result: TreeResult
+    ``result`` is the full :class:`TreeResult` (points, maps, polygons) while the tree is logged;
+    the replay then keeps only its :class:`TreeSummary` unless asked to keep the points.
+    """
+
+    result: TreeResult | TreeSummary
     error_uncorrected_m: float | None
     error_corrected_m: float | None
 
@@ -113,6 +142,7 @@ class ReplayStats:
     skipped: tuple[str, ...]
     ins_source: str
     simulated: bool
+    worker_peak_mb: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -152,6 +182,13 @@ def _work(job: TreeJob) -> list[TreeOutcome] | str:
     assert isinstance(timeline, InsTimeline) and isinstance(config, PipelineConfig)
     assert truth is None or isinstance(truth, TruthPoses)
     return run_tree(job, timeline, truth, config)
+
+
+def _worker_peak_mb() -> float:
+    """Peak resident memory of this (worker) process, MB."""
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
 def run_tree(
@@ -206,12 +243,9 @@ def _canopy_rows(frame: TreeFrame, result: TreeResult, config: PipelineConfig) -
     return np.asarray(cKDTree(frame.points_body).query(result.scanned_points, k=1)[1], dtype=np.intp)
 
 
-_NO_POINTS = np.zeros((0, 3))
-
-
 def _light(o: TreeOutcome) -> TreeOutcome:
-    """The outcome without its point clouds (figures, polygons and density maps stay)."""
-    r = replace(o.result, scanned_points=_NO_POINTS, corrected_points=_NO_POINTS)
+    """The outcome with only its figures: memory per tree stays a few hundred bytes."""
+    r = o.result if isinstance(o.result, TreeSummary) else TreeSummary.of(o.result)
     return TreeOutcome(r, o.error_uncorrected_m, o.error_corrected_m)
 
 
@@ -409,8 +443,9 @@ def run_replay(
     ins_source = "none"
     truth_track = None
     try:
-        t_ins, sols, ins_source, truth_track = read_ins_and_truth(path, recover=config.recover)
-        timeline = build_timeline(t_ins, sols)
+        samples, truth_track = read_ins_and_truth(path, recover=config.recover)
+        ins_source = samples.source
+        timeline = build_timeline(samples)
     except NoInsError:
         truth_track = read_truth(path, recover=config.recover)  # a LiDAR-only capture: no trees
     truth = (
@@ -418,6 +453,7 @@ def run_replay(
         if truth_track is not None and truth_track.t_s.size >= 2
         else None
     )
+    del truth_track  # TruthPoses holds what is needed
     start_ns, end_ns = window_ns(path, config.window, recover=config.recover)
     pconf = pipeline_config(config)
     tracker = TreeTracker(_spacing(info, config), config.lookahead_spacings)
@@ -456,7 +492,7 @@ def run_replay(
         processed += 1
         if sink is not None and timeline is not None:
             sink.tree(job, res, timeline)
-        # Once logged, the point clouds are dropped so memory does not grow with the drive.
+        # Once logged, points, maps and polygons are dropped so memory does not grow with the drive.
         outcomes.extend(res if config.keep_points else [_light(o) for o in res])
 
     def drain(block: bool) -> None:
@@ -466,6 +502,7 @@ def run_replay(
             handle(job, fut.result())
 
     n_scans = n_points = 0
+    worker_peak = 0.0
     try:
         for scan in _scans(path, config, start_ns, end_ns, info.lidar_model):
             n_scans += 1
@@ -481,6 +518,8 @@ def run_replay(
                 progress(n_scans, scan.points.shape[0])
         submit(tracker.finish())
         drain(block=True)
+        if executor is not None:
+            worker_peak = max(executor.submit(_worker_peak_mb).result() for _ in range(config.workers))
     finally:
         if executor is not None:
             executor.shutdown(wait=True, cancel_futures=True)
@@ -495,6 +534,7 @@ def run_replay(
         skipped=tuple(tracker.skipped + skipped),
         ins_source=ins_source,
         simulated=truth is not None,
+        worker_peak_mb=worker_peak,
     )
     return ReplayOutput(outcomes, stats, info, timeline)
 

@@ -12,6 +12,7 @@ plus velodyne-decoder's firing offset inside the scan.
 from __future__ import annotations
 
 import json
+from array import array
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -363,50 +364,82 @@ def _solutions_from_raw(path: str | Path, recover: bool) -> tuple[list[int], lis
     return times, sols
 
 
-def read_ins(path: str | Path, *, recover: bool = False) -> tuple[np.ndarray, list[InsSolution], str]:
-    """INS receive times (ns) and solutions, from ``/ins/solution`` or else ``/ins/raw``; and the source."""
-    times, sols, source, _ = read_ins_and_truth(path, recover=recover, truth=False)
-    return times, sols, source
+@dataclass(frozen=True, eq=False)
+class InsSamples:
+    """INS samples as arrays: receive times (ns) and (roll, pitch, yaw, lat, lon, alt) rows."""
+
+    t_ns: NDArray[np.int64]
+    values: FloatArray
+    source: str
+
+    def __len__(self) -> int:
+        return int(self.t_ns.size)
+
+
+def _attitude_position(sol: InsSolution) -> tuple[float, ...]:
+    return (sol.roll_deg, sol.pitch_deg, sol.yaw_deg, sol.latitude_deg, sol.longitude_deg, sol.altitude_m)
+
+
+def read_ins(path: str | Path, *, recover: bool = False) -> InsSamples:
+    """The INS samples, from ``/ins/solution`` or else re-decoded from ``/ins/raw``."""
+    return read_ins_and_truth(path, recover=recover, truth=False)[0]
 
 
 def read_ins_and_truth(
     path: str | Path, *, recover: bool = False, truth: bool = True
-) -> tuple[np.ndarray, list[InsSolution], str, TruthTrack | None]:
-    """The INS (as :func:`read_ins`) and the truth track (as :func:`read_truth`) in one pass."""
+) -> tuple[InsSamples, TruthTrack | None]:
+    """The INS (as :func:`read_ins`) and the truth track (as :func:`read_truth`) in one pass.
+
+    Values go straight into flat arrays (48 bytes a sample, 56 a truth pose), not objects.
+    """
     topics = [lf.TOPIC_INS_SOLUTION] + ([lf.TOPIC_TRUTH_POSE] if truth else [])
     times: list[int] = []
-    sols: list[InsSolution] = []
-    poses: list[lf.PoseMsg] = []
+    values = array("d")
+    poses = _PoseBuffer()
     for raw in iter_messages(path, topics, recover=recover):
         try:
             if raw.topic == lf.TOPIC_INS_SOLUTION:
-                sols.append(lf.decode_ins_solution(raw.data))
+                values.extend(_attitude_position(lf.decode_ins_solution(raw.data)))
                 times.append(raw.log_time_ns)
             else:
-                poses.append(lf.decode_pose_stamped(raw.data))
+                poses.add(lf.decode_pose_stamped(raw.data))
         except lf.LogFormatError as exc:
             raise ReplayInputError(f"{path}: {raw.topic} at log time {raw.log_time_ns} ns: {exc}") from exc
     source = lf.TOPIC_INS_SOLUTION
-    if not sols:
+    if not times:
         times, sols = _solutions_from_raw(path, recover)
+        for sol in sols:
+            values.extend(_attitude_position(sol))
         source = lf.TOPIC_INS_RAW
-    if not sols:
+    if not times:
         raise NoInsError(
             f"{path}: no INS data (neither {lf.TOPIC_INS_SOLUTION} nor {lf.TOPIC_INS_RAW}); "
             "the correction needs the vehicle's attitude"
         )
-    return np.asarray(times, dtype=np.int64), sols, source, _truth_track(poses)
+    flat = np.frombuffer(values, dtype=np.float64).reshape(-1, 6).copy()
+    return InsSamples(np.asarray(times, dtype=np.int64), flat, source), poses.track()
 
 
-def _truth_track(poses: list[lf.PoseMsg]) -> TruthTrack | None:
-    if not poses:
-        return None
-    t = np.array([p.stamp_ns for p in poses], dtype=np.int64)
-    quat = np.array([p.quaternion_xyzw for p in poses], dtype=np.float64)
-    pos = np.array([p.translation for p in poses], dtype=np.float64)
-    order = np.argsort(t, kind="stable")
-    rot = Rotation.from_quat(quat[order]).as_matrix()  # all at once, not one Rotation per message
-    return TruthTrack(t[order] / _NS, rot, pos[order])
+class _PoseBuffer:
+    """Truth poses gathered as flat arrays: time, quaternion xyzw, translation."""
+
+    def __init__(self) -> None:
+        self.t: list[int] = []
+        self.v = array("d")
+
+    def add(self, pose: lf.PoseMsg) -> None:
+        self.t.append(pose.stamp_ns)
+        self.v.extend(pose.quaternion_xyzw)
+        self.v.extend(pose.translation)
+
+    def track(self) -> TruthTrack | None:
+        if not self.t:
+            return None
+        t = np.asarray(self.t, dtype=np.int64)
+        v = np.frombuffer(self.v, dtype=np.float64).reshape(-1, 7)
+        order = np.argsort(t, kind="stable")
+        rot = Rotation.from_quat(v[order, :4]).as_matrix()  # all at once, not one per message
+        return TruthTrack(t[order] / _NS, rot, v[order, 4:].copy())
 
 
 #: Odometer deadband (m): INS positions are quantised to about 1 cm (Inertial Labs OPVT: 1e-7 deg,
@@ -416,19 +449,17 @@ ODOMETER_STEP_M = 0.2
 
 
 def build_timeline(
-    times_ns: np.ndarray,
-    sols: list[InsSolution],
+    samples: InsSamples,
     *,
     max_gap_s: float = 0.2,
     min_step_m: float = ODOMETER_STEP_M,
 ) -> InsTimeline:
     """The canopycorr INS timeline on the shared clock; repeated receive times are dropped."""
-    order = np.argsort(times_ns, kind="stable")
-    t = times_ns[order]
+    order = np.argsort(samples.t_ns, kind="stable")
+    t = samples.t_ns[order]
     keep = np.concatenate([[True], np.diff(t) > 0])
-    idx = order[keep]
-    att = np.array([(s.roll_deg, s.pitch_deg, s.yaw_deg) for s in sols], dtype=np.float64)[idx]
-    geo = np.array([(s.latitude_deg, s.longitude_deg, s.altitude_m) for s in sols], dtype=np.float64)[idx]
+    v = samples.values[order[keep]]
+    att, geo = v[:, :3], v[:, 3:]
     try:
         return InsTimeline.from_geodetic(
             t[keep] / _NS,
@@ -447,15 +478,16 @@ def build_timeline(
 
 def read_truth(path: str | Path, *, recover: bool = False) -> TruthTrack | None:
     """True base_link poses from ``/truth/pose`` (simulated drives), or None when absent."""
-    poses = [
-        lf.decode_pose_stamped(m.data) for m in iter_messages(path, [lf.TOPIC_TRUTH_POSE], recover=recover)
-    ]
-    return _truth_track(poses)
+    poses = _PoseBuffer()
+    for m in iter_messages(path, [lf.TOPIC_TRUTH_POSE], recover=recover):
+        poses.add(lf.decode_pose_stamped(m.data))
+    return poses.track()
 
 
 __all__ = [
     "DriveInfo",
     "DriveReadError",
+    "InsSamples",
     "LidarDecoder",
     "ReplayInputError",
     "Scan",

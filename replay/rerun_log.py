@@ -21,6 +21,7 @@ from scipy.spatial.transform import Rotation
 from blueprints import paths
 from blueprints.review import build_blueprint
 from canopycorr.density import DensityMap
+from canopycorr.pipeline import TreeResult
 from canopycorr.timeline import InsTimeline
 from replay.engine import ReplayConfig, TreeJob, TreeOutcome
 from replay.reader import DriveInfo, Scan
@@ -135,7 +136,10 @@ class RerunLogger:
         if not outcomes:
             return
         rec = self.rec
-        first = outcomes[0].result
+        results = [o.result for o in outcomes if isinstance(o.result, TreeResult)]
+        if len(results) != len(outcomes):
+            raise TypeError("RerunLogger.tree needs the full tree results (with points)")
+        first = results[0]
         self._set_time(first.t_ref_s, job.row_position_m)
         tree_id = first.tree_id
         pose = timeline.pose_at(first.t_ref_s)
@@ -147,8 +151,7 @@ class RerunLogger:
             paths.tree_scanned(tree_id),
             rr.Points3D(first.scanned_points.astype(np.float32), colors=[SCANNED_COLOR], radii=TREE_RADIUS),
         )
-        for o in outcomes:
-            r = o.result
+        for o, r in zip(outcomes, results, strict=True):
             rec.log(
                 paths.tree_corrected(tree_id, r.model, r.distance_m),
                 rr.Points3D(
