@@ -172,11 +172,11 @@ class Vlp16:
         blocks = pk["blocks"]
         blocks["flag"] = BLOCK_FLAG
         if cfg.return_mode == "dual":
-            # second-strongest in the odd block when strongest and last are the same return
-            t_odd = np.where(strongest_is_2 | ~has2, np.where(strongest_is_2, t2, t1), t1)
-            r_odd = np.where(strongest_is_2 | ~has2, np.where(strongest_is_2, r2, r1), r1)
+            # odd block: the strongest return, or the second strongest when the strongest is the
+            # last (already in the even block). With two returns that is the first one either
+            # way; with one return both blocks hold it.
             dl, rl = quantise(t_last, r_last)
-            do, ro = quantise(t_odd, r_odd)
+            do, ro = quantise(t1, r1)
             dist = np.stack([dl.reshape(n_p, 6, 32), do.reshape(n_p, 6, 32)], 2).reshape(n_p, 12, 32)
             refl = np.stack([rl.reshape(n_p, 6, 32), ro.reshape(n_p, 6, 32)], 2).reshape(n_p, 12, 32)
             block_az = np.repeat(az[:, 0::2], 2, axis=1)

@@ -162,6 +162,34 @@ def test_dual_return_blocks(drive: SimulatedDrive) -> None:
     assert labels == {1, 2, 3}
 
 
+def test_dual_blocks_hold_last_and_first_returns() -> None:
+    """Even block = last return; odd block = strongest, or the second strongest when the last is
+    the strongest: with two returns that is the first return either way (checked against the ray
+    cast that made the packets)."""
+    from recorder.sim.raycast import REFLECTIVITY, cast_components
+
+    sd = SimulatedDrive(_config(return_mode="dual"))
+    p0, p1 = _window(sd, 3.0, 3.2)
+    _, pk = sd.lidar.packets(p0, p1)
+    o3, d3, _, _ = sd.lidar.ray_components(p0, p1)
+    cfg = sd.config
+    hits = cast_components(sd.orchard, o3, d3, np.random.default_rng([cfg.seed, 42, p0]), 100.0, group=16)
+
+    def raw(t: np.ndarray) -> np.ndarray:
+        ok = np.isfinite(t) & (t >= cfg.min_range_m) & (t <= cfg.max_range_m)
+        return np.where(ok, np.round(np.where(ok, t, 0.0) / 0.002), 0).reshape(-1, 6, 32)
+
+    two = np.isfinite(hits.t2)
+    dist = pk["blocks"]["channels"]["distance"].astype(np.int64)
+    np.testing.assert_array_equal(dist[:, 0::2], raw(np.where(two, hits.t2, hits.t1)))
+    np.testing.assert_array_equal(dist[:, 1::2], raw(hits.t1))
+    refl = np.zeros(8)
+    for mat, value in REFLECTIVITY.items():
+        refl[mat] = value
+    last_strongest = two & (refl[hits.m2] * hits.e2 > refl[hits.m1] * hits.e1)
+    assert last_strongest.sum() > 50 and (two & ~last_strongest).sum() > 50  # both cases occur
+
+
 def test_same_seed_same_bytes_different_seed_different_bytes() -> None:
     def digest(seed: int) -> str:
         sd = SimulatedDrive(_config(seed=seed, duration_s=3.5, noise=NoiseConfig()))
