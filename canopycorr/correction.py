@@ -32,7 +32,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from canopycorr.errors import ConfigError, InvalidPointsError
+from canopycorr.checks import as_coords
+from canopycorr.errors import ConfigError
 from canopycorr.frames import (
     BODY_FRAME,
     WORLD_FRAME,
@@ -51,23 +52,6 @@ MODEL_PAPER = "paper"
 MODEL_SO3 = "so3"
 MODEL_RIGID = "rigid"
 MODEL_NAMES = (MODEL_PAPER, MODEL_SO3, MODEL_RIGID)
-
-
-def as_points(points: ArrayLike, name: str = "points") -> FloatArray:
-    """Validate an (N, 3) array of finite coordinates and return it as float64 (N may be 0)."""
-    try:
-        p = np.asarray(points, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InvalidPointsError(f"{name}: not a numeric array ({exc})") from None
-    if p.ndim != 2 or p.shape[1] != 3:
-        raise InvalidPointsError(f"{name}: expected shape (N, 3), got {p.shape}")
-    bad = ~np.isfinite(p).all(axis=1)
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise InvalidPointsError(
-            f"{name}: {int(bad.sum())} row(s) hold NaN or inf, first at row {i}: {p[i].tolist()}"
-        )
-    return p
 
 
 def _finite_angle(value: float, name: str) -> float:
@@ -97,7 +81,7 @@ def correct_points(
     The angles are Euler-angle differences (spray minus sense); pass the yaw difference wrapped
     (:func:`canopycorr.frames.wrap_deg`), as :func:`correct` does.
     """
-    p_in = as_points(points)
+    p_in = as_coords(points, "points", 3)
     angles = [
         _finite_angle(d_roll, "d_roll"),
         _finite_angle(d_pitch, "d_pitch"),
@@ -211,7 +195,7 @@ def correct(
     take the study's premise that the nozzle passes exactly through the sensing pose, so they do
     not use ``body_T_nozzle``; ``"rigid"`` uses it and both poses' translations.
     """
-    p = as_points(points_body, "points_body")
+    p = as_coords(points_body, "points_body", 3)
     if model == MODEL_PAPER:
         d_roll, d_pitch, d_yaw = attitude_difference(pose_sense, pose_spray)
         return correct_points(p, d_roll, d_pitch, d_yaw)

@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from canopycorr.boundary import DEFAULT_SHRINK, boundary_polygon, offtarget
 from canopycorr.checks import as_coords, as_vector, positive, readonly
-from canopycorr.correction import MODEL_NAMES, Pose, correct
+from canopycorr.correction import MODEL_NAMES, Pose, attitude_difference, correct
 from canopycorr.density import CELL_SIZE_M, DensityMap, density_map, shared_grid
 from canopycorr.errors import ConfigError, EmptyCloudError, InvalidPointsError
 from canopycorr.frames import Transform, nozzle_lever_arm
@@ -35,11 +35,10 @@ from canopycorr.ground import (
     Roi,
     remove_ground,
 )
+from canopycorr.timeline import STUDY_DISTANCES_M, STUDY_SPEED_MPS, TIME_AFTER_METHODS
 
 FloatArray = NDArray[np.float64]
 
-STUDY_DISTANCES_M = (2.44, 4.88, 7.32)
-DISTANCE_METHODS = ("track", "constant_speed")
 #: Thinning cell for the boundaries (m): well below the 0.15 x 0.19 m density cells.
 BOUNDARY_THIN_M = 0.04
 
@@ -52,8 +51,6 @@ class Timeline(Protocol):
     def poses_at(self, t: ArrayLike) -> tuple[FloatArray, FloatArray]: ...
 
     def time_after(self, t0: float, d: float, *, method: str = ..., speed_mps: float = ...) -> float: ...
-
-    def attitude_change(self, t0: float, t1: float) -> tuple[float, float, float]: ...
 
 
 @dataclass(frozen=True)
@@ -78,7 +75,7 @@ class PipelineConfig:
     shrink: float = DEFAULT_SHRINK
     boundary_thin_m: float | None = BOUNDARY_THIN_M
     distance_method: str = "track"
-    speed_mps: float = 1.25
+    speed_mps: float = STUDY_SPEED_MPS
     nozzles: tuple[Transform, ...] | None = None
     deskew: bool = False
 
@@ -96,9 +93,9 @@ class PipelineConfig:
         if not models or unknown:
             raise ConfigError(f"models must be a non-empty subset of {MODEL_NAMES}, got {self.models!r}")
         object.__setattr__(self, "models", models)
-        if self.distance_method not in DISTANCE_METHODS:
+        if self.distance_method not in TIME_AFTER_METHODS:
             raise ConfigError(
-                f"distance_method must be one of {DISTANCE_METHODS}, got {self.distance_method!r}"
+                f"distance_method must be one of {TIME_AFTER_METHODS}, got {self.distance_method!r}"
             )
         positive(self.speed_mps, "speed_mps")
         positive(self.ground_max_distance_m, "ground_max_distance_m")
@@ -248,7 +245,7 @@ def process_tree(frame: TreeFrame, timeline: Timeline, config: PipelineConfig) -
         poly_corrected = readonly(boundary_polygon(_xz(predicted), config.shrink, thin_cell_m=thin))
         area = offtarget(poly_scanned, poly_corrected)
         change = np.abs(predicted - canopy).mean(axis=0)
-        d_roll, d_pitch, d_yaw = timeline.attitude_change(frame.t_ref_s, t_spray)
+        d_roll, d_pitch, d_yaw = attitude_difference(pose_ref, pose_spray)
         results.append(
             TreeResult(
                 tree_id=frame.tree_id,

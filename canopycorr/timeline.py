@@ -29,7 +29,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation, Slerp
 
-from canopycorr.correction import Pose
+from canopycorr.checks import as_coords, as_vector
+from canopycorr.correction import Pose, attitude_difference
 from canopycorr.errors import (
     ConfigError,
     InsGapError,
@@ -37,7 +38,7 @@ from canopycorr.errors import (
     NonMonotonicTimeError,
     OutOfCoverageError,
 )
-from canopycorr.frames import attitude_to_matrix, matrix_to_attitude, wrap_deg
+from canopycorr.frames import attitude_to_matrix, matrix_to_attitude
 from canopycorr.geodesy import LocalTangentPlane
 
 FloatArray = NDArray[np.float64]
@@ -56,17 +57,8 @@ DEFAULT_MAX_GAP_S = 0.2
 
 
 def _as_1d(values: ArrayLike, name: str) -> FloatArray:
-    try:
-        a = np.asarray(values, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InsTimelineError(f"{name}: not a numeric array ({exc})") from None
-    if a.ndim != 1:
-        raise InsTimelineError(f"{name}: expected a 1-D array, got shape {a.shape}")
-    bad = ~np.isfinite(a)
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
-        raise InsTimelineError(f"{name}: {int(bad.sum())} value(s) are NaN or inf, first at sample {i}")
-    return a
+    """A 1-D array of finite INS values, or :class:`InsTimelineError` naming the first bad sample."""
+    return as_vector(values, name, error=InsTimelineError, unit="sample")
 
 
 def _cumulative_distance(t: FloatArray, position: FloatArray, min_step_m: float) -> FloatArray:
@@ -143,18 +135,10 @@ class InsTimeline:
         roll = _as_1d(roll_deg, "roll_deg")
         pitch = _as_1d(pitch_deg, "pitch_deg")
         yaw = _as_1d(yaw_deg, "yaw_deg")
-        try:
-            pos = np.asarray(position_enu, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise InsTimelineError(f"position_enu: not a numeric array ({exc})") from None
-        if pos.ndim != 2 or pos.shape[1] != 3:
-            raise InsTimelineError(f"position_enu: expected shape (M, 3), got {pos.shape}")
+        pos = as_coords(position_enu, "position_enu", 3, error=InsTimelineError, unit="sample")
         for name, a in (("roll_deg", roll), ("pitch_deg", pitch), ("yaw_deg", yaw), ("position_enu", pos)):
             if len(a) != len(t):
                 raise InsTimelineError(f"length mismatch: t_s has {len(t)} samples, {name} has {len(a)}")
-        if not np.isfinite(pos).all():
-            i = int(np.flatnonzero(~np.isfinite(pos).all(axis=1))[0])
-            raise InsTimelineError(f"position_enu: NaN or inf, first at sample {i}")
         if len(t) < MIN_SAMPLES:
             raise InsTimelineError(f"need at least {MIN_SAMPLES} INS samples, got {len(t)}")
         dt = np.diff(t)
@@ -381,9 +365,7 @@ class InsTimeline:
 
     def attitude_change(self, t0: float, t1: float) -> tuple[float, float, float]:
         """Euler change (d_roll, d_pitch, d_yaw) from ``t0`` to ``t1`` in degrees, wrapped to [-180, 180)."""
-        roll, pitch, yaw = self.attitude_at(np.array([t0, t1], dtype=np.float64))
-        d = wrap_deg(np.array([roll[1] - roll[0], pitch[1] - pitch[0], yaw[1] - yaw[0]]))
-        return float(d[0]), float(d[1]), float(d[2])
+        return attitude_difference(self.pose_at(t0), self.pose_at(t1))
 
     def attitude_changes(
         self,
@@ -394,22 +376,22 @@ class InsTimeline:
         speed_mps: float = STUDY_SPEED_MPS,
     ) -> tuple[AttitudeChange, ...]:
         """The attitude change at each sensor-to-nozzle distance after sensing at ``t_ref_s``."""
-        roll0, pitch0, yaw0 = (float(a) for a in self.attitude_at(t_ref_s))
+        pose_ref = self.pose_at(t_ref_s)
         out = []
         for d in distances_m:
             t1 = self.time_after(t_ref_s, float(d), method=method, speed_mps=speed_mps)
-            roll1, pitch1, yaw1 = (float(a) for a in self.attitude_at(t1))
-            dr, dp, dw = wrap_deg(np.array([roll1 - roll0, pitch1 - pitch0, yaw1 - yaw0]))
+            pose_spray = self.pose_at(t1)
+            d_roll, d_pitch, d_yaw = attitude_difference(pose_ref, pose_spray)
             out.append(
                 AttitudeChange(
                     distance_m=float(d),
                     t_ref_s=float(t_ref_s),
                     t_spray_s=t1,
-                    attitude_ref=(roll0, pitch0, yaw0),
-                    attitude_spray=(roll1, pitch1, yaw1),
-                    d_roll_deg=float(dr),
-                    d_pitch_deg=float(dp),
-                    d_yaw_deg=float(dw),
+                    attitude_ref=pose_ref.attitude_deg,
+                    attitude_spray=pose_spray.attitude_deg,
+                    d_roll_deg=d_roll,
+                    d_pitch_deg=d_pitch,
+                    d_yaw_deg=d_yaw,
                 )
             )
         return tuple(out)

@@ -6,6 +6,7 @@ import pickle
 
 import numpy as np
 import pytest
+import shapely
 
 from canopycorr.boundary import offtarget
 from canopycorr.correction import correct_points
@@ -73,6 +74,14 @@ def test_results_are_internally_consistent(results: list) -> None:
     for r in results:
         d = timeline.attitude_change(r.t_ref_s, r.t_spray_s)
         assert (r.d_roll_deg, r.d_pitch_deg, r.d_yaw_deg) == pytest.approx(d)
+        # The record carries both attitudes; the change is their wrapped difference.
+        ref = tuple(float(a) for a in timeline.attitude_at(r.t_ref_s))
+        spray = tuple(float(a) for a in timeline.attitude_at(r.t_spray_s))
+        assert r.attitude_ref == pytest.approx(ref) and r.attitude_spray == pytest.approx(spray)
+        assert r.d_roll_deg == pytest.approx(spray[0] - ref[0]) and r.d_yaw_deg == pytest.approx(
+            spray[2] - ref[2]
+        )
+        assert r.d_pitch_deg != 0.0  # the drive pitches: a change the paper model acts on
         if r.model == "paper":
             expected = correct_points(r.scanned_points, *d)
             np.testing.assert_allclose(r.corrected_points, expected, atol=1e-12)
@@ -86,6 +95,10 @@ def test_results_are_internally_consistent(results: list) -> None:
         ot = offtarget(r.polygon_scanned, r.polygon_corrected)
         assert r.offtarget_pct == pytest.approx(ot.offtarget_pct)
         assert r.area_scanned_m2 == pytest.approx(ot.area_scanned_m2)
+        assert r.area_corrected_m2 == pytest.approx(ot.area_corrected_m2)
+        assert r.area_intersection_m2 == pytest.approx(ot.area_intersection_m2)
+        assert r.polygon_scanned.shape[1] == r.polygon_corrected.shape[1] == 2
+        assert r.area_scanned_m2 == pytest.approx(shapely.Polygon(r.polygon_scanned).area)
         assert 0.0 < r.offtarget_pct < 100.0
     # Larger distances bring larger attitude changes here, and more off-target area for the paper model.
     paper = [r for r in results if r.model == "paper"]

@@ -345,7 +345,7 @@ def samples(n: int = 5) -> dict:
     [
         ({"roll_deg": np.zeros(4)}, InsTimelineError, "length mismatch: t_s has 5 samples, roll_deg has 4"),
         ({"position_enu": np.zeros((6, 3))}, InsTimelineError, "position_enu has 6"),
-        ({"position_enu": np.zeros((5, 2))}, InsTimelineError, r"shape \(M, 3\)"),
+        ({"position_enu": np.zeros((5, 2))}, InsTimelineError, r"shape \(N, 3\)"),
         (
             {"yaw_deg": np.array([0, 0, np.nan, 0, 0])},
             InsTimelineError,

@@ -114,7 +114,7 @@ def test_reference_scan_is_a_nearest_scan(trees: list[float], scans: list[float]
 
 
 def test_bad_input_names_the_problem() -> None:
-    with pytest.raises(InvalidPointsError, match=r"along_row_m.*row 2"):
+    with pytest.raises(InvalidPointsError, match=r"along_row_m.*first at entry 2"):
         find_trees([0.0, 1.0, np.inf], nominal_spacing_m=1.2)
     with pytest.raises(InvalidPointsError, match="1-D"):
         find_trees(np.zeros((3, 2)), nominal_spacing_m=1.2)
