@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 import shapely
@@ -12,41 +10,6 @@ from hypothesis import strategies as st
 
 from canopycorr.boundary import alpha_shape, boundary_polygon, offtarget, thin_points
 from canopycorr.errors import ConfigError, EmptyCloudError, InvalidPointsError
-
-REAL_PCD = (
-    Path(__file__).resolve().parents[2].parent
-    / "shared"
-    / "data"
-    / "velodyne"
-    / "nebula-vlp16-dual"
-    / "1673400472138016708.pcd"
-)
-PCD_DTYPE = np.dtype(
-    [
-        ("x", "<f4"),
-        ("y", "<f4"),
-        ("z", "<f4"),
-        ("intensity", "u1"),
-        ("return_type", "u1"),
-        ("channel", "<u2"),
-        ("azimuth", "<f4"),
-        ("elevation", "<f4"),
-        ("distance", "<f4"),
-        ("time_stamp", "<u4"),
-    ]
-)
-
-
-def _real_scan() -> np.ndarray:
-    """x, y, z (float64) of nebula's decoded VLP-16 dual-return scan (binary PCD, 32-byte points)."""
-    if not REAL_PCD.is_file():
-        pytest.skip(
-            f"real capture not present: {REAL_PCD.name} (needs the shared data directory beside the repo)"
-        )
-    raw = REAL_PCD.read_bytes()
-    start = raw.index(b"DATA binary\n") + len(b"DATA binary\n")
-    rec = np.frombuffer(raw[start:], dtype=PCD_DTYPE)
-    return np.c_[rec["x"], rec["y"], rec["z"]].astype(np.float64)
 
 
 def _l_shape(n: int, seed: int) -> np.ndarray:
@@ -220,9 +183,9 @@ def test_bad_input_names_the_problem() -> None:
 
 
 @pytest.mark.realdata
-def test_thinned_boundary_of_a_real_vlp16_scan() -> None:
+def test_thinned_boundary_of_a_real_vlp16_scan(real_scan: np.ndarray) -> None:
     # A real scan: points on 16 beam cones, dense along each beam and sparse across beams.
-    xz = _real_scan()[:, [0, 2]]
+    xz = real_scan[:, [0, 2]]
     assert xz.shape == (14_831, 2)
     thinned = thin_points(xz, 0.04)
     assert thinned.shape[0] < 0.25 * xz.shape[0]

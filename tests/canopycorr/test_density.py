@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 import shapely
@@ -26,41 +24,6 @@ cloud = arrays(
     st.tuples(st.integers(1, 200), st.just(3)),
     elements=st.floats(-5.0, 5.0, allow_nan=False, allow_infinity=False),
 )
-
-REAL_PCD = (
-    Path(__file__).resolve().parents[2].parent
-    / "shared"
-    / "data"
-    / "velodyne"
-    / "nebula-vlp16-dual"
-    / "1673400472138016708.pcd"
-)
-PCD_DTYPE = np.dtype(
-    [
-        ("x", "<f4"),
-        ("y", "<f4"),
-        ("z", "<f4"),
-        ("intensity", "u1"),
-        ("return_type", "u1"),
-        ("channel", "<u2"),
-        ("azimuth", "<f4"),
-        ("elevation", "<f4"),
-        ("distance", "<f4"),
-        ("time_stamp", "<u4"),
-    ]
-)
-
-
-def _real_scan() -> np.ndarray:
-    """x, y, z (float64) of nebula's decoded VLP-16 dual-return scan (binary PCD, 32-byte points)."""
-    if not REAL_PCD.is_file():
-        pytest.skip(
-            f"real capture not present: {REAL_PCD.name} (needs the shared data directory beside the repo)"
-        )
-    raw = REAL_PCD.read_bytes()
-    start = raw.index(b"DATA binary\n") + len(b"DATA binary\n")
-    rec = np.frombuffer(raw[start:], dtype=PCD_DTYPE)
-    return np.c_[rec["x"], rec["y"], rec["z"]].astype(np.float64)
 
 
 def test_cell_size_is_the_studys() -> None:
@@ -180,8 +143,8 @@ def test_bad_input_names_the_problem() -> None:
 
 
 @pytest.mark.realdata
-def test_real_vlp16_scan_counts_every_point() -> None:
-    pts = _real_scan()
+def test_real_vlp16_scan_counts_every_point(real_scan: np.ndarray) -> None:
+    pts = real_scan
     assert pts.shape == (14_831, 3)
     grid = shared_grid(pts)
     dm = density_map(pts, grid)
