@@ -3,7 +3,9 @@
 ``python -m benchmarks.bench_core [--points N] [--repeats R]``. Target: at most 50 ms per frame on
 one core for crop, MSAC ground removal, three sensor-to-nozzle distances, density maps, boundaries
 and off-target. The baseline, measured in the same run, is the plain ``points @ R.T`` rotation of
-the same points; the breakdown times each step on its own.
+the same points; the breakdown times each step on its own. ``process_tree`` is timed twice: wall
+time, and the CPU time of the measuring thread (``time.thread_time``), which other processes on a
+shared machine do not inflate.
 """
 
 from __future__ import annotations
@@ -63,13 +65,16 @@ def synthetic_timeline(duration_s: float = 12.0, rate_hz: float = 50.0) -> InsTi
     return InsTimeline(t, roll, pitch, yaw, pos)
 
 
-def _median_ms(fn: Callable[[], object], repeats: int) -> float:
+def _median_ms(
+    fn: Callable[[], object], repeats: int, clock: Callable[[], float] = time.perf_counter
+) -> float:
+    """Median time of ``fn`` in ms on ``clock`` (wall by default; ``time.thread_time`` for CPU)."""
     fn()  # warm-up
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     return statistics.median(times) * 1e3
 
 
@@ -105,6 +110,8 @@ def _run(n_points: int, repeats: int, pinned: bool) -> None:
 
     baseline = _median_ms(lambda: pts @ rotation.T, repeats)
     total = _median_ms(lambda: process_tree(frame, timeline, config), repeats)
+    # CPU time of this thread: what one core spends, unaffected by other processes on the machine.
+    total_cpu = _median_ms(lambda: process_tree(frame, timeline, config), repeats, time.thread_time)
     all_models = PipelineConfig(roi=ROI, models=("paper", "so3", "rigid"))
     total_all = _median_ms(lambda: process_tree(frame, timeline, all_models), max(5, repeats // 3))
 
@@ -143,8 +150,13 @@ def _run(n_points: int, repeats: int, pinned: bool) -> None:
     )
     print(f"baseline  numpy rotation of {pts.shape[0]} points: {baseline * 1e3:8.1f} us")
     print(
-        f"process_tree (median of {r}):               {total:8.2f} ms  = {total / baseline:,.0f}x baseline"
+        f"process_tree (median of {r}), wall:         {total:8.2f} ms  = {total / baseline:,.0f}x baseline"
         f"  (target <= {TARGET_MS:.0f} ms: {'met' if total <= TARGET_MS else 'MISSED'})"
+    )
+    print(
+        f"process_tree (median of {r}), thread CPU:   {total_cpu:8.2f} ms  "
+        f"(target <= {TARGET_MS:.0f} ms: {'met' if total_cpu <= TARGET_MS else 'MISSED'}; "
+        f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs)"
     )
     print(
         f"process_tree, 3 models x 3 distances:       {total_all:8.2f} ms  "
