@@ -34,6 +34,8 @@ CORRECTED_COLOR = (255, 140, 0)
 RAW_RADIUS = 0.02
 TREE_RADIUS = 0.025
 TRACK_COLOR = (80, 80, 255)
+#: Raw points logged between two waits for the sink (about 5 s of a VLP-16 at 300k points/s).
+FLUSH_POINTS = 1_500_000
 
 
 def open_recording(
@@ -73,6 +75,7 @@ class RerunLogger:
         self.rec = rec
         self._series: dict[str, list[tuple[float, float]]] = defaultdict(list)
         self._n_raw_points = 0
+        self._since_flush = 0
 
     # -------------------------------------------------------------------------------- lifecycle
     def begin(self, info: DriveInfo, timeline: InsTimeline | None, config: ReplayConfig) -> None:
@@ -131,6 +134,12 @@ class RerunLogger:
         self._set_time(scan.t_s, distance_m, scan.index)
         self.rec.log(paths.LIDAR_SCAN, rr.Points3D(scan.points, radii=RAW_RADIUS))
         self._n_raw_points += scan.points.shape[0]
+        self._since_flush += scan.points.shape[0]
+        if self._since_flush >= FLUSH_POINTS:
+            # Wait for the sink now and then: logging is asynchronous, and a sink slower than the
+            # replay would otherwise queue the backlog in memory, growing with the drive.
+            self.rec.flush()
+            self._since_flush = 0
 
     def tree(self, job: TreeJob, outcomes: list[TreeOutcome], timeline: InsTimeline) -> None:
         if not outcomes:
