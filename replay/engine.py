@@ -290,11 +290,13 @@ class TreeTracker:
         self._accepted_to = -math.inf
         self._last_run = -math.inf
         self._next_id = 0
+        self._head_m = -math.inf
         self.found = 0
         self.skipped: list[str] = []
 
     def add(self, scan: _BandScan, canopy_along_m: FloatArray) -> list[TreeJob]:
         self._scans.append(scan)
+        self._head_m = max(self._head_m, scan.center_m)
         if canopy_along_m.size:
             self._samples.append((scan.index, canopy_along_m))
         head = self._head()
@@ -306,7 +308,8 @@ class TreeTracker:
         return self._run(final=True)
 
     def _head(self) -> float:
-        return max((s.center_m for s in self._scans), default=-math.inf)
+        """The farthest scan centre along the row so far."""
+        return self._head_m
 
     def _run(self, *, final: bool) -> list[TreeJob]:
         head = self._head()
@@ -389,9 +392,10 @@ def band_scan(
     if scan.points.shape[0] == 0:
         return None
     # Band first (cheap, float32 in the velodyne frame mapped by the mount), then times of the few.
-    body_all = scan.points @ mount.rotation.T.astype(np.float32) + mount.translation.astype(np.float32)
+    rot, trans = mount.rotation.astype(np.float32), mount.translation.astype(np.float32)
     (y0, y1), (z0, z1) = config.row_band_y, config.band_z
-    yb, zb = body_all[:, 1], body_all[:, 2]
+    yb = scan.points @ rot[1] + trans[1]
+    zb = scan.points @ rot[2] + trans[2]
     band = (yb >= y0) & (yb <= y1) & (zb >= z0) & (zb <= z1)
     if not band.any():
         return None
@@ -408,9 +412,9 @@ def band_scan(
         along = timeline.distance_at(times) + body[:, 0]
         points = body
         if config.deskew:
-            rot, pos = timeline.poses_at(times, step_s=VLP16_FIRING_SEQUENCE_S)
+            rot_i, pos = timeline.poses_at(times, step_s=VLP16_FIRING_SEQUENCE_S)
             ref = timeline.pose_at(t_ref)
-            points = (np.einsum("nij,nj->ni", rot, body) + pos - ref.translation) @ ref.rotation
+            points = (np.einsum("nij,nj->ni", rot_i, body) + pos - ref.translation) @ ref.rotation
         center = float(np.median(along[canopy])) if canopy.any() else float(timeline.distance_at(t_ref))
     except CanopycorrError:
         return None
