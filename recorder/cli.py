@@ -23,8 +23,16 @@ from recorder.sources.session import RecordConfig, RecordingSession, default_sta
 from recorder.writer import COMPRESSIONS
 
 
-def _fail(msg: str) -> int:
-    print(f"canopycorr: error: {msg}", file=sys.stderr)
+def describe_error(error: Exception) -> str:
+    """One line for an error: an OSError as ``file: reason`` (no ``[Errno N]``), else its message."""
+    if isinstance(error, OSError) and error.strerror:
+        return f"{error.filename}: {error.strerror}" if error.filename else error.strerror
+    return str(error) or type(error).__name__
+
+
+def _fail(problem: str | Exception) -> int:
+    text = describe_error(problem) if isinstance(problem, Exception) else problem
+    print(f"canopycorr: error: {text}", file=sys.stderr)
     return 2
 
 
@@ -41,7 +49,7 @@ def cmd_record(a: argparse.Namespace) -> int:
             position = None
         ins = parse_endpoint(a.ins) if a.ins else None
     except EndpointError as e:
-        return _fail(str(e))
+        return _fail(e)
     if lidar is None and ins is None:
         return _fail("nothing to record: give --lidar and/or --ins")
     cfg = RecordConfig(
@@ -57,7 +65,7 @@ def cmd_record(a: argparse.Namespace) -> int:
     try:
         session = RecordingSession(cfg, status=None if a.quiet else default_status_stream())
     except (OSError, ValueError) as e:
-        return _fail(str(e))
+        return _fail(e)
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
         session.stop()
@@ -115,11 +123,13 @@ def cmd_import(a: argparse.Namespace) -> int:
                 f"({b.rotations} rotations written), {b.ins_solutions} INS solutions"
             )
     except (CaptureError, BagError, InsCsvError, ValueError, OSError) as e:
-        return _fail(str(e))
+        return _fail(e)
     return 0
 
 
 def cmd_info(a: argparse.Namespace) -> int:
+    if a.repair and Path(a.repair).resolve() == Path(a.drive).resolve():
+        return _fail(f"{a.drive}: --repair needs a different output file")
     try:
         info = drive_info(a.drive, recover=True if a.recover else None)
         print(format_info(info))
@@ -127,7 +137,7 @@ def cmd_info(a: argparse.Namespace) -> int:
             counts = repair_drive(a.drive, a.repair)
             print(f"repaired copy with a summary: {a.repair} ({sum(counts.values())} messages)")
     except (DriveReadError, OSError) as e:
-        return _fail(str(e))
+        return _fail(e)
     return 0
 
 

@@ -162,7 +162,9 @@ def format_info(info: DriveInfo) -> str:
         )
     lidar = info.metadata.get(lf.METADATA_LIDAR, {})
     if lidar:
-        lines.append(f"  lidar model {lidar.get(lf.KEY_MODEL, '?')} ({lidar.get('model_source', 'given')})")
+        lines.append(
+            f"  lidar model {lidar.get(lf.KEY_MODEL, '?')} ({lidar.get(lf.KEY_MODEL_SOURCE, 'given')})"
+        )
     lines.append(
         f"  {'topic':<22}{'schema':<34}{'msgs':>8}{'items':>9}{'rate Hz':>10}{'gaps':>6}{'max gap s':>11}"
         f"{'missing':>9}{'offset s':>19}"

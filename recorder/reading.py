@@ -28,6 +28,8 @@ from recorder import logformat as lf
 from recorder.clock import resolve_top_of_hour
 from recorder.writer import COMPRESSIONS
 
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
 
 class DriveReadError(ValueError):
     """A file that cannot be read as a drive (names the file and what is wrong)."""
@@ -55,12 +57,27 @@ class DriveMessage:
 
 @dataclass
 class RecoverReport:
-    """What a recover-mode pass found: how far the file read and why it stopped."""
+    """What a recover-mode pass found: how far the file read and why it stopped.
+
+    ``bytes_read`` is the offset just past the last complete record; ``stopped_reason`` is
+    ``"footer"`` for a complete file, else what cut the read short and where.
+    """
 
     bytes_total: int = 0
     stopped_reason: str = ""
     out_of_order: int = 0
     records: int = field(default=0)
+    bytes_read: int = 0
+
+
+def _cut_off_reason(error: Exception, report: RecoverReport) -> str:
+    """Why a streamed read stopped early, naming the offset of the last complete record."""
+    kind = "truncated record" if isinstance(error, struct.error) else type(error).__name__
+    detail = f" ({error})" if str(error) else ""
+    return (
+        f"{kind}{detail}: the file ends or breaks after offset {report.bytes_read} "
+        f"of {report.bytes_total} bytes (the last complete record)"
+    )
 
 
 def _has_summary(f: IO[bytes]) -> bool:
@@ -83,10 +100,14 @@ class Drive:
             self._file: IO[bytes] = open(self.path, "rb")  # noqa: SIM115 - closed in close()
         except OSError as e:
             raise DriveReadError(f"{self.path}: cannot open ({e.strerror})") from None
-        magic = self._file.read(8)
+        magic = self._file.read(len(MCAP_MAGIC))
         self._file.seek(0)
-        if magic != b"\x89MCAP0\r\n":
+        if magic != MCAP_MAGIC:
             self._file.close()
+            if not magic:
+                raise DriveReadError(f"{self.path}: empty file (0 bytes), not an MCAP drive")
+            if MCAP_MAGIC.startswith(magic):
+                raise DriveReadError(f"{self.path}: cut off after {len(magic)} bytes, inside the MCAP magic")
             raise DriveReadError(f"{self.path}: not an MCAP file (magic {magic!r} at offset 0)")
         self.has_summary = _has_summary(self._file)
         self.recover = (not self.has_summary) if recover is None else recover
@@ -118,10 +139,11 @@ class Drive:
             try:
                 for rec in reader.records:
                     self.report.records += 1
+                    self.report.bytes_read = f.tell()
                     yield rec
                 self.report.stopped_reason = "footer"
             except (McapError, struct.error, EOFError, ValueError) as e:
-                self.report.stopped_reason = f"{type(e).__name__}: {e}"
+                self.report.stopped_reason = _cut_off_reason(e, self.report)
         finally:
             f.close()
 
@@ -296,7 +318,10 @@ def repair_drive(src: str | Path, dst: str | Path, *, compression: str = "zstd")
                 counts[topic] = counts.get(topic, 0) + 1
             elif isinstance(rec, Metadata):
                 w.add_metadata(rec.name, dict(rec.metadata))
-        w.add_metadata("canopycorr.repair", {"source": src.name, "stopped": drive.report.stopped_reason})
+        w.add_metadata(
+            lf.METADATA_REPAIR,
+            {lf.KEY_REPAIR_SOURCE: src.name, lf.KEY_REPAIR_STOPPED: drive.report.stopped_reason},
+        )
         w.finish()
     return counts
 

@@ -70,9 +70,20 @@ def _int(row: dict[str, str], col: str, where: str, default: int) -> int:
 
 
 def read_ins_csv(path: str | Path) -> list[InsCsvRow]:
-    """All rows of an INS CSV, sorted by receive time."""
+    """All rows of an INS CSV, sorted by receive time; :class:`InsCsvError` names what is wrong."""
     path = Path(path)
-    with open(path, newline="") as f:
+    try:
+        return _read_rows(path)
+    except OSError as e:
+        raise InsCsvError(f"{path}: cannot read ({e.strerror or e})") from None
+    except UnicodeDecodeError as e:
+        raise InsCsvError(f"{path}: not a UTF-8 text CSV (byte offset {e.start}: {e.reason})") from None
+    except csv.Error as e:
+        raise InsCsvError(f"{path}: not a readable CSV ({e})") from None
+
+
+def _read_rows(path: Path) -> list[InsCsvRow]:
+    with open(path, newline="", encoding="utf-8") as f:
         reader = csv.DictReader(f)
         cols = set(reader.fieldnames or [])
         missing = [c for c in REQUIRED if c not in cols]

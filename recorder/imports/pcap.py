@@ -66,8 +66,20 @@ class UdpDatagram:
     payload: bytes
 
 
-def iter_udp(path: Path) -> Iterator[UdpDatagram]:
-    """UDP datagrams of a pcap or pcapng file with capture times (Ethernet, Linux SLL or raw IP)."""
+@dataclass
+class FrameTally:
+    """Frames an :func:`iter_udp` pass read, and how many of them were not UDP over IPv4."""
+
+    frames: int = 0
+    not_udp: int = 0
+
+
+def iter_udp(path: Path, tally: FrameTally | None = None) -> Iterator[UdpDatagram]:
+    """UDP datagrams of a pcap or pcapng file with capture times (Ethernet, Linux SLL or raw IP).
+
+    Frames that are not UDP over IPv4 are skipped; ``tally`` (when given) counts them.
+    """
+    tally = tally if tally is not None else FrameTally()
     with open(path, "rb") as f:
         magic = f.read(4)
         f.seek(0)
@@ -79,6 +91,7 @@ def iter_udp(path: Path) -> Iterator[UdpDatagram]:
         index = -1
         try:
             for index, (ts, buf) in enumerate(reader):  # noqa: B007 - index used after the loop
+                tally.frames += 1
                 if link == dpkt.pcap.DLT_EN10MB:
                     ip = dpkt.ethernet.Ethernet(buf).data
                 elif link == dpkt.pcap.DLT_LINUX_SLL:
@@ -88,6 +101,7 @@ def iter_udp(path: Path) -> Iterator[UdpDatagram]:
                 else:
                     raise CaptureError(f"{path}: link type {link} not supported (Ethernet, SLL, raw IP)")
                 if not isinstance(ip, dpkt.ip.IP) or not isinstance(ip.data, dpkt.udp.UDP):
+                    tally.not_udp += 1
                     continue
                 yield UdpDatagram(round(float(ts) * 1e9), int(ip.data.dport), bytes(ip.data.data))
         except (dpkt.dpkt.NeedData, dpkt.dpkt.UnpackError) as e:
@@ -127,13 +141,24 @@ def import_pcap(
     if not pcap.exists():
         raise CaptureError(f"{pcap}: no such file")
     report = PcapImportReport(pcap, out)
-    # first pass over the head of the capture: model and return mode
+    # first pass over the head of the capture: model and return mode (the whole file if it holds
+    # no data packet, so a capture without any VLP-16 packet is refused before a drive is written)
     head: list[tuple[int, bytes]] = []
-    for d in iter_udp(pcap):
+    tally = FrameTally()
+    ports: dict[int, int] = {}
+    for d in iter_udp(pcap, tally):
+        ports[d.dport] = ports.get(d.dport, 0) + 1
         if d.dport == lidar_port and len(d.payload) == lf.VLP16_DATA_SIZE:
             head.append((d.time_ns, d.payload))
             if len(head) >= 64:
                 break
+    if not head and position_port not in ports:
+        seen = ", ".join(f"{port} ({n})" for port, n in sorted(ports.items())) or "none"
+        raise CaptureError(
+            f"{pcap}: no VLP-16 packets: {tally.frames} frames, {tally.not_udp} not UDP over IPv4, "
+            f"UDP ports seen: {seen}; expected 1206-byte data packets on port {lidar_port} "
+            f"or position packets on port {position_port}"
+        )
     detected, how, pid = detect_model(head)
     report.product_id = pid
     report.model, report.model_source = (model, "override") if model else (detected, how)
@@ -150,8 +175,8 @@ def import_pcap(
         },
         lf.METADATA_LIDAR: {
             lf.KEY_MODEL: report.model,
-            "model_source": report.model_source,
-            "product_id": "" if pid is None else f"0x{pid:02x}",
+            lf.KEY_MODEL_SOURCE: report.model_source,
+            lf.KEY_PRODUCT_ID: "" if pid is None else f"0x{pid:02x}",
             lf.KEY_RETURN_MODE: report.return_mode,
             lf.KEY_FRAME_ID: "velodyne",
         },
@@ -165,8 +190,9 @@ def import_pcap(
     bar = tqdm(total=pcap.stat().st_size, unit="B", unit_scale=True, desc=pcap.name, disable=not progress)
     ins_i = 0
     other_ports: dict[int, int] = {}
+    tally = FrameTally()
     with DriveWriter(out, metadata=metadata, compression=compression) as w:
-        for d in iter_udp(pcap):
+        for d in iter_udp(pcap, tally):
             bar.update(len(d.payload) + 58)
             while ins_i < len(ins_rows) and ins_rows[ins_i].receive_ns <= d.time_ns:
                 w.write_ins_solution(ins_rows[ins_i].receive_ns, ins_rows[ins_i].solution)
@@ -199,6 +225,10 @@ def import_pcap(
         report.notes.append(
             f"{report.other_packets} UDP datagrams on other ports ignored: {seen}; "
             f"data port {lidar_port}, position port {position_port}"
+        )
+    if tally.not_udp:
+        report.notes.append(
+            f"{tally.not_udp} of {tally.frames} frames are not UDP over IPv4 and were ignored"
         )
     if w.write_errors:
         report.notes.append(f"write errors: {w.write_errors} ({w.last_error})")

@@ -15,12 +15,15 @@ from __future__ import annotations
 
 import json
 import math
+import sqlite3
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from rosbags.highlevel import AnyReader, AnyReaderError
+from rosbags.serde import SerdeError
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from scipy.spatial.transform import Rotation
 from tqdm import tqdm
@@ -62,6 +65,20 @@ def _typestore() -> Any:
     return store
 
 
+def _deserialised(reader: AnyReader, conns: list[Any], bag: Path) -> Iterator[tuple[Any, int, Any]]:
+    """(connection, bag time ns, message) in bag order; a storage or CDR failure is a :class:`BagError`."""
+    index = 0
+    topic = ""
+    try:
+        for conn, t_ns, raw in reader.messages(connections=conns):
+            topic = conn.topic
+            yield conn, t_ns, reader.deserialize(raw, conn.msgtype)
+            index += 1
+    except (AnyReaderError, SerdeError, sqlite3.Error, OSError, ValueError, KeyError) as e:
+        where = f"message {index}" + (f" ({topic})" if topic else "")
+        raise BagError(f"{bag}: {where} cannot be read ({type(e).__name__}: {e})") from None
+
+
 def import_rosbag(
     bag: str | Path,
     out: str | Path,
@@ -78,7 +95,7 @@ def import_rosbag(
     try:
         reader = AnyReader([bag], default_typestore=_typestore())
         reader.open()
-    except AnyReaderError as e:
+    except (AnyReaderError, OSError) as e:
         raise BagError(f"{bag}: cannot open as a ROS 2 bag ({e})") from None
     try:
         conns = [c for c in reader.connections if c.msgtype in (MSGTYPE_SCAN, MSGTYPE_IMU, MSGTYPE_FIX)]
@@ -97,10 +114,8 @@ def import_rosbag(
         total = sum(c.msgcount for c in conns)
         lat = lon = alt = math.nan
         with DriveWriter(out, metadata=metadata, compression=compression) as w:
-            for conn, t_ns, raw in tqdm(
-                reader.messages(connections=conns), total=total, disable=not progress
-            ):
-                msg: Any = reader.deserialize(raw, conn.msgtype)
+            messages = _deserialised(reader, conns, bag)
+            for conn, t_ns, msg in tqdm(messages, total=total, disable=not progress):
                 if conn.msgtype == MSGTYPE_SCAN:
                     stamps = [_stamp_ns(p.stamp) for p in msg.packets]
                     packets = [np.asarray(p.data, dtype=np.uint8).tobytes() for p in msg.packets]

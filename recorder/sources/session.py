@@ -148,12 +148,16 @@ class RecordingSession:
         except Exception:
             self._close_sources()
             raise
-        self.writer = DriveWriter(
-            config.out,
-            metadata=config.metadata(),
-            compression=config.compression,
-            flush_interval_s=config.flush_interval_s,
-        )
+        try:
+            self.writer = DriveWriter(
+                config.out,
+                metadata=config.metadata(),
+                compression=config.compression,
+                flush_interval_s=config.flush_interval_s,
+            )
+        except Exception:
+            self._close_sources()  # e.g. an unwritable output: release the bound ports
+            raise
         self._start_ns = 0
         self.last_stats: lf.RecorderStats | None = None
 

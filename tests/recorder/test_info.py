@@ -56,6 +56,7 @@ def test_info_counts_gaps_and_reads_a_file_without_summary(tmp_path, rust_exampl
     with open(cut, "r+b") as f:
         f.truncate(out.stat().st_size // 2)
     info2 = drive_info(cut)
-    assert not info2.closed_cleanly and "EndOfFile" in info2.read_stopped
+    assert not info2.closed_cleanly
+    assert f"of {out.stat().st_size // 2} bytes (the last complete record)" in info2.read_stopped
     assert 0 < info2.stream(lf.TOPIC_VELODYNE_PACKETS).items < 74
     assert "NO, read in recover mode" in format_info(info2)

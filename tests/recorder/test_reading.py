@@ -71,7 +71,9 @@ def test_truncated_file_reads_in_recover_mode_only(tmp_path):
     with open_drive(cut) as d:
         assert not d.has_summary and d.recover
         got = [s.device_time_ns for _, s in d.decoded([lf.TOPIC_INS_SOLUTION])]
-        assert "EndOfFile" in d.report.stopped_reason or "Exceeded" in d.report.stopped_reason
+        # the cut lands inside a record (EndOfFile) or inside a record's length field (truncated record)
+        assert f"of {size * 6 // 10} bytes (the last complete record)" in d.report.stopped_reason
+        assert 0 < d.report.bytes_read <= size * 6 // 10
         assert d.metadata()[lf.METADATA_RECORDING][lf.KEY_LOG_FORMAT_VERSION] == lf.LOG_FORMAT_VERSION
         assert set(d.topics()) == {lf.TOPIC_INS_SOLUTION, lf.TOPIC_INS_IMU, lf.TOPIC_INS_FIX}
     # every complete chunk survives: a prefix of the drive (up to the writer's disorder) and nothing else
