@@ -61,12 +61,18 @@ def decode_only(drive: Path) -> dict[str, float]:
     """The baseline: read every rotation and decode it with velodyne-decoder; nothing else."""
     from replay.reader import iter_scans
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _cpu_s()
     scans = points = 0
     for scan in iter_scans(drive):
         scans += 1
         points += scan.points.shape[0]
-    return {"seconds": time.perf_counter() - t0, "scans": scans, "points": points}
+    return {"seconds": time.perf_counter() - t0, "cpu_s": _cpu_s() - c0, "scans": scans, "points": points}
+
+
+def _cpu_s() -> float:
+    """CPU time of this process, all its threads (user + system), seconds."""
+    t = os.times()
+    return t.user + t.system
 
 
 def full_replay(drive: Path, *, decode_in_worker: bool = False) -> dict[str, float]:
@@ -76,12 +82,13 @@ def full_replay(drive: Path, *, decode_in_worker: bool = False) -> dict[str, flo
 
     with tempfile.TemporaryDirectory(prefix="canopycorr-bench-") as tmp:
         rrd = Path(tmp) / "bench.rrd"
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), _cpu_s()
         logger = RerunLogger(open_recording(rrd=rrd))
         config = ReplayConfig(workers=default_workers(), decode_in_worker=decode_in_worker)
         out = run_replay(drive, config, logger)
         logger.close()
         seconds = time.perf_counter() - t0
+        cpu = _cpu_s() - c0
         size = rrd.stat().st_size
     return {
         "seconds": seconds,
@@ -91,6 +98,7 @@ def full_replay(drive: Path, *, decode_in_worker: bool = False) -> dict[str, flo
         "rows": len(out.outcomes),
         "rrd_mb": size / 1e6,
         "tree_worker_peak_mb": out.stats.worker_peak_mb,
+        "cpu_s": cpu + out.stats.worker_cpu_s,
     }
 
 
@@ -154,6 +162,12 @@ def main(argv: list[str] | None = None) -> None:
         f"(+ tree worker {full['worker_peak_mb']:.0f} MB)"
     )
     print(f"ratio full / decode-only: {ratio:.2f}x (target <= 1.5x)")
+    print(
+        f"CPU work: full {full['cpu_s']:.1f} s (main + tree worker) vs decode-only {base['cpu_s']:.1f} s "
+        f"= {full['cpu_s'] / base['cpu_s']:.2f}x; on two free cores the wall-clock floor is about "
+        f"{max(base['seconds'], full['cpu_s'] / 2) / base['seconds']:.2f}x (the machine's other load shows "
+        f"in the wall times)"
+    )
     print(f"real-time factor: {span / full['seconds']:.1f}x (target >= 20x)", flush=True)
     alt = _run_pass("full2", long_drive)
     print(

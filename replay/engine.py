@@ -143,6 +143,7 @@ class ReplayStats:
     ins_source: str
     simulated: bool
     worker_peak_mb: float = 0.0
+    worker_cpu_s: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -184,11 +185,12 @@ def _work(job: TreeJob) -> list[TreeOutcome] | str:
     return run_tree(job, timeline, truth, config)
 
 
-def _worker_peak_mb() -> float:
-    """Peak resident memory of this (worker) process, MB."""
+def _worker_usage() -> tuple[float, float]:
+    """Peak resident memory (MB) and CPU time (s) of this (worker) process."""
     import resource
 
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    use = resource.getrusage(resource.RUSAGE_SELF)
+    return use.ru_maxrss / 1024, use.ru_utime + use.ru_stime
 
 
 def run_tree(
@@ -506,7 +508,7 @@ def run_replay(
             handle(job, fut.result())
 
     n_scans = n_points = 0
-    worker_peak = 0.0
+    worker_peak = worker_cpu = 0.0
     try:
         for scan in _scans(path, config, start_ns, end_ns, info.lidar_model):
             n_scans += 1
@@ -523,7 +525,9 @@ def run_replay(
         submit(tracker.finish())
         drain(block=True)
         if executor is not None:
-            worker_peak = max(executor.submit(_worker_peak_mb).result() for _ in range(config.workers))
+            usage = [executor.submit(_worker_usage).result() for _ in range(config.workers)]
+            worker_peak = max(u[0] for u in usage)
+            worker_cpu = max(u[1] for u in usage)
     finally:
         if executor is not None:
             executor.shutdown(wait=True, cancel_futures=True)
@@ -539,6 +543,7 @@ def run_replay(
         ins_source=ins_source,
         simulated=truth is not None,
         worker_peak_mb=worker_peak,
+        worker_cpu_s=worker_cpu,
     )
     return ReplayOutput(outcomes, stats, info, timeline)
 
