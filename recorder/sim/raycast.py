@@ -53,8 +53,12 @@ def _ground(orchard: Orchard, o: Components, d: Components, max_range: float, gr
     if group > 1 and n % group == 0:
         # the rays of one firing sequence share their origin to a few cm: one tangent plane each
         gx, gy = ox[::group], oy[::group]
-        h0, hs, hl = (np.repeat(v, group) for v in terrain.height_and_slope(gx, gy))
-        h0 = h0 + hs * (ox - np.repeat(gx, group)) + hl * (oy - np.repeat(gy, group))
+        hg, hsg, hlg = (v[:, None] for v in terrain.height_and_slope(gx, gy))
+        shape = (n // group, group)
+        plane = hg + hsg * (ox.reshape(shape) - gx[:, None]) + hlg * (oy.reshape(shape) - gy[:, None])
+        h0 = plane.reshape(-1)
+        hs = np.broadcast_to(hsg, shape).reshape(-1)
+        hl = np.broadcast_to(hlg, shape).reshape(-1)
     else:
         h0, hs, hl = terrain.height_and_slope(ox, oy)
     denom = hs * dx + hl * dy - dz
@@ -186,8 +190,8 @@ def _slab(
         dzz = np.where(np.abs(dzz) > 1e-9, dzz, 1e-9)  # level rays: u far outside [0, 1] unless inside
         u0 = -za / dzz
         u1 = (top - za) / dzz
-        lo = np.clip(np.minimum(u0, u1), 0.0, 1.0)
-        hi = np.clip(np.maximum(u0, u1), 0.0, 1.0)
+        lo = np.minimum(np.maximum(np.minimum(u0, u1), 0.0), 1.0)
+        hi = np.minimum(np.maximum(np.maximum(u0, u1), 0.0), 1.0)
         margin = 0.03
         span = tb - ta
         empty = hi <= lo
@@ -240,18 +244,33 @@ def _woodcock(
         keep = ~empty
         active, ta, tb = active[keep], ta[keep], tb[keep]
         i0, i1, j0, j1, k0, k1 = i0[keep], i1[keep], j0[keep], j1[keep], k0[keep], k1[keep]
+    # i(t) is monotonic in t, so a live sample's slice lies between the slices at ta and tb
+    span = None
+    if len(active):
+        ia, ib = ia[~empty], ib[~empty]
+        span = grid.tile_span(int(min(ia.min(), ib.min())), int(max(ia.max(), ib.max())))
     t = ta.copy()
     live = np.ones(len(active), bool)
     for _ in range(MAX_WOODCOCK_STEPS):
         t += rng.exponential(1.0 / LEAF_EXTINCTION_PER_M, len(active))
         live &= t < tb
-        occ = live & grid.occupied_voxels(
-            np.floor(i0 + i1 * t).astype(np.int64),
-            np.floor(j0 + j1 * t).astype(np.int64),
-            np.floor(k0 + k1 * t).astype(np.int64),
-        )
-        out[active[occ]] = t[occ]
-        live &= ~occ
+        fi = i1 * t
+        fi += i0
+        fj = j1 * t
+        fj += j0
+        fk = k1 * t
+        fk += k0
+        np.floor(fi, out=fi)
+        np.floor(fj, out=fj)
+        np.floor(fk, out=fk)
+        if span is not None:
+            occ = grid.occupied_in_span(span, fi, fj, fk)
+        else:
+            occ = grid.occupied_voxels(fi.astype(np.int64), fj.astype(np.int64), fk.astype(np.int64))
+        occ &= live
+        hit = np.flatnonzero(occ)
+        out[active[hit]] = t[hit]
+        live ^= occ
         n_live = int(np.count_nonzero(live))
         if n_live == 0:
             break

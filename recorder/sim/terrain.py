@@ -115,8 +115,7 @@ class Terrain:
 
     def _lerp(self, table: FloatArray, s: FloatArray) -> FloatArray:
         x = (np.asarray(s, dtype=np.float64) - self.s0) / self.step
-        i = np.clip(x.astype(np.int64), 0, len(table) - 2)
-        w = np.clip(x - i, 0.0, 1.0)
+        i, w = _cell(x, len(table) - 2)
         return table[i] * (1.0 - w) + table[i + 1] * w
 
     def height_at(self, s: FloatArray, lat: FloatArray) -> FloatArray:
@@ -126,8 +125,7 @@ class Terrain:
     def height_and_slope(self, s: FloatArray, lat: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(h, dh/ds, dh/dl) at (s, l), for Newton steps of the ray intersection."""
         x = (np.asarray(s, dtype=np.float64) - self.s0) * (1.0 / self.step)
-        i = np.clip(x.astype(np.int64), 0, len(self.height) - 2)
-        w = np.clip(x - i, 0.0, 1.0)
+        i, w = _cell(x, len(self.height) - 2)
         w1 = 1.0 - w
         i1 = i + 1
         t = self.cross[i] * w1 + self.cross[i1] * w
@@ -142,6 +140,18 @@ class Terrain:
     def path_at(self, s: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Vehicle path (lateral position, its slope dP/ds) at ``s``."""
         return self._lerp(self.path, s), self._lerp(self.path_rate, s)
+
+
+def _cell(x: FloatArray, last: int) -> tuple[NDArray[np.int64], FloatArray]:
+    """Grid cell index (truncated, clamped to 0..last) and the weight in it (clamped to 0..1);
+    ``np.clip`` spelled as in-place maximum/minimum, which skips its per-call overhead."""
+    i = np.asarray(np.asarray(x).astype(np.int64))
+    np.maximum(i, 0, out=i)
+    np.minimum(i, last, out=i)
+    w = np.asarray(x - i)
+    np.maximum(w, 0.0, out=w)
+    np.minimum(w, 1.0, out=w)
+    return i, w
 
 
 def _integrate(rate: FloatArray, step: float) -> FloatArray:

@@ -29,6 +29,7 @@ LEAF_FILL = 0.75
 MAX_CLUSTER_RADIUS_M = 0.2
 TILE_VOXELS = 200  # 8 m of row
 MAX_TILES = 6
+MAX_SPAN_TILES = 3  # tiles one occupancy lookup may span (a concatenated copy of them)
 WIRE_RADIUS_M = 0.002
 POLE_RADIUS_M = 0.06
 POLE_HEIGHT_M = 3.8
@@ -124,6 +125,9 @@ class LeafGrid:
         self._seed = seed
         self._tiles: OrderedDict[int, NDArray[np.int16]] = OrderedDict()
         self._side: dict[int, NDArray[np.int32]] = {}
+        self._occ: dict[int, NDArray[np.bool_]] = {}
+        self._span_key = (-1, -1)
+        self._span = np.zeros(0, dtype=bool)
         self._last_t = -1
         self._last_grid = np.zeros((0, 0, 0), dtype=np.int16)
         self.n_tiles = -(-self.ns // TILE_VOXELS)
@@ -134,8 +138,10 @@ class LeafGrid:
 
     def voxel_ground(self, s: FloatArray) -> FloatArray:
         """The ground height the voxel heights count from (per voxel slice along the row)."""
-        i = np.clip(np.floor((s - self.s0) * (1.0 / VOXEL_M)).astype(np.int64), 0, self.ns - 1)
-        return self.ground[i]
+        i = np.floor((s - self.s0) * (1.0 / VOXEL_M)).astype(np.int64)
+        np.maximum(i, 0, out=i)
+        np.minimum(i, self.ns - 1, out=i)
+        return self.ground.take(i)
 
     def tile(self, t: int) -> NDArray[np.int16]:
         """Owner array (TILE_VOXELS, nl, nz) of tile ``t``: tree index + 1, 0 where empty."""
@@ -176,9 +182,14 @@ class LeafGrid:
         sat = np.zeros((TILE_VOXELS + 1, self.nz + 1), dtype=np.int32)
         sat[1:, 1:] = side.cumsum(0).cumsum(1)
         self._side[t] = sat
+        occ = np.zeros((TILE_VOXELS, self.nl + 2, self.nz + 2), dtype=bool)
+        occ[:, 1:-1, 1:-1] = grid > 0
+        self._occ[t] = occ.reshape(-1)
         if len(self._tiles) > MAX_TILES:
             old, _ = self._tiles.popitem(last=False)
             self._side.pop(old, None)
+            self._occ.pop(old, None)
+            self._span_key = (-1, -1)
         self._last_t, self._last_grid = t, grid
         return grid
 
@@ -195,16 +206,21 @@ class LeafGrid:
         out = np.zeros(len(i_lo), bool)
         i_lo = np.maximum(i_lo, 0)
         i_hi = np.minimum(i_hi, self.ns - 1)
-        k_lo = np.clip(k_lo, 0, self.nz)
-        k_hi = np.clip(k_hi, -1, self.nz - 1)
+        k_lo = np.minimum(np.maximum(k_lo, 0), self.nz)
+        k_hi = np.minimum(np.maximum(k_hi, -1), self.nz - 1)
         outside = (i_hi < i_lo) | (k_hi < k_lo)
         out[outside] = True
         t = i_lo // TILE_VOXELS
         same = ~outside & (t == i_hi // TILE_VOXELS)
-        if not same.any():
+        in_one = np.flatnonzero(same)
+        if len(in_one) == 0:
             return out
-        for tt in np.unique(t[same]).tolist():
-            sel = np.nonzero(same & (t == tt))[0]
+        t_in = t[in_one]
+        t_first, t_last = int(t_in.min()), int(t_in.max())
+        for tt in range(t_first, t_last + 1):
+            sel = in_one if t_first == t_last else in_one[t_in == tt]
+            if len(sel) == 0:
+                continue
             if tt not in self._side:
                 self.tile(tt)
             sat = self._side[tt]
@@ -247,6 +263,46 @@ class LeafGrid:
             idx = ((i[sel] - tt * TILE_VOXELS) * self.nl + j[sel]) * self.nz + k[sel]
             out[sel] = flat[idx] > 0
         return out
+
+    def tile_span(self, i_lo: int, i_hi: int) -> tuple[int, int] | None:
+        """The first and last tile holding voxel slices i_lo..i_hi, or None when the slices leave
+        the row or span more than :data:`MAX_SPAN_TILES` tiles."""
+        if i_lo < 0 or i_hi >= self.ns:
+            return None
+        t_lo, t_hi = i_lo // TILE_VOXELS, i_hi // TILE_VOXELS
+        return (t_lo, t_hi) if t_hi - t_lo < MAX_SPAN_TILES else None
+
+    def _span_occupancy(self, t_lo: int, t_hi: int) -> NDArray[np.bool_]:
+        if self._span_key != (t_lo, t_hi):
+            for t in range(t_lo, t_hi + 1):
+                if t not in self._occ:
+                    self.tile(t)
+            parts = [self._occ[t] for t in range(t_lo, t_hi + 1)]
+            self._span = parts[0] if len(parts) == 1 else np.concatenate(parts)
+            self._span_key = (t_lo, t_hi)
+        return self._span
+
+    def occupied_in_span(
+        self, span: tuple[int, int], fi: FloatArray, fj: FloatArray, fk: FloatArray
+    ) -> NDArray[np.bool_]:
+        """:meth:`occupied_voxels` for floored float indices whose i all lie in the tiles of
+        ``span`` (:meth:`tile_span`); other entries give an unspecified answer.
+
+        The tiles' occupancy carries a one-voxel empty border across the row and in height, so j
+        and k are clamped onto it instead of range-checked. The arrays are overwritten.
+        """
+        flat = self._span_occupancy(*span)
+        s_k = self.nz + 2
+        s_j = (self.nl + 2) * s_k
+        np.clip(fj, -1.0, float(self.nl), out=fj)
+        np.clip(fk, -1.0, float(self.nz), out=fk)
+        fi -= span[0] * TILE_VOXELS
+        fi *= s_j
+        fj *= s_k
+        fi += fj
+        fi += fk
+        fi += s_k + 1  # the border offsets in j and k
+        return flat.take(fi.astype(np.intp), mode="clip")
 
     def voxels_of(self, owner: int, s_lo: float, s_hi: float) -> FloatArray:
         """Row-frame centres (N, 3) of the voxels of tree ``owner - 1`` between s_lo and s_hi."""
