@@ -59,22 +59,24 @@ def _hhmmss(utc_ns: int, decimals: int) -> str:
     return f"{text}.{frac:0{decimals}d}" if decimals else text
 
 
-def _lat(lat_deg: float, decimals: int = 7) -> str:
-    a = abs(lat_deg)
+def _degrees_minutes(value_deg: float, deg_digits: int, hemispheres: str, decimals: int) -> str:
+    """``(d)ddmm.mmm,H``: whole degrees zero-padded to ``deg_digits``, minutes to ``decimals``,
+    hemisphere ``hemispheres[0]`` for >= 0 else ``hemispheres[1]``; minutes never print 60."""
+    a = abs(value_deg)
     d = int(a)
     minutes = (a - d) * 60.0
     if round(minutes, decimals) >= 60.0:
         d, minutes = d + 1, 0.0
-    return f"{d:02d}{minutes:0{3 + decimals}.{decimals}f},{'N' if lat_deg >= 0 else 'S'}"
+    hemi = hemispheres[0] if value_deg >= 0 else hemispheres[1]
+    return f"{d:0{deg_digits}d}{minutes:0{3 + decimals}.{decimals}f},{hemi}"
+
+
+def _lat(lat_deg: float, decimals: int = 7) -> str:
+    return _degrees_minutes(lat_deg, 2, "NS", decimals)
 
 
 def _lon(lon_deg: float, decimals: int = 7) -> str:
-    a = abs(lon_deg)
-    d = int(a)
-    minutes = (a - d) * 60.0
-    if round(minutes, decimals) >= 60.0:
-        d, minutes = d + 1, 0.0
-    return f"{d:03d}{minutes:0{3 + decimals}.{decimals}f},{'E' if lon_deg >= 0 else 'W'}"
+    return _degrees_minutes(lon_deg, 3, "EW", decimals)
 
 
 def encode_pashr(
