@@ -17,6 +17,7 @@ INS_PROTOCOLS = ("inertiallabs", "nmea")
 SITE_TREE_SPACING_M = {"flat": 1.22, "site1": 1.22, "site2": 1.40, "site3": 1.22}
 DEFAULT_START_UTC_NS = calendar.timegm((2021, 5, 20, 14, 30, 0)) * 1_000_000_000
 METADATA_KEY = "config"
+MAX_ENCODABLE_RANGE_M = 65535 * 0.002  # a VLP-16 distance is a uint16 count of 2 mm
 
 
 class SimConfigError(ValueError):
@@ -43,6 +44,22 @@ class ClockConfig:
     ins_latency_s: float = 0.003
     ins_jitter_s: float = 0.0005
 
+    def __post_init__(self) -> None:
+        _check(
+            "ClockConfig",
+            [
+                (self.leap_seconds >= 0, f"leap_seconds {self.leap_seconds} must be >= 0"),
+                (
+                    abs(self.lidar_drift_ppm) < 1000.0,
+                    f"lidar_drift_ppm {self.lidar_drift_ppm} outside +-1000",
+                ),
+            ]
+            + [
+                (getattr(self, name) >= 0.0, f"{name} {getattr(self, name)} must be >= 0")
+                for name in ("lidar_latency_s", "lidar_jitter_s", "ins_latency_s", "ins_jitter_s")
+            ],
+        )
+
 
 @dataclass(frozen=True)
 class NoiseConfig:
@@ -57,6 +74,25 @@ class NoiseConfig:
     rtk_error_m: float = 0.01
     rtk_correlation_s: float = 10.0
     velocity_noise_mps: float = 0.01
+
+    def __post_init__(self) -> None:
+        sigmas = (
+            "range_noise_m",
+            "reflectivity_noise",
+            "attitude_noise_deg",
+            "heading_noise_deg",
+            "rtk_error_m",
+            "velocity_noise_mps",
+        )
+        _check(
+            "NoiseConfig",
+            [(getattr(self, n) >= 0.0, f"{n} {getattr(self, n)} must be >= 0") for n in sigmas]
+            + [
+                (0.0 <= self.dropout_rate < 1.0, f"dropout_rate {self.dropout_rate} outside [0, 1)"),
+                (self.rtk_correlation_s > 0.0, f"rtk_correlation_s {self.rtk_correlation_s} must be > 0"),
+                (len(self.attitude_bias_deg) == 3, "attitude_bias_deg must be (roll, pitch, yaw)"),
+            ],
+        )
 
 
 @dataclass(frozen=True)
@@ -124,10 +160,35 @@ class SimConfig:
             (self.row_distance_m > 2 * self.tree_width_m, "row_distance_m must exceed two tree widths"),
             (self.reference_tree >= 0, "reference_tree must be >= 0"),
             (0.0 <= self.missing_tree_rate < 1.0, "missing_tree_rate must be in [0, 1)"),
+            (self.seed >= 0, f"seed {self.seed} must be >= 0"),
+            (
+                0.0 <= self.speed_variation_kmh < self.speed_kmh,
+                f"speed_variation_kmh {self.speed_variation_kmh} outside [0, speed_kmh)",
+            ),
+            (self.steering_wander_m >= 0.0, f"steering_wander_m {self.steering_wander_m} must be >= 0"),
+            (
+                self.tree_spacing_m is None or self.tree_spacing_m >= 0.3,
+                f"tree_spacing_m {self.tree_spacing_m} must be >= 0.3",
+            ),
+            (self.tree_height_m > 1.0, f"tree_height_m {self.tree_height_m} must be > 1"),
+            (self.tree_width_m > 0.1, f"tree_width_m {self.tree_width_m} must be > 0.1"),
+            (self.pole_every_trees >= 1, f"pole_every_trees {self.pole_every_trees} must be >= 1"),
+            (all(h > 0.0 for h in self.wire_heights_m), "wire_heights_m must be > 0"),
+            (self.grass_height_m >= 0.0, f"grass_height_m {self.grass_height_m} must be >= 0"),
+            (self.wheelbase_m > 0.0 and self.track_m > 0.0, "wheelbase_m and track_m must be > 0"),
+            (self.lidar_height_m > 0.0, f"lidar_height_m {self.lidar_height_m} must be > 0"),
+            (
+                0.0 <= self.min_range_m < self.max_range_m <= MAX_ENCODABLE_RANGE_M,
+                f"ranges {self.min_range_m}..{self.max_range_m} m must satisfy "
+                f"0 <= min_range_m < max_range_m <= {MAX_ENCODABLE_RANGE_M} (uint16 of 2 mm)",
+            ),
+            (self.position_rate_hz > 0.0, f"position_rate_hz {self.position_rate_hz} must be > 0"),
+            (
+                len(self.distances_m) > 0 and all(d > 0.0 for d in self.distances_m),
+                f"distances_m {self.distances_m} must be one or more distances > 0",
+            ),
         ]
-        for ok, message in checks:
-            if not ok:
-                raise SimConfigError(f"SimConfig: {message}")
+        _check("SimConfig", checks)
 
     @property
     def spacing_m(self) -> float:
@@ -186,6 +247,13 @@ class SimConfig:
         if METADATA_KEY not in values:
             raise SimConfigError(f"simulation metadata has no {METADATA_KEY!r} key")
         return cls.from_json(values[METADATA_KEY])
+
+
+def _check(owner: str, checks: list[tuple[bool, str]]) -> None:
+    """Raise :class:`SimConfigError` naming the first failed check."""
+    for ok, message in checks:
+        if not ok:
+            raise SimConfigError(f"{owner}: {message}")
 
 
 def _tupleize(value: Any) -> Any:

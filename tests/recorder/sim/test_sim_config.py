@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -41,11 +43,29 @@ def test_metadata_round_trip(site, seed, rpm, mode, protocol, spacing, offset, b
         ("ins_rate_hz", 400.0, "ins_rate_hz 400.0"),
         ("duration_s", 0.0, "duration_s 0.0"),
         ("ins_protocol", "ubx", "ins_protocol 'ubx'"),
+        ("seed", -1, "seed -1 must be >= 0"),
+        ("tree_spacing_m", 0.0, "tree_spacing_m 0.0 must be >= 0.3"),
+        ("speed_variation_kmh", 4.5, "speed_variation_kmh 4.5 outside [0, speed_kmh)"),
+        ("pole_every_trees", 0, "pole_every_trees 0 must be >= 1"),
+        ("max_range_m", 200.0, "max_range_m <= 131.07"),
+        ("distances_m", (), "distances_m () must be one or more"),
+        ("lidar_height_m", float("nan"), "lidar_height_m nan must be > 0"),
     ],
 )
 def test_invalid_values_name_the_field(field: str, value: object, message: str) -> None:
-    with pytest.raises(SimConfigError, match=message.replace("(", r"\(").replace(".", r"\.")):
+    with pytest.raises(SimConfigError, match=re.escape(message)):
         SimConfig(**{field: value})  # type: ignore[arg-type]
+
+
+def test_invalid_clock_and_noise_values_name_the_field() -> None:
+    with pytest.raises(SimConfigError, match=re.escape("ClockConfig: ins_jitter_s -0.1 must be >= 0")):
+        ClockConfig(ins_jitter_s=-0.1)
+    with pytest.raises(SimConfigError, match=r"NoiseConfig: dropout_rate 1.0 outside \[0, 1\)"):
+        NoiseConfig(dropout_rate=1.0)
+    with pytest.raises(SimConfigError, match=re.escape("NoiseConfig: range_noise_m -0.01 must be >= 0")):
+        NoiseConfig(range_noise_m=-0.01)
+    with pytest.raises(SimConfigError, match="ClockConfig: leap_seconds"):
+        SimConfig.from_json('{"clock": {"leap_seconds": -1}}')
 
 
 def test_from_metadata_rejects_unknown_or_missing_keys() -> None:
