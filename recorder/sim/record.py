@@ -4,10 +4,12 @@ The events go through :class:`recorder.writer.DriveWriter` exactly as live senso
 time = host clock); INS bytes are decoded by the same protocol parsers as a live recording. The
 truth goes in as metadata records (the simulation config, which rebuilds everything, and a tree
 table) and as ``/truth/pose`` (base_link in the world at :data:`TRUTH_RATE_HZ`, stamped in true UTC).
+The recording's ``created_utc`` is the simulated start, so the same config writes the same file.
 """
 
 from __future__ import annotations
 
+import datetime as dt
 import json
 import os
 from pathlib import Path
@@ -23,7 +25,7 @@ from recorder.sim.drive import KIND_INS, KIND_LIDAR, KIND_POSITION, SimulatedDri
 from recorder.writer import DriveWriter
 
 TRUTH_RATE_HZ = 200.0
-SOURCE = "simulator"
+SOURCE = "simulation"
 
 
 def drive_metadata(drive: SimulatedDrive) -> dict[str, dict[str, str]]:
@@ -33,7 +35,14 @@ def drive_metadata(drive: SimulatedDrive) -> dict[str, dict[str, str]]:
     sim = cfg.to_metadata()
     sim["tree_spacing_m"] = repr(cfg.spacing_m)
     return {
-        lf.METADATA_RECORDING: {lf.KEY_SOURCE: SOURCE, lf.KEY_SITE: cfg.site},
+        lf.METADATA_RECORDING: {
+            lf.KEY_SOURCE: SOURCE,
+            lf.KEY_SITE: cfg.site,
+            # the simulated start, not the wall clock: the same config gives the same file
+            lf.KEY_CREATED_UTC: dt.datetime.fromtimestamp(
+                cfg.start_utc_ns // 1_000_000_000, dt.UTC
+            ).isoformat(),
+        },
         lf.METADATA_LIDAR: {
             lf.KEY_MODEL: "VLP16",
             lf.KEY_FRAME_ID: LIDAR_FRAME,

@@ -90,3 +90,16 @@ def test_cli_writes_a_drive_and_rejects_bad_input(tmp_path: Path, capsys: pytest
     )
     assert run_simulate(unwritable) == 2
     assert "cannot write" in capsys.readouterr().err
+
+
+def test_same_config_writes_the_same_file(tmp_path: Path) -> None:
+    cfg = SimConfig(site="site3", duration_s=0.5, seed=6)
+    a = write_drive(cfg, tmp_path / "a.mcap").read_bytes()
+    b = write_drive(cfg, tmp_path / "b.mcap").read_bytes()
+    assert a == b
+    c = write_drive(cfg.with_(seed=7), tmp_path / "c.mcap").read_bytes()
+    assert c != a
+    with open_drive(tmp_path / "a.mcap") as drive:
+        recording = drive.metadata()[lf.METADATA_RECORDING]
+    assert recording[lf.KEY_SOURCE] == "simulation"
+    assert recording[lf.KEY_CREATED_UTC] == "2021-05-20T14:30:00+00:00"  # the simulated start
