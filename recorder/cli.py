@@ -105,6 +105,7 @@ def cmd_import(a: argparse.Namespace) -> int:
                 position_port=a.position_port,
                 compression=a.compression,
                 progress=not a.quiet,
+                site=a.site,
             )
             print(
                 f"wrote {r.output}: {r.lidar_packets} data packets in {r.rotations} rotations, "
@@ -116,7 +117,12 @@ def cmd_import(a: argparse.Namespace) -> int:
                 print(f"  note: {n}")
         else:
             b = import_rosbag(
-                a.rosbag, a.out, resplit=a.resplit, compression=a.compression, progress=not a.quiet
+                a.rosbag,
+                a.out,
+                resplit=a.resplit,
+                compression=a.compression,
+                progress=not a.quiet,
+                site=a.site,
             )
             print(
                 f"wrote {b.output}: {b.lidar_packets} packets from {b.scans_read} scans "
@@ -170,6 +176,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--lidar-port", type=int, default=2368, help="pcap: UDP port of the data packets")
     p.add_argument("--position-port", type=int, default=8308, help="pcap: UDP port of the position packets")
     p.add_argument("--resplit", action="store_true", help="rosbag: re-cut rotations at the azimuth wrap")
+    p.add_argument("--site", default="", help="site name written to the metadata")
     p.add_argument("--compression", choices=sorted(COMPRESSIONS), default="zstd")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_import)

@@ -10,7 +10,6 @@ then the packet interval decides (VLP-16: 1327 us single, 664 us dual; HDL-32E: 
 from __future__ import annotations
 
 import itertools
-import json
 import statistics
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -20,6 +19,7 @@ import dpkt
 from tqdm import tqdm
 
 from recorder import logformat as lf
+from recorder import metadata as md
 from recorder.imports.ins_csv import InsCsvRow, read_ins_csv
 from recorder.writer import DriveWriter
 
@@ -34,6 +34,7 @@ MODELS = ("VLP16", "PuckHiRes", "HDL32E", "VLP32C", "VLS128")
 RETURN_MODES = {0x37: "strongest", 0x38: "last", 0x39: "dual"}
 LIDAR_PORT = 2368
 POSITION_PORT = 8308
+INS_PROTOCOL_CSV = "csv"
 
 
 class CaptureError(ValueError):
@@ -132,9 +133,13 @@ def import_pcap(
     position_port: int = POSITION_PORT,
     compression: str = "zstd",
     progress: bool = False,
-    extra_metadata: dict[str, dict[str, str]] | None = None,
+    site: str = "",
 ) -> PcapImportReport:
-    """Write every data and position packet of ``pcap`` (and the INS CSV rows) to the drive ``out``."""
+    """Write every data and position packet of ``pcap`` (and the INS CSV rows) to the drive ``out``.
+
+    The metadata records (:mod:`recorder.metadata`) name the site, the import's configuration, the
+    sensor model and how it was decided, and the default (study) mount and nozzle distances.
+    """
     pcap, out = Path(pcap), Path(out)
     if model is not None and model not in MODELS:
         raise ValueError(f"--model {model!r}: choose one of {', '.join(MODELS)}")
@@ -166,27 +171,22 @@ def import_pcap(
         report.notes.append(f"product id 0x{pid:02x} in the packets; model {model} forced")
     report.return_mode = RETURN_MODES.get(head[0][1][1204], "unknown") if head else "unknown"
     ins_rows: list[InsCsvRow] = read_ins_csv(ins_csv) if ins_csv is not None else []
-    metadata = {
-        lf.METADATA_RECORDING: {
-            lf.KEY_SOURCE: "pcap",
-            lf.KEY_CONFIG: json.dumps(
-                {"pcap": pcap.name, "ins_csv": Path(ins_csv).name if ins_csv else None, "model": model}
-            ),
-        },
-        lf.METADATA_LIDAR: {
-            lf.KEY_MODEL: report.model,
-            lf.KEY_MODEL_SOURCE: report.model_source,
-            lf.KEY_PRODUCT_ID: "" if pid is None else f"0x{pid:02x}",
-            lf.KEY_RETURN_MODE: report.return_mode,
-            lf.KEY_FRAME_ID: "velodyne",
-        },
-        **(extra_metadata or {}),
+    config = {
+        "pcap": pcap.name,
+        "ins_csv": Path(ins_csv).name if ins_csv else None,
+        "model": model,
+        "lidar_port": lidar_port,
+        "position_port": position_port,
+        "compression": compression,
     }
-    if ins_rows:
-        metadata[lf.METADATA_INS] = {
-            lf.KEY_PROTOCOL: "csv",
-            lf.KEY_ATTITUDE_CONVENTION: lf.ATTITUDE_CONVENTION,
-        }
+    lidar = md.lidar_record(
+        report.model, return_mode=report.return_mode, model_source=report.model_source, product_id=pid
+    )
+    metadata = md.drive_records(
+        md.recording_record(md.SOURCE_PCAP, config, site=site),
+        lidar,
+        ins=md.ins_record(INS_PROTOCOL_CSV) if ins_rows else None,
+    )
     bar = tqdm(total=pcap.stat().st_size, unit="B", unit_scale=True, desc=pcap.name, disable=not progress)
     ins_i = 0
     other_ports: dict[int, int] = {}

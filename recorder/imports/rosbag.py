@@ -13,7 +13,6 @@ store plus the velodyne_msgs definitions of :mod:`recorder.logformat`.
 
 from __future__ import annotations
 
-import json
 import math
 import sqlite3
 from collections.abc import Iterator
@@ -30,12 +29,14 @@ from tqdm import tqdm
 
 from canopycorr.frames import matrix_to_attitude
 from recorder import logformat as lf
+from recorder import metadata as md
 from recorder.records import InsSolution
 from recorder.writer import DriveWriter
 
 MSGTYPE_SCAN = "velodyne_msgs/msg/VelodyneScan"
 MSGTYPE_IMU = "sensor_msgs/msg/Imu"
 MSGTYPE_FIX = "sensor_msgs/msg/NavSatFix"
+INS_PROTOCOL_ROS = "ros2 sensor_msgs"
 
 
 class BagError(ValueError):
@@ -86,8 +87,9 @@ def import_rosbag(
     resplit: bool = False,
     compression: str = "zstd",
     progress: bool = False,
+    site: str = "",
 ) -> BagImportReport:
-    """Write the scans (and INS) of a ROS 2 bag to the drive ``out``."""
+    """Write the scans (and INS) of a ROS 2 bag to the drive ``out`` (records: :mod:`recorder.metadata`)."""
     bag, out = Path(bag), Path(out)
     if not bag.exists():
         raise BagError(f"{bag}: no such bag")
@@ -104,13 +106,13 @@ def import_rosbag(
             found = sorted({f"{c.topic} ({c.msgtype})" for c in reader.connections})
             raise BagError(f"{bag}: no {MSGTYPE_SCAN} topic (found: {', '.join(found) or 'nothing'})")
         has_imu = any(c.msgtype == MSGTYPE_IMU for c in conns)
-        metadata = {
-            lf.METADATA_RECORDING: {
-                lf.KEY_SOURCE: "rosbag",
-                lf.KEY_CONFIG: json.dumps({"bag": bag.name, "resplit": resplit, "topics": report.topics}),
-            },
-            lf.METADATA_LIDAR: {lf.KEY_MODEL: "VLP16", lf.KEY_FRAME_ID: "velodyne"},
-        }
+        has_ins = has_imu or any(c.msgtype == MSGTYPE_FIX for c in conns)
+        config = {"bag": bag.name, "resplit": resplit, "topics": report.topics, "compression": compression}
+        metadata = md.drive_records(
+            md.recording_record(md.SOURCE_ROSBAG, config, site=site),
+            md.lidar_record("VLP16", model_source="default (ROS 2 bags carry no model)"),
+            ins=md.ins_record(INS_PROTOCOL_ROS) if has_ins else None,
+        )
         total = sum(c.msgcount for c in conns)
         lat = lon = alt = math.nan
         with DriveWriter(out, metadata=metadata, compression=compression) as w:

@@ -8,7 +8,6 @@ line. It stops on :meth:`RecordingSession.stop` (Ctrl-C / SIGTERM in the CLI) or
 
 from __future__ import annotations
 
-import json
 import queue
 import sys
 import threading
@@ -18,7 +17,9 @@ from pathlib import Path
 from typing import TextIO
 
 from canopycorr.frames import Transform, study_mount
+from canopycorr.timeline import STUDY_DISTANCES_M
 from recorder import logformat as lf
+from recorder import metadata as md
 from recorder.clock import HostClock
 from recorder.records import InsSolution
 from recorder.sources.endpoints import Endpoint
@@ -47,11 +48,12 @@ class RecordConfig:
     rcvbuf: int = DEFAULT_RCVBUF
     model: str = "VLP16"
     site: str = ""
-    nozzle_distances_m: tuple[float, ...] = (2.44, 4.88, 7.32)
+    nozzle_distances_m: tuple[float, ...] = STUDY_DISTANCES_M
     mount: Transform = field(default_factory=study_mount)
 
-    def to_json(self) -> str:
-        d = {
+    def as_dict(self) -> dict[str, object]:
+        """The effective configuration, as written into ``canopycorr.recording`` (``config``)."""
+        return {
             "out": str(self.out),
             "lidar": self.lidar.url if self.lidar else None,
             "position": self.position.url if self.position else None,
@@ -65,26 +67,16 @@ class RecordConfig:
             "site": self.site,
             "nozzle_distances_m": list(self.nozzle_distances_m),
         }
-        return json.dumps(d, sort_keys=True)
 
     def metadata(self) -> dict[str, dict[str, str]]:
-        return {
-            lf.METADATA_RECORDING: {
-                lf.KEY_SOURCE: "live",
-                lf.KEY_SITE: self.site,
-                lf.KEY_CONFIG: self.to_json(),
-            },
-            lf.METADATA_LIDAR: {lf.KEY_MODEL: self.model, lf.KEY_FRAME_ID: "velodyne"},
-            lf.METADATA_INS: {
-                lf.KEY_PROTOCOL: self.ins_protocol if self.ins else "",
-                lf.KEY_FRAME_ID: "ins",
-                lf.KEY_ATTITUDE_CONVENTION: lf.ATTITUDE_CONVENTION,
-            },
-            lf.METADATA_MOUNT: {
-                lf.KEY_BASE_LINK_T_VELODYNE: json.dumps(self.mount.as_matrix().tolist()),
-                lf.KEY_NOZZLE_DISTANCES_M: json.dumps(list(self.nozzle_distances_m)),
-            },
-        }
+        """The drive's metadata records (:mod:`recorder.metadata`)."""
+        return md.drive_records(
+            md.recording_record(md.SOURCE_LIVE, self.as_dict(), site=self.site),
+            md.lidar_record(self.model),
+            ins=md.ins_record(self.ins_protocol) if self.ins is not None else None,
+            mount=self.mount,
+            distances_m=self.nozzle_distances_m,
+        )
 
 
 @dataclass
