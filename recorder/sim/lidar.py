@@ -7,6 +7,12 @@ strongest, or second strongest when both are the same target). Each firing seque
 vehicle's true pose at its own time, each laser adds its 2.304 us of travel, and each firing its
 own azimuth from the spinning motor, so motion within a rotation is real.
 
+One approximation, kept on purpose: the 16 firings of a sequence share the sequence's body
+rotation (each still gets its own origin, moved by the velocity over its 2.304 us steps, and its
+own azimuth). The last firing is 34.6 us after the first; at the steepest preset's largest body
+rate (about 8.5 deg/s on site3) that moves a point at 10 m by 0.05 mm, far below the 2 mm range
+step, and saves a rotation per firing.
+
 The sensor geometry is velodyne-decoder's: ``x = r cos(el) cos(az)``, ``y = -r cos(el) sin(az)``,
 ``z = r sin(el)`` plus the per-laser focal offset ``41.91 mm * tan(-el)`` on z, so a decoded point
 lies where the simulated ray hit.

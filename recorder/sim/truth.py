@@ -6,6 +6,13 @@ A tree is *sensed* when the LiDAR passes its trunk (same along-row position; the
 the row then cuts the tree), and *sprayed* from a nozzle ``d`` metres behind base_link when that
 nozzle passes it (same along-row position); the
 true canopy points in the nozzle frame at that moment are what a correction must predict.
+
+The true canopy of a tree is its leaf voxels' centres (4 cm voxels): the crown sampled on a 4 cm
+grid. A LiDAR leaf return falls anywhere inside its voxel, so it lies within the voxel's
+half-diagonal (3.5 cm) of a canopy point, not on one. That is well below the centimetres to
+metres a slope correction moves points; to score a correction point by point, map each measured
+point through the true poses at its own firing time instead (what the replay does with
+``/truth/pose``).
 """
 
 from __future__ import annotations
@@ -138,7 +145,7 @@ class GroundTruth:
         return self.config.reference_tree
 
     def canopy_points_world(self, tree_id: int) -> FloatArray:
-        """Centres of the tree's leaf voxels, world ENU (N, 3); empty for a missing tree."""
+        """Centres of the tree's 4 cm leaf voxels, world ENU (N, 3); empty for a missing tree."""
         spec = self._tree_spec(tree_id)
         half = spec.width_m
         return self.row_to_world(

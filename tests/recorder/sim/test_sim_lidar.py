@@ -208,3 +208,37 @@ def test_range_quantisation_and_limits(drive: SimulatedDrive) -> None:
     assert r.min() >= drive.config.min_range_m - 0.002 and r.max() <= drive.config.max_range_m
     refl = pk["blocks"]["channels"]["reflectivity"]
     assert np.all((refl > 0) == (raw > 0))
+
+
+def test_decoded_leaf_points_land_on_the_truth_canopy(drive: SimulatedDrive) -> None:
+    """The truth API against the emitted stream: a point decoded at time t, moved into the world by
+    the true LiDAR pose at t, lies on the world canopy (``canopy_points_world``: leaf-voxel centres,
+    so within the 4 cm voxel's half-diagonal plus the 2 mm range and 0.01 deg azimuth steps)."""
+    from scipy.spatial import cKDTree
+
+    truth, orchard = drive.truth, drive.orchard
+    p0, p1 = _window(drive, 3.0, 3.45)
+    tp, pk = drive.lidar.packets(p0, p1)
+    clouds = _decode(pk, truth.t_start_s + tp)
+    pts = np.concatenate([c[:, :3] for _, c in clouds])
+    t = np.concatenate([stamp + c[:, 4] for stamp, c in clouds])
+    present = [tree.tree_id for tree in truth.trees if tree.present][:8]
+    canopy = cKDTree(np.concatenate([truth.canopy_points_world(i) for i in present]))
+    grid, cyl = orchard.target_leaves, orchard.cylinders
+
+    def leaf_distances(shift_s: float) -> np.ndarray:
+        rot, pos = truth.lidar_poses(t + shift_s)
+        world = np.einsum("nij,nj->ni", rot, pts) + pos
+        row = truth.world_to_row(world)
+        above = row[:, 2] - grid.ground_at(row[:, 0])
+        off_trunks = (np.abs(np.hypot(row[:, :1] - cyl.s, row[:, 1:2] - cyl.lat) - cyl.radius) > 0.02).all(1)
+        wires = drive.config.wire_heights_m
+        off_wires = np.all([np.hypot(row[:, 1] - grid.l_row, above - h) > 0.02 for h in wires], axis=0)
+        crown = (np.abs(row[:, 1] - grid.l_row) < 0.8) & (above > 0.9) & (np.linalg.norm(pts, axis=1) < 10)
+        dist, _ = canopy.query(world[crown & off_trunks & off_wires])
+        return np.asarray(dist)
+
+    dist = leaf_distances(0.0)
+    assert len(dist) > 3000
+    assert dist.max() < 0.04
+    assert np.mean(leaf_distances(0.05) < 0.04) < 0.9  # 6 cm of travel off: clearly not on it
