@@ -93,3 +93,19 @@ def test_speed_and_heading_follow_the_config() -> None:
     bearing = np.rad2deg(np.arctan2(horizontal[0], horizontal[1])) % 360
     assert bearing == pytest.approx(truth.row_bearing_deg, abs=0.5)
     assert truth.row_bearing_deg == pytest.approx(136.0, abs=1.5)
+
+
+def test_speed_variation_and_steering_wander_are_real_and_configurable() -> None:
+    def track(**kw: float) -> tuple[np.ndarray, np.ndarray]:
+        truth = SimulatedDrive(SimConfig(site="site2", duration_s=20.0, **kw)).truth  # type: ignore[arg-type]
+        _, pos = truth.body_poses(truth.t_start_s + np.arange(0.0, 20.0, 0.01))
+        speed = np.linalg.norm(np.diff(pos, axis=0), axis=1) / 0.01 * 3.6
+        return speed, truth.world_to_row(pos)[:, 1]
+
+    speed, lateral = track()
+    assert speed.std() > 0.1  # 4.5 +- 0.4 km/h by default
+    steady, _ = track(speed_variation_kmh=0.0)
+    assert steady.std() < 0.01 and steady.mean() == pytest.approx(4.5, abs=0.05)
+    _, straight = track(steering_wander_m=0.0)
+    wander = lateral - straight  # same terrain and speed: only the steering differs
+    assert 0.01 < np.abs(wander).max() < 0.05
