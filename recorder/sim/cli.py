@@ -6,13 +6,30 @@ import argparse
 import sys
 from pathlib import Path
 
-from recorder.sim.config import INS_PROTOCOLS, RETURN_MODES, SITES, SimConfig, SimConfigError
+from recorder.sim.config import (
+    INS_PROTOCOLS,
+    RETURN_MODES,
+    SITES,
+    ClockConfig,
+    NoiseConfig,
+    SimConfig,
+    SimConfigError,
+)
 from recorder.sim.drive import KIND_INS, KIND_LIDAR, KIND_POSITION, SimulatedDrive
 from recorder.sim.record import write_drive
 from recorder.sim.stream import PtyTarget, StreamTargetError, Target, open_target, status_line, stream_events
 
 EXIT_OK = 0
 EXIT_BAD_INPUT = 2
+EXACT_SENSORS = NoiseConfig(
+    range_noise_m=0.0,
+    dropout_rate=0.0,
+    reflectivity_noise=0.0,
+    attitude_noise_deg=0.0,
+    heading_noise_deg=0.0,
+    rtk_error_m=0.0,
+    velocity_noise_mps=0.0,
+)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -31,6 +48,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--speed-kmh", type=float, default=4.5)
     p.add_argument("--heading", type=float, default=136.0, help="vehicle heading, deg from north")
     p.add_argument("--spacing", type=float, default=None, help="tree spacing m (default: the site's)")
+    p.add_argument(
+        "--lidar-clock-offset",
+        type=float,
+        default=None,
+        metavar="S",
+        help="free-running VLP-16 clock S seconds off UTC, no PPS (default: PPS-locked)",
+    )
+    p.add_argument("--host-offset", type=float, default=0.0, metavar="S", help="host clock minus UTC, s")
+    p.add_argument("--no-noise", action="store_true", help="exact sensors: no range, attitude or RTK noise")
     p.add_argument("--stream-lidar", default=None, metavar="udp://HOST:PORT", help="send data packets here")
     p.add_argument("--stream-position", default=None, metavar="udp://HOST:PORT", help="position packets")
     p.add_argument("--stream-ins", default=None, metavar="udp://HOST:PORT|pty", help="INS bytes")
@@ -50,6 +76,12 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         speed_kmh=args.speed_kmh,
         heading_deg=args.heading,
         tree_spacing_m=args.spacing,
+        clock=ClockConfig(
+            lidar_pps_locked=args.lidar_clock_offset is None,
+            lidar_offset_s=args.lidar_clock_offset or 0.0,
+            host_offset_s=args.host_offset,
+        ),
+        noise=EXACT_SENSORS if args.no_noise else NoiseConfig(),
     )
 
 

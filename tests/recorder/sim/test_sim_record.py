@@ -103,3 +103,15 @@ def test_same_config_writes_the_same_file(tmp_path: Path) -> None:
         recording = drive.metadata()[lf.METADATA_RECORDING]
     assert recording[lf.KEY_SOURCE] == "simulation"
     assert recording[lf.KEY_CREATED_UTC] == "2021-05-20T14:30:00+00:00"  # the simulated start
+
+
+def test_cli_clock_and_noise_options() -> None:
+    from recorder.sim import ClockConfig
+    from recorder.sim.cli import EXACT_SENSORS, config_from_args
+
+    assert config_from_args(_parse(["simulate"])) == SimConfig(site="site3", duration_s=20.0, seed=0)
+    args = _parse(["simulate", "--lidar-clock-offset", "1430", "--host-offset", "-0.25", "--no-noise"])
+    cfg = config_from_args(args)
+    assert cfg.clock == ClockConfig(lidar_pps_locked=False, lidar_offset_s=1430.0, host_offset_s=-0.25)
+    assert cfg.noise == EXACT_SENSORS
+    assert EXACT_SENSORS.range_noise_m == EXACT_SENSORS.rtk_error_m == EXACT_SENSORS.dropout_rate == 0.0
