@@ -65,6 +65,17 @@ def resolve_top_of_hour(toh_us: int, reference_ns: int) -> int:
     return t
 
 
+def vlp16_device_time_ns(toh_us: int, receive_ns: int) -> int:
+    """Device time (UTC ns) of a VLP-16 top-of-hour stamp, resolved near its receive time.
+
+    A stamp outside the hour (a corrupt field; the packet itself is kept untouched) gives the
+    receive time, so every packet still has a device time.
+    """
+    if 0 <= toh_us < TOP_OF_HOUR_US_MAX:
+        return resolve_top_of_hour(toh_us, receive_ns)
+    return receive_ns
+
+
 def gps_time_to_utc_ns(week: int, ms_of_week: int, leap_seconds: int = LEAP_SECONDS) -> int:
     """GPS week and milliseconds of week -> UTC epoch nanoseconds (GPS time minus leap seconds)."""
     if week < 0 or not 0 <= ms_of_week < WEEK_MS:

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from recorder import logformat as lf
-from recorder.clock import TOP_OF_HOUR_US_MAX, resolve_top_of_hour
+from recorder.clock import vlp16_device_time_ns
 from recorder.reading import open_drive
 
 _DEVICE_STAMPED = {lf.TOPIC_VELODYNE_POSITION, lf.TOPIC_INS_SOLUTION, lf.TOPIC_INS_IMU, lf.TOPIC_INS_FIX}
@@ -101,8 +101,7 @@ def drive_info(path: str | Path, *, gap_factor: float = 3.0, recover: bool | Non
                 # device times: capture/receive times of a real network are bursty
                 dev = times.setdefault(m.topic, [])
                 for rx, p in zip(scan.packet_stamps_ns.tolist(), scan.packets, strict=True):
-                    toh = lf.vlp16_top_of_hour_us(p)
-                    dev.append(resolve_top_of_hour(toh, rx) if toh < TOP_OF_HOUR_US_MAX else rx)
+                    dev.append(vlp16_device_time_ns(lf.vlp16_top_of_hour_us(p), rx))
                 if scan.packets:
                     offsets.setdefault(m.topic, []).append(scan.stamp_ns - int(scan.packet_stamps_ns[0]))
                 continue

@@ -62,6 +62,8 @@ INS_PROTOCOLS = (PROTOCOL_INERTIALLABS, PROTOCOL_NMEA)
 VLP16_DATA_SIZE = 1206
 VLP16_POSITION_SIZE = 512
 VLP16_BLOCK_FLAG = b"\xff\xee"
+VLP16_DATA_TOH_OFFSET = 1200
+VLP16_POSITION_TOH_OFFSET = 198
 
 # --- metadata record names and keys ---------------------------------------------------------------
 METADATA_RECORDING = "canopycorr.recording"
@@ -779,7 +781,12 @@ DECODERS: dict[str, Callable[[bytes], Any]] = {
 # --- VLP-16 packet fields ---------------------------------------------------------------------------
 def vlp16_top_of_hour_us(packet: bytes) -> int:
     """The packet's timestamp: microseconds since the top of the hour (offset 1200, uint32 LE)."""
-    return int(_U32.unpack_from(packet, 1200)[0])
+    return int(_U32.unpack_from(packet, VLP16_DATA_TOH_OFFSET)[0])
+
+
+def vlp16_position_top_of_hour_us(packet: bytes) -> int:
+    """A position packet's timestamp: microseconds since the top of the hour (offset 198, uint32 LE)."""
+    return int(_U32.unpack_from(packet, VLP16_POSITION_TOH_OFFSET)[0])
 
 
 def vlp16_first_azimuth(packet: bytes) -> int:

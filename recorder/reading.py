@@ -25,7 +25,7 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 
 from recorder import logformat as lf
-from recorder.clock import resolve_top_of_hour
+from recorder.clock import vlp16_device_time_ns
 from recorder.writer import COMPRESSIONS
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -328,4 +328,4 @@ def repair_drive(src: str | Path, dst: str | Path, *, compression: str = "zstd")
 
 def packet_device_times_ns(scan: lf.VelodyneScanMsg) -> list[int]:
     """Device time (UTC ns) of every packet of a scan: its top-of-hour stamp resolved near the header."""
-    return [resolve_top_of_hour(lf.vlp16_top_of_hour_us(p), scan.stamp_ns) for p in scan.packets]
+    return [vlp16_device_time_ns(lf.vlp16_top_of_hour_us(p), scan.stamp_ns) for p in scan.packets]

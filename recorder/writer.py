@@ -31,13 +31,18 @@ from numpy.typing import ArrayLike
 
 from canopycorr.frames import LIDAR_FRAME
 from recorder import logformat as lf
-from recorder.clock import ClockOffset, OffsetEstimator, resolve_top_of_hour
+from recorder.clock import (
+    TOP_OF_HOUR_US_MAX,
+    ClockOffset,
+    OffsetEstimator,
+    resolve_top_of_hour,
+    vlp16_device_time_ns,
+)
 from recorder.records import InsSolution
 
 COMPRESSIONS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 DEVICE_LIDAR = "vlp16"
 DEVICE_INS = "ins"
-_POSITION_TOH_OFFSET = 198
 
 
 def software_version() -> str:
@@ -242,8 +247,7 @@ class DriveWriter:
             ):
                 self._emit_scan_locked()
             if device_ns is None:
-                toh = lf.vlp16_top_of_hour_us(payload)
-                device_ns = resolve_top_of_hour(toh, receive_ns) if toh < 3_600_000_000 else receive_ns
+                device_ns = vlp16_device_time_ns(lf.vlp16_top_of_hour_us(payload), receive_ns)
             self.offsets[DEVICE_LIDAR].update(device_ns, receive_ns)
             if not self._scan_packets:
                 self._scan_device_ns = device_ns
@@ -281,7 +285,7 @@ class DriveWriter:
             self._emit_scan_locked()
             for t, p in zip(packet_stamps_ns, packets, strict=True):
                 toh = lf.vlp16_top_of_hour_us(p)
-                if toh < 3_600_000_000:
+                if toh < TOP_OF_HOUR_US_MAX:  # a corrupt stamp says nothing about the offset
                     self.offsets[DEVICE_LIDAR].update(resolve_top_of_hour(toh, int(t)), int(t))
             data = lf.encode_velodyne_scan(stamp_ns, packet_stamps_ns, packets, self._lidar_frame_id)
             ok = self._write(lf.TOPIC_VELODYNE_PACKETS, log_time_ns, stamp_ns, data)
@@ -300,8 +304,7 @@ class DriveWriter:
                 self._write_malformed_locked(receive_ns, payload, lf.PROTOCOL_VLP16_POSITION)
                 return False
             if device_ns is None:
-                toh = int.from_bytes(payload[_POSITION_TOH_OFFSET : _POSITION_TOH_OFFSET + 4], "little")
-                device_ns = resolve_top_of_hour(toh, receive_ns) if toh < 3_600_000_000 else receive_ns
+                device_ns = vlp16_device_time_ns(lf.vlp16_position_top_of_hour_us(payload), receive_ns)
             data = lf.encode_raw_packet(
                 device_ns, receive_ns, lf.PROTOCOL_VLP16_POSITION, payload, self._lidar_frame_id
             )

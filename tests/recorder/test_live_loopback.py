@@ -92,6 +92,14 @@ def run_loopback(tmp_path: Path, capture: Path, seconds: float, burst: int, rosb
     assert (ins.received, ins.written, ins.malformed) == (sent["ins_frames"], sent["ins_frames"], 0)
     assert final.write_errors == 0
     assert len(stats) >= int(seconds)
+    # Clock offsets (device minus host): the INS stamps (GPS time of week minus the 18 leap seconds,
+    # sent from t0 on) land within seconds of the host clock, so a leap-second error would show; the
+    # VLP-16 top-of-hour stamps resolve to the hour nearest the receive time, within +/-30 min.
+    assert ins.offset_valid and abs(ins.clock_offset_s) < 10.0
+    assert lidar.offset_valid and abs(lidar.clock_offset_s) <= 1800.0
+    close_offsets = json.loads(meta[lf.METADATA_CLOSE][lf.KEY_CLOCK_OFFSETS])
+    assert close_offsets["ins"]["offset_s"] == pytest.approx(ins.clock_offset_s, abs=0.5)
+    assert abs(close_offsets["vlp16"]["offset_s"]) <= 1800.0
     assert json.loads(meta[lf.METADATA_RECORDING][lf.KEY_CONFIG])["ins_protocol"] == "inertiallabs"
     with open_drive(out) as d:
         assert rosbags_check(out) == d.message_counts()

@@ -310,3 +310,43 @@ def test_cut_azimuth_and_packet_cap(tmp_path, veloview_pcap, udp_reader):
     with open_drive(tmp_path / "m.mcap") as d:
         sizes = [len(s.packets) for _, s in d.decoded([lf.TOPIC_VELODYNE_PACKETS])]
     assert max(sizes) == 30 and sum(sizes) == 400
+
+
+def test_device_times_of_position_and_data_packets(tmp_path, rust_vlp16_pcap, udp_reader):
+    from recorder.protocols.position import decode_position_packet
+    from recorder.reading import packet_device_times_ns
+
+    packets = udp_reader(rust_vlp16_pcap)
+    write_capture(tmp_path / "d.mcap", packets, with_ins=False)
+    with open_drive(tmp_path / "d.mcap") as d:
+        positions = list(d.decoded([lf.TOPIC_VELODYNE_POSITION]))
+        scans = [s for _, s in d.decoded([lf.TOPIC_VELODYNE_PACKETS])]
+    assert len(positions) == 16
+    for m, raw in positions:
+        # the position packet's own stamp (offset 198, read by the protocol decoder) on the full UTC hour
+        device = resolve_top_of_hour(decode_position_packet(raw.data).toh_us, raw.receive_ns)
+        assert raw.stamp_ns == m.publish_time_ns == device
+        assert m.log_time_ns == raw.receive_ns
+    for s in scans:
+        want = [
+            resolve_top_of_hour(lf.vlp16_top_of_hour_us(p), int(rx))
+            for p, rx in zip(s.packets, s.packet_stamps_ns, strict=True)
+        ]
+        assert packet_device_times_ns(s) == want
+        assert want[0] == s.stamp_ns
+
+
+def test_a_corrupt_top_of_hour_stamp_keeps_the_packet_on_its_receive_time(
+    tmp_path, rust_example_pcap, udp_reader
+):
+    data = [p for p in udp_reader(rust_example_pcap) if p.dport == 2368][:3]
+    bad = bytearray(data[0].payload)
+    bad[1200:1204] = (0xFFFFFFFF).to_bytes(4, "little")  # beyond one hour of microseconds
+    with DriveWriter(tmp_path / "c.mcap") as w:
+        assert w.write_lidar_packet(data[0].time_ns, bytes(bad))
+        for p in data[1:]:
+            w.write_lidar_packet(p.time_ns, p.payload)
+    with open_drive(tmp_path / "c.mcap") as d:
+        ((m, scan),) = list(d.decoded([lf.TOPIC_VELODYNE_PACKETS]))
+    assert scan.packets == [bytes(bad)] + [p.payload for p in data[1:]]  # kept untouched
+    assert scan.stamp_ns == m.publish_time_ns == data[0].time_ns
