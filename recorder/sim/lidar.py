@@ -161,12 +161,14 @@ class Vlp16:
             r1[has1] += rng.normal(0.0, noise.reflectivity_noise, len(has1))
             r2[has2_i] += rng.normal(0.0, noise.reflectivity_noise, len(has2_i))
         has2 = np.isfinite(t2)
-        strongest_is_2 = has2 & (r2 > r1)
-        t_last = np.where(has2, t2, t1)
-        r_last = np.where(has2, r2, r1)
-        t_strong = np.where(strongest_is_2, t2, t1)
-        r_strong = np.where(strongest_is_2, r2, r1)
         drop = rng.random(t1.shape) < noise.dropout_rate
+
+        def last() -> tuple[FloatArray, FloatArray]:
+            return np.where(has2, t2, t1), np.where(has2, r2, r1)
+
+        def strongest() -> tuple[FloatArray, FloatArray]:
+            second = has2 & (r2 > r1)
+            return np.where(second, t2, t1), np.where(second, r2, r1)
 
         def quantise(t: FloatArray, r: FloatArray) -> tuple[NDArray[np.uint16], NDArray[np.uint8]]:
             ok = np.isfinite(t) & (t >= cfg.min_range_m) & (t <= cfg.max_range_m) & ~drop
@@ -181,14 +183,13 @@ class Vlp16:
             # odd block: the strongest return, or the second strongest when the strongest is the
             # last (already in the even block). With two returns that is the first one either
             # way; with one return both blocks hold it.
-            dl, rl = quantise(t_last, r_last)
+            dl, rl = quantise(*last())
             do, ro = quantise(t1, r1)
             dist = np.stack([dl.reshape(n_p, 6, 32), do.reshape(n_p, 6, 32)], 2).reshape(n_p, 12, 32)
             refl = np.stack([rl.reshape(n_p, 6, 32), ro.reshape(n_p, 6, 32)], 2).reshape(n_p, 12, 32)
             block_az = np.repeat(az[:, 0::2], 2, axis=1)
         else:
-            t_sel, r_sel = (t_last, r_last) if cfg.return_mode == "last" else (t_strong, r_strong)
-            dd, rr = quantise(t_sel, r_sel)
+            dd, rr = quantise(*(last() if cfg.return_mode == "last" else strongest()))
             dist, refl = dd.reshape(n_p, 12, 32), rr.reshape(n_p, 12, 32)
             block_az = az[:, 0::2]
         blocks["azimuth"] = np.round(block_az * 100.0).astype(np.int64) % 36000

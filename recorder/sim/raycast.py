@@ -73,17 +73,22 @@ def _ground(orchard: Orchard, o: Components, d: Components, max_range: float, gr
         h, dhs, dhl = terrain.height_and_slope(ax + tt * bx, ay + tt * by)
         f = az + tt * bz - h
         fp = np.minimum(bz - dhs * bx - dhl * by, -1e-6)
-        tt = np.clip(tt - f / fp, 0.0, max_range * 1.5)
+        tt = np.minimum(np.maximum(tt - f / fp, 0.0), max_range * 1.5)
     slow = np.nonzero(np.abs(f) >= 1e-5)[0]
-    for _ in range(4):  # far, grazing rays: a few more Newton steps for those only
+    # far, grazing rays: a few more Newton steps for those only, on compacted copies
+    sx, sy, sz, ex, ey, ez, ts = (v[slow] for v in (ax, ay, az, bx, by, bz, tt))
+    for _ in range(4):
         if len(slow) == 0:
             break
-        ts = tt[slow]
-        h, dhs, dhl = terrain.height_and_slope(ax[slow] + ts * bx[slow], ay[slow] + ts * by[slow])
-        f[slow] = az[slow] + ts * bz[slow] - h
-        fp = np.minimum(bz[slow] - dhs * bx[slow] - dhl * by[slow], -1e-6)
-        tt[slow] = np.clip(ts - f[slow] / fp, 0.0, max_range * 1.5)
-        slow = slow[np.abs(f[slow]) >= 1e-5]
+        h, dhs, dhl = terrain.height_and_slope(sx + ts * ex, sy + ts * ey)
+        fs = sz + ts * ez - h
+        fp = np.minimum(ez - dhs * ex - dhl * ey, -1e-6)
+        ts = np.minimum(np.maximum(ts - fs / fp, 0.0), max_range * 1.5)
+        f[slow] = fs
+        tt[slow] = ts
+        go_on = np.abs(fs) >= 1e-5
+        slow = slow[go_on]
+        sx, sy, sz, ex, ey, ez, ts = (v[go_on] for v in (sx, sy, sz, ex, ey, ez, ts))
     good = (np.abs(f) < 2e-4) & (tt > 0)
     out = np.full(n, np.inf)
     gi, tg = idx[good], tt[good]
@@ -207,19 +212,23 @@ def _woodcock(
     t_in: FloatArray,
     t_out: FloatArray,
     rng: np.random.Generator,
+    rays: NDArray[np.int64] | None = None,
 ) -> FloatArray:
     """Distance of the first leaf collision in [t_in, t_out) (inf if the beam passes).
 
-    Inside a row's slab a ray is short and the ground under the row nearly straight, so the voxel
-    coordinates are linear in the distance along the ray: each step is three multiply-adds.
+    ``rays``: the entries of ``o`` and ``d`` that ``t_in``/``t_out`` refer to (default: all), so a
+    caller's subset is gathered once. Inside a row's slab a ray is short and the ground under the
+    row nearly straight, so the voxel coordinates are linear in the distance along the ray: each
+    step is three multiply-adds.
     """
-    n = len(o[0])
+    n = len(t_in)
     out = np.full(n, np.inf)
     active = np.nonzero(t_in < t_out)[0]
     if len(active) == 0:
         return out
     inv = 1.0 / VOXEL_M
-    (ax, ay, az), (bx, by, bz) = _take(o, active), _take(d, active)
+    src = active if rays is None else rays[active]
+    (ax, ay, az), (bx, by, bz) = _take(o, src), _take(d, src)
     ta, tb = t_in[active], t_out[active]
     g_a = grid.voxel_ground(ax + ta * bx)
     g_b = grid.voxel_ground(ax + tb * bx)
@@ -327,7 +336,7 @@ def cast_components(
         ci = np.nonzero((t_in < t_out) & (t_in < t_solid))[0]
         if len(ci) == 0:
             continue
-        tl = _woodcock(g, _take(o3, ci), _take(d3, ci), t_in[ci], np.minimum(t_out[ci], t_solid[ci]), rng)
+        tl = _woodcock(g, o3, d3, t_in[ci], np.minimum(t_out[ci], t_solid[ci]), rng, rays=ci)
         leaf_t[ci] = np.minimum(leaf_t[ci], tl)
     first_leaf = leaf_t < t_solid
     t1 = np.where(first_leaf, leaf_t, t_solid)
