@@ -168,9 +168,17 @@ def _wires(
 
 
 def _slab(
-    grid: LeafGrid, o: Components, d: Components, inv_dl: FloatArray | None = None
+    grid: LeafGrid,
+    o: Components,
+    d: Components,
+    inv_dl: FloatArray | None = None,
+    t_limit: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray]:
-    """[t_in, t_out) of each ray inside the row's slab and its leaf layer (empty: t_in >= t_out)."""
+    """[t_in, t_out) of each ray inside the row's slab and its leaf layer (empty: t_in >= t_out).
+
+    With ``t_limit``, rays entering the slab at or beyond it (already stopped, e.g. by the
+    ground) keep the slab's own interval, unclipped: callers only use rays with t_in < t_limit.
+    """
     ox, oy, oz = o
     dx, dy, dz = d
     if inv_dl is None:
@@ -184,7 +192,10 @@ def _slab(
     t_in = np.maximum(np.minimum(t_a, t_b), 0.0)
     t_out = np.minimum(np.maximum(t_a, t_b), 1e3)
     # clip to the leaf layer: height above the row's ground is close to linear along the ray
-    idx = np.nonzero(t_in < t_out)[0]
+    crossing = t_in < t_out
+    if t_limit is not None:
+        crossing &= t_in < t_limit
+    idx = np.nonzero(crossing)[0]
     if len(idx):
         ta, tb = t_in[idx], t_out[idx]
         sx, sz, ex, ez = ox[idx], oz[idx], dx[idx], dz[idx]
@@ -318,7 +329,7 @@ def cast_components(
     grids = (orchard.target_leaves, orchard.neighbour_leaves)
     with np.errstate(divide="ignore", over="ignore"):
         inv_dl = 1.0 / d3[1]
-    slabs = [_slab(g, o3, d3, inv_dl) for g in grids]
+    slabs = [_slab(g, o3, d3, inv_dl, t_limit=t_solid) for g in grids]
     for g, (t_in, t_out) in zip(grids, slabs, strict=True):
         ci = np.nonzero((t_in < t_out) & (t_in < t_solid))[0]
         if len(ci) == 0:
