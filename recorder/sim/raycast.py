@@ -247,28 +247,27 @@ def _woodcock(
     # voxel coordinate = c0 + c1 * t for s, l and height above the row's ground
     i0 = (ax - grid.s0) * inv
     i1 = bx * inv
-    j0 = (ay - grid.l_row + ROW_HALF_WIDTH_M) * inv
-    j1 = by * inv
     k0 = (az - g_a + slope * ta) * inv
     k1 = (bz - slope) * inv
     # exact culling: rays whose side-view box over [t_in, t_out] holds no leaf cannot hit
     ia, ib = np.floor(i0 + i1 * ta), np.floor(i0 + i1 * tb)
     ka, kb = np.floor(k0 + k1 * ta), np.floor(k0 + k1 * tb)
+    i_first, i_last = np.minimum(ia, ib).astype(np.int64), np.maximum(ia, ib).astype(np.int64)
     empty = grid.side_view_empty(
-        np.minimum(ia, ib).astype(np.int64) - 1,
-        np.maximum(ia, ib).astype(np.int64) + 1,
+        i_first - 1,
+        i_last + 1,
         np.minimum(ka, kb).astype(np.int64) - 1,
         np.maximum(ka, kb).astype(np.int64) + 1,
     )
     if empty.any():
         keep = ~empty
         active, ta, tb = active[keep], ta[keep], tb[keep]
-        i0, i1, j0, j1, k0, k1 = i0[keep], i1[keep], j0[keep], j1[keep], k0[keep], k1[keep]
+        i0, i1, k0, k1 = i0[keep], i1[keep], k0[keep], k1[keep]
+        ay, by, i_first, i_last = ay[keep], by[keep], i_first[keep], i_last[keep]
+    j0 = (ay - grid.l_row + ROW_HALF_WIDTH_M) * inv
+    j1 = by * inv
     # i(t) is monotonic in t, so a live sample's slice lies between the slices at ta and tb
-    span = None
-    if len(active):
-        ia, ib = ia[~empty], ib[~empty]
-        span = grid.tile_span(int(min(ia.min(), ib.min())), int(max(ia.max(), ib.max())))
+    span = grid.tile_span(int(i_first.min()), int(i_last.max())) if len(active) else None
     t = ta.copy()
     live = np.ones(len(active), bool)
     for _ in range(MAX_WOODCOCK_STEPS):

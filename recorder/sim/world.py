@@ -227,7 +227,10 @@ class LeafGrid:
             a0 = i_lo[sel] - tt * TILE_VOXELS
             a1 = i_hi[sel] - tt * TILE_VOXELS + 1
             b0, b1 = k_lo[sel], k_hi[sel] + 1
-            count = sat[a1, b1] - sat[a0, b1] - sat[a1, b0] + sat[a0, b0]
+            flat, row = sat.reshape(-1), self.nz + 1
+            a0 *= row
+            a1 *= row
+            count = flat.take(a1 + b1) - flat.take(a0 + b1) - flat.take(a1 + b0) + flat.take(a0 + b0)
             out[sel] = count == 0
         return out
 
