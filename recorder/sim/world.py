@@ -158,16 +158,17 @@ class LeafGrid:
         c = self.clusters
         lo_k, hi_k = np.searchsorted(c.s, [s_a - MAX_CLUSTER_RADIUS_M, s_b + MAX_CLUSTER_RADIUS_M])
         l0 = self.l_row - ROW_HALF_WIDTH_M
-        for n in range(lo_k, hi_k):
-            r = c.radius[n]
-            lo = np.floor((np.array([c.s[n] - self.s0, c.lat[n] - l0, c.z[n]]) - r) / VOXEL_M).astype(
-                np.int64
-            )
-            hi = np.ceil((np.array([c.s[n] - self.s0, c.lat[n] - l0, c.z[n]]) + r) / VOXEL_M).astype(np.int64)
-            lo = np.maximum(lo, [i0, 0, 0])
-            hi = np.minimum(hi, [i0 + TILE_VOXELS, self.nl, self.nz])
-            if np.any(hi <= lo):
+        # every cluster's voxel box at once, clipped to the tile
+        centre = np.stack([c.s[lo_k:hi_k] - self.s0, c.lat[lo_k:hi_k] - l0, c.z[lo_k:hi_k]], -1)
+        rad = c.radius[lo_k:hi_k, None]
+        box_lo = np.maximum(np.floor((centre - rad) / VOXEL_M).astype(np.int64), [i0, 0, 0]).tolist()
+        box_hi = np.minimum(
+            np.ceil((centre + rad) / VOXEL_M).astype(np.int64), [i0 + TILE_VOXELS, self.nl, self.nz]
+        ).tolist()
+        for n, lo, hi in zip(range(lo_k, hi_k), box_lo, box_hi, strict=True):
+            if hi[0] <= lo[0] or hi[1] <= lo[1] or hi[2] <= lo[2]:
                 continue
+            r = c.radius[n]
             ii, jj, kk = np.arange(lo[0], hi[0]), np.arange(lo[1], hi[1]), np.arange(lo[2], hi[2])
             gi = (ii + 0.5) * VOXEL_M + self.s0 - c.s[n]
             gj = (jj + 0.5) * VOXEL_M + l0 - c.lat[n]
