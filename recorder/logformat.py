@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from canopycorr.frames import BODY_FRAME, INS_FRAME, LIDAR_FRAME, WORLD_FRAME, attitude_to_matrix
+from recorder.cdr import NS_PER_S, STAMP, U32, CdrReader, CdrWriter, LogFormatError
 from recorder.records import InsSolution
 
 LOG_FORMAT_VERSION = "1.0"
@@ -228,10 +229,6 @@ COVARIANCE_TYPE_UNKNOWN = 0
 COVARIANCE_TYPE_DIAGONAL_KNOWN = 2
 
 
-class LogFormatError(ValueError):
-    """A message that does not decode as its schema says (names the field and offset)."""
-
-
 # --- records for decoded messages ------------------------------------------------------------------
 IntArray = NDArray[np.int64]
 FloatArray = NDArray[np.float64]
@@ -331,124 +328,6 @@ class RecorderStats:
         raise KeyError(f"no stream {name!r} in recorder stats (have {[s.name for s in self.streams]})")
 
 
-# --- low-level CDR helpers -------------------------------------------------------------------------
-_CDR_HEADER = b"\x00\x01\x00\x00"
-_STAMP = struct.Struct("<iI")
-_U32 = struct.Struct("<I")
-_NS = 1_000_000_000
-
-
-def split_ns(t_ns: int) -> tuple[int, int]:
-    """Integer nanoseconds -> (sec, nanosec) with 0 <= nanosec < 1e9 (builtin_interfaces/Time)."""
-    sec, nsec = divmod(int(t_ns), _NS)
-    if not -(2**31) <= sec < 2**31:
-        raise ValueError(f"time {t_ns} ns does not fit builtin_interfaces/Time (int32 seconds)")
-    return sec, nsec
-
-
-def join_ns(sec: int, nsec: int) -> int:
-    return sec * _NS + nsec
-
-
-class _CdrOut:
-    """Little-endian CDR writer with alignment from the end of the encapsulation header."""
-
-    __slots__ = ("buf",)
-
-    def __init__(self) -> None:
-        self.buf = bytearray(_CDR_HEADER)
-
-    def align(self, n: int) -> None:
-        pad = (-(len(self.buf) - 4)) % n
-        if pad:
-            self.buf += b"\x00" * pad
-
-    def pack(self, fmt: struct.Struct, align: int, *values: Any) -> None:
-        self.align(align)
-        self.buf += fmt.pack(*values)
-
-    def time(self, t_ns: int) -> None:
-        self.pack(_STAMP, 4, *split_ns(t_ns))
-
-    def string(self, s: str) -> None:
-        raw = s.encode("utf-8") + b"\x00"
-        self.pack(_U32, 4, len(raw))
-        self.buf += raw
-
-    def header(self, t_ns: int, frame_id: str) -> None:
-        self.time(t_ns)
-        self.string(frame_id)
-
-    def f64s(self, values: Sequence[float]) -> None:
-        self.align(8)
-        self.buf += struct.pack(f"<{len(values)}d", *values)
-
-    def bytes_seq(self, data: bytes) -> None:
-        self.pack(_U32, 4, len(data))
-        self.buf += data
-
-    def done(self) -> bytes:
-        return bytes(self.buf)
-
-
-class _CdrIn:
-    """Little-endian CDR reader that names the field and offset when the data runs short."""
-
-    __slots__ = ("data", "pos", "what")
-
-    def __init__(self, data: bytes, what: str) -> None:
-        if len(data) < 4 or data[1] != 1:
-            raise LogFormatError(f"{what}: not little-endian CDR (header {bytes(data[:4])!r})")
-        self.data = data
-        self.pos = 4
-        self.what = what
-
-    def _need(self, n: int, field_name: str) -> None:
-        if self.pos + n > len(self.data):
-            raise LogFormatError(
-                f"{self.what}: message ends at byte {len(self.data)} while reading {field_name} "
-                f"({n} bytes at offset {self.pos})"
-            )
-
-    def align(self, n: int) -> None:
-        self.pos += (-(self.pos - 4)) % n
-
-    def unpack(self, fmt: struct.Struct, align: int, field_name: str) -> tuple[Any, ...]:
-        self.align(align)
-        self._need(fmt.size, field_name)
-        values = fmt.unpack_from(self.data, self.pos)
-        self.pos += fmt.size
-        return values
-
-    def time(self, field_name: str) -> int:
-        sec, nsec = self.unpack(_STAMP, 4, field_name)
-        return join_ns(sec, nsec)
-
-    def string(self, field_name: str) -> str:
-        (n,) = self.unpack(_U32, 4, field_name)
-        self._need(n, field_name)
-        raw = self.data[self.pos : self.pos + n]
-        self.pos += n
-        return bytes(raw).rstrip(b"\x00").decode("utf-8", errors="replace")
-
-    def header(self, field_name: str = "header") -> tuple[int, str]:
-        return self.time(field_name + ".stamp"), self.string(field_name + ".frame_id")
-
-    def f64s(self, n: int, field_name: str) -> tuple[float, ...]:
-        self.align(8)
-        self._need(8 * n, field_name)
-        values = struct.unpack_from(f"<{n}d", self.data, self.pos)
-        self.pos += 8 * n
-        return values
-
-    def bytes_seq(self, field_name: str) -> bytes:
-        (n,) = self.unpack(_U32, 4, field_name)
-        self._need(n, field_name)
-        raw = bytes(self.data[self.pos : self.pos + n])
-        self.pos += n
-        return raw
-
-
 # --- velodyne_msgs ---------------------------------------------------------------------------------
 def encode_velodyne_scan(
     stamp_ns: int, packet_stamps_ns: Sequence[int], packets: Sequence[bytes], frame_id: str = LIDAR_FRAME
@@ -456,11 +335,11 @@ def encode_velodyne_scan(
     """``velodyne_msgs/msg/VelodyneScan``: header + one VelodynePacket (receive stamp, 1206 bytes) each."""
     if len(packet_stamps_ns) != len(packets):
         raise ValueError(f"{len(packets)} packets but {len(packet_stamps_ns)} stamps")
-    out = _CdrOut()
+    out = CdrWriter()
     out.header(stamp_ns, frame_id)
-    out.pack(_U32, 4, len(packets))
+    out.pack(U32, 4, len(packets))
     buf = out.buf
-    pack_time = _STAMP.pack
+    pack_time = STAMP.pack
     for i, (t, data) in enumerate(zip(packet_stamps_ns, packets, strict=True)):
         if len(data) != VLP16_DATA_SIZE:
             raise ValueError(
@@ -469,7 +348,7 @@ def encode_velodyne_scan(
         pad = (-(len(buf) - 4)) % 4
         if pad:
             buf += b"\x00" * pad
-        sec, nsec = divmod(int(t), _NS)
+        sec, nsec = divmod(int(t), NS_PER_S)
         buf += pack_time(sec, nsec)
         buf += data
     return bytes(buf)
@@ -477,13 +356,13 @@ def encode_velodyne_scan(
 
 def decode_velodyne_scan(data: bytes) -> VelodyneScanMsg:
     """Inverse of :func:`encode_velodyne_scan` (also reads scans written by the ROS velodyne driver)."""
-    r = _CdrIn(data, SCHEMA_VELODYNE_SCAN)
+    r = CdrReader(data, SCHEMA_VELODYNE_SCAN)
     stamp_ns, frame_id = r.header()
-    (count,) = r.unpack(_U32, 4, "packets.length")
+    (count,) = r.unpack(U32, 4, "packets.length")
     stamps = np.empty(count, dtype=np.int64)
     packets: list[bytes] = []
     mv = memoryview(data)
-    unpack_time = _STAMP.unpack_from
+    unpack_time = STAMP.unpack_from
     pos = r.pos
     end = len(data)
     for i in range(count):
@@ -494,7 +373,7 @@ def decode_velodyne_scan(data: bytes) -> VelodyneScanMsg:
                 f"(message {end} bytes)"
             )
         sec, nsec = unpack_time(data, pos)
-        stamps[i] = sec * _NS + nsec
+        stamps[i] = sec * NS_PER_S + nsec
         packets.append(bytes(mv[pos + 8 : pos + 8 + VLP16_DATA_SIZE]))
         pos += 8 + VLP16_DATA_SIZE
     return VelodyneScanMsg(stamp_ns, frame_id, stamps, packets)
@@ -504,7 +383,7 @@ def decode_velodyne_scan(data: bytes) -> VelodyneScanMsg:
 def encode_raw_packet(
     stamp_ns: int, receive_ns: int, protocol: str, payload: bytes, frame_id: str = ""
 ) -> bytes:
-    out = _CdrOut()
+    out = CdrWriter()
     out.header(stamp_ns, frame_id)
     out.time(receive_ns)
     out.string(protocol)
@@ -513,7 +392,7 @@ def encode_raw_packet(
 
 
 def decode_raw_packet(data: bytes) -> RawPacketMsg:
-    r = _CdrIn(data, SCHEMA_RAW_PACKET)
+    r = CdrReader(data, SCHEMA_RAW_PACKET)
     stamp_ns, frame_id = r.header()
     receive_ns = r.time("receive_stamp")
     protocol = r.string("protocol")
@@ -527,7 +406,7 @@ _I32 = struct.Struct("<i")
 
 
 def encode_ins_solution(sol: InsSolution, frame_id: str = INS_FRAME) -> bytes:
-    out = _CdrOut()
+    out = CdrWriter()
     out.header(sol.device_time_ns, frame_id)
     out.pack(_I64, 8, int(sol.device_time_ns))
     out.pack(_I64, 8, int(sol.gps_ms_of_week))
@@ -548,7 +427,7 @@ def encode_ins_solution(sol: InsSolution, frame_id: str = INS_FRAME) -> bytes:
 
 
 def decode_ins_solution(data: bytes) -> InsSolution:
-    r = _CdrIn(data, SCHEMA_INS_SOLUTION)
+    r = CdrReader(data, SCHEMA_INS_SOLUTION)
     r.header()
     (device_ns,) = r.unpack(_I64, 8, "device_time_ns")
     (ms_of_week,) = r.unpack(_I64, 8, "gps_ms_of_week")
@@ -614,7 +493,7 @@ def encode_imu(
     linear_acceleration_covariance: Sequence[float] = _UNKNOWN_COV,
     frame_id: str = BODY_FRAME,
 ) -> bytes:
-    out = _CdrOut()
+    out = CdrWriter()
     out.header(stamp_ns, frame_id)
     out.f64s(
         tuple(orientation_xyzw)
@@ -628,7 +507,7 @@ def encode_imu(
 
 
 def decode_imu(data: bytes) -> ImuMsg:
-    r = _CdrIn(data, SCHEMA_IMU)
+    r = CdrReader(data, SCHEMA_IMU)
     stamp_ns, frame_id = r.header()
     v = r.f64s(4 + 9 + 3 + 9 + 3 + 9, "imu body")
     return ImuMsg(
@@ -675,7 +554,7 @@ def encode_navsatfix(
     position_covariance_type: int = COVARIANCE_TYPE_UNKNOWN,
     frame_id: str = INS_FRAME,
 ) -> bytes:
-    out = _CdrOut()
+    out = CdrWriter()
     out.header(stamp_ns, frame_id)
     out.pack(_I8, 1, status)
     out.pack(_U16, 2, service)
@@ -685,7 +564,7 @@ def encode_navsatfix(
 
 
 def decode_navsatfix(data: bytes) -> NavSatFixMsg:
-    r = _CdrIn(data, SCHEMA_NAVSATFIX)
+    r = CdrReader(data, SCHEMA_NAVSATFIX)
     stamp_ns, frame_id = r.header()
     (status,) = r.unpack(_I8, 1, "status.status")
     (service,) = r.unpack(_U16, 2, "status.service")
@@ -705,14 +584,14 @@ def encode_pose_stamped(
     """Pose of base_link in ``frame_id``: ``rotation`` is ``R_frame_body`` (3, 3), ``translation`` (3,)."""
     q = Rotation.from_matrix(np.asarray(rotation, dtype=np.float64)).as_quat()
     t = np.asarray(translation, dtype=np.float64).reshape(3)
-    out = _CdrOut()
+    out = CdrWriter()
     out.header(stamp_ns, frame_id)
     out.f64s((float(t[0]), float(t[1]), float(t[2]), float(q[0]), float(q[1]), float(q[2]), float(q[3])))
     return out.done()
 
 
 def decode_pose_stamped(data: bytes) -> PoseMsg:
-    r = _CdrIn(data, SCHEMA_POSE_STAMPED)
+    r = CdrReader(data, SCHEMA_POSE_STAMPED)
     stamp_ns, frame_id = r.header()
     v = r.f64s(7, "pose")
     return PoseMsg(stamp_ns, frame_id, np.array(v[:3]), np.array(v[3:]))
@@ -724,12 +603,12 @@ _F64 = struct.Struct("<d")
 
 
 def encode_recorder_stats(stats: RecorderStats, frame_id: str = "") -> bytes:
-    out = _CdrOut()
+    out = CdrWriter()
     out.header(stats.stamp_ns, frame_id)
     out.pack(_F64, 8, float(stats.uptime_s))
     for v in (stats.bytes_written, stats.rotations_written, stats.write_errors):
         out.pack(_U64, 8, int(v))
-    out.pack(_U32, 4, len(stats.streams))
+    out.pack(U32, 4, len(stats.streams))
     for s in stats.streams:
         out.string(s.name)
         for v in (s.received, s.written, s.malformed, s.dropped, s.disconnects):
@@ -742,13 +621,13 @@ def encode_recorder_stats(stats: RecorderStats, frame_id: str = "") -> bytes:
 
 
 def decode_recorder_stats(data: bytes) -> RecorderStats:
-    r = _CdrIn(data, SCHEMA_RECORDER_STATS)
+    r = CdrReader(data, SCHEMA_RECORDER_STATS)
     stamp_ns, _ = r.header()
     (uptime,) = r.unpack(_F64, 8, "uptime_s")
     (nbytes,) = r.unpack(_U64, 8, "bytes_written")
     (rotations,) = r.unpack(_U64, 8, "rotations_written")
     (errors,) = r.unpack(_U64, 8, "write_errors")
-    (n,) = r.unpack(_U32, 4, "streams.length")
+    (n,) = r.unpack(U32, 4, "streams.length")
     streams = []
     for i in range(n):
         name = r.string(f"streams[{i}].name")
@@ -781,12 +660,12 @@ DECODERS: dict[str, Callable[[bytes], Any]] = {
 # --- VLP-16 packet fields ---------------------------------------------------------------------------
 def vlp16_top_of_hour_us(packet: bytes) -> int:
     """The packet's timestamp: microseconds since the top of the hour (offset 1200, uint32 LE)."""
-    return int(_U32.unpack_from(packet, VLP16_DATA_TOH_OFFSET)[0])
+    return int(U32.unpack_from(packet, VLP16_DATA_TOH_OFFSET)[0])
 
 
 def vlp16_position_top_of_hour_us(packet: bytes) -> int:
     """A position packet's timestamp: microseconds since the top of the hour (offset 198, uint32 LE)."""
-    return int(_U32.unpack_from(packet, VLP16_POSITION_TOH_OFFSET)[0])
+    return int(U32.unpack_from(packet, VLP16_POSITION_TOH_OFFSET)[0])
 
 
 def vlp16_first_azimuth(packet: bytes) -> int:

@@ -13,6 +13,7 @@ from mcap_ros2._dynamic import serialize_dynamic
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from recorder import logformat as lf
+from recorder.cdr import join_ns, split_ns
 from recorder.records import InsSolution
 
 _ENCODERS: dict[str, object] = {}
@@ -323,8 +324,11 @@ def test_scan_rejects_wrong_packet_size():
 
 def test_time_outside_int32_seconds_is_refused():
     with pytest.raises(ValueError, match="int32 seconds"):
-        lf.split_ns(2**31 * 10**9)
-    assert lf.split_ns(-1) == (-1, 999_999_999)
+        split_ns(2**31 * 10**9)
+    assert split_ns(-1) == (-1, 999_999_999)
+    assert join_ns(*split_ns(-1)) == -1
+    with pytest.raises(ValueError, match="int32 seconds"):
+        lf.encode_ins_solution(InsSolution(2**31 * 10**9, 0.0, 0.0, 0.0, 40.0, -77.0, 1.0))
 
 
 def test_real_packets_validate_and_corruptions_are_named(veloview_pcap: Path, udp_reader):
