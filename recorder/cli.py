@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+import threading
 from pathlib import Path
 from types import FrameType
 
@@ -62,16 +63,24 @@ def cmd_record(a: argparse.Namespace) -> int:
         compression=a.compression,
         site=a.site,
     )
-    try:
-        session = RecordingSession(cfg, status=None if a.quiet else default_status_stream())
-    except (OSError, ValueError) as e:
-        return _fail(e)
+    # Handlers go in before the file exists, so a Ctrl-C or SIGTERM at any moment finishes it cleanly.
+    stop_requested = threading.Event()
+    sessions: list[RecordingSession] = []
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
-        session.stop()
+        stop_requested.set()
+        for s in sessions:
+            s.stop()
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
+        try:
+            session = RecordingSession(cfg, status=None if a.quiet else default_status_stream())
+        except (OSError, ValueError) as e:
+            return _fail(e)
+        sessions.append(session)
+        if stop_requested.is_set():
+            session.stop()
         report = session.run()
     finally:
         for s, h in old.items():
