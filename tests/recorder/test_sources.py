@@ -278,3 +278,54 @@ def test_tcp_nmea_ins_reconnects_after_the_peer_goes_away(tmp_path):
     assert [s.device_time_ns for s in sols] == [t0 + i * 100_000_000 for i in range(8)]
     assert all(r.protocol == "nmea" for r in raws)
     assert b"".join(r.data for r in raws).count(b"$PASHR") == 8
+
+
+def _limit_file_size(limit: int) -> None:
+    """In the child: files larger than ``limit`` bytes fail with EFBIG, as on a full disk."""
+    import resource
+
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+
+def test_disk_full_during_a_live_recording_is_reported_and_the_file_stays_readable(
+    tmp_path, rust_example_pcap
+):
+    data, _ = load_capture(rust_example_pcap)
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    out = tmp_path / "full.mcap"
+    limit = 60_000
+    env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
+    cmd = [sys.executable, "-m", "recorder.cli", "record", "--out", str(out)]
+    proc = subprocess.Popen(
+        [*cmd, "--lidar", f"udp://127.0.0.1:{port}", "--no-position", "--quiet", "--compression", "none"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        preexec_fn=lambda: _limit_file_size(limit),
+    )
+    assert wait_for(lambda: out.exists() and out.stat().st_size > 0, timeout=20)
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    for k in range(20):  # ~24 kB: fits, and the once-a-second flush puts it on disk
+        s.sendto(data[k % len(data)], ("127.0.0.1", port))
+    time.sleep(2.0)
+    for k in range(20, 620):  # ~720 kB more against a 60 kB file limit
+        s.sendto(data[k % len(data)], ("127.0.0.1", port))
+        time.sleep(0.002)
+    time.sleep(0.3)  # the next flush (or the close) meets the limit
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=30)
+    assert proc.returncode == 1, (stdout, stderr)  # reported in the exit code, not a crash
+    assert "Traceback" not in stderr
+    assert "WRITE ERRORS" in stdout and "File too large" in stdout
+    assert "readable up to the last flush" in stdout
+    assert out.stat().st_size <= limit
+    with open_drive(out) as d:  # never a corrupt file: it reads back in recover mode
+        assert not d.has_summary
+        got = [p for _, sc in d.decoded([lf.TOPIC_VELODYNE_PACKETS]) for p in sc.packets]
+        assert d.metadata()[lf.METADATA_RECORDING][lf.KEY_SOURCE] == "live"
+    assert len(got) >= 20 and got == [data[k % len(data)] for k in range(len(got))]
