@@ -119,18 +119,22 @@ class Vlp16:
             _, p_b2 = self.drive.poses_row(flat_t + 1e-4)
             vel = (p_b2 + r_rb @ self.t_bl - p_l) / 1e-4
         # direction in the sensor frame (cos el cos az, -cos el sin az, sin el), rotated per
-        # sequence; each laser's azimuth is the sequence's plus its 2.304 us of spin
-        c0, s0 = np.cos(az_r), np.sin(az_r)
-        ca = (c0 * self._cos_step - s0 * self._sin_step) * _COS_EL
-        sa = (s0 * self._cos_step + c0 * self._sin_step) * _COS_EL
-        dt = FIRING_S * np.arange(16)
+        # sequence; each laser's azimuth is the sequence's plus its 2.304 us of spin. Computed
+        # laser-major (16, sequences), where numpy's inner loops run long, then laid out
+        # sequence-major.
+        c0, s0 = np.cos(az_r).reshape(1, -1), np.sin(az_r).reshape(1, -1)
+        cos_step, sin_step = self._cos_step[:, None], self._sin_step[:, None]
+        cos_el, sin_el, origin_z = _COS_EL[:, None], _SIN_EL[:, None], _ORIGIN_Z[:, None]
+        ca = (c0 * cos_step - s0 * sin_step) * cos_el
+        sa = (s0 * cos_step + c0 * sin_step) * cos_el
+        dt = (FIRING_S * np.arange(16))[:, None]
         dirs, origins = [], []
         for axis in range(3):
-            r0, r1, r2 = (r_rl[:, axis, c : c + 1] for c in range(3))
-            dirs.append((ca * r0 - sa * r1 + _SIN_EL * r2).reshape(-1))
-            origins.append(
-                (p_l[:, axis : axis + 1] + r2 * _ORIGIN_Z + vel[:, axis : axis + 1] * dt).reshape(-1)
-            )
+            r0, r1, r2 = (np.ascontiguousarray(r_rl[:, axis, c]).reshape(1, -1) for c in range(3))
+            p_a = np.ascontiguousarray(p_l[:, axis]).reshape(1, -1)
+            v_a = np.ascontiguousarray(vel[:, axis]).reshape(1, -1)
+            dirs.append((ca * r0 - sa * r1 + sin_el * r2).T.reshape(-1))
+            origins.append((p_a + r2 * origin_z + v_a * dt).T.reshape(-1))
         return (origins[0], origins[1], origins[2]), (dirs[0], dirs[1], dirs[2]), t_fire, az
 
     def rays(self, p0: int, p1: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:

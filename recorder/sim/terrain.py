@@ -113,14 +113,17 @@ class Terrain:
     def s_range(self) -> tuple[float, float]:
         return self.s0, self.s0 + self.step * (len(self.height) - 1)
 
-    def _lerp(self, table: FloatArray, s: FloatArray) -> FloatArray:
+    def _lerp(self, tables: tuple[FloatArray, ...], s: FloatArray) -> list[FloatArray]:
+        """Each table (all on this grid) linearly interpolated at ``s``; one cell lookup for all."""
         x = (np.asarray(s, dtype=np.float64) - self.s0) / self.step
-        i, w = _cell(x, len(table) - 2)
-        return table[i] * (1.0 - w) + table[i + 1] * w
+        i, w = _cell(x, len(self.height) - 2)
+        i1, w0 = i + 1, 1.0 - w
+        return [table.take(i) * w0 + table.take(i1) * w for table in tables]
 
     def height_at(self, s: FloatArray, lat: FloatArray) -> FloatArray:
         """Ground height at row-frame (s, l)."""
-        return self._lerp(self.height, s) + np.asarray(lat) * self._lerp(self.cross, s)
+        height, cross = self._lerp((self.height, self.cross), s)
+        return height + np.asarray(lat) * cross
 
     def height_and_slope(self, s: FloatArray, lat: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(h, dh/ds, dh/dl) at (s, l), for Newton steps of the ray intersection."""
@@ -128,18 +131,19 @@ class Terrain:
         i, w = _cell(x, len(self.height) - 2)
         w1 = 1.0 - w
         i1 = i + 1
-        t = self.cross[i] * w1 + self.cross[i1] * w
-        h = self.height[i] * w1 + self.height[i1] * w + lat * t
+        t = self.cross.take(i) * w1 + self.cross.take(i1) * w
+        h = self.height.take(i) * w1 + self.height.take(i1) * w + lat * t
         dhs = (
-            self.grade[i] * w1
-            + self.grade[i1] * w
-            + lat * (self.cross_rate[i] * w1 + self.cross_rate[i1] * w)
+            self.grade.take(i) * w1
+            + self.grade.take(i1) * w
+            + lat * (self.cross_rate.take(i) * w1 + self.cross_rate.take(i1) * w)
         )
         return h, dhs, t
 
     def path_at(self, s: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Vehicle path (lateral position, its slope dP/ds) at ``s``."""
-        return self._lerp(self.path, s), self._lerp(self.path_rate, s)
+        path, rate = self._lerp((self.path, self.path_rate), s)
+        return path, rate
 
 
 def _cell(x: FloatArray, last: int) -> tuple[NDArray[np.int64], FloatArray]:
