@@ -329,8 +329,10 @@ def cast_components(
     with np.errstate(divide="ignore", over="ignore"):
         inv_dl = 1.0 / d3[1]
     slabs = [_slab(g, o3, d3, inv_dl, t_limit=t_solid) for g in grids]
+    reaching = []  # rays that reach each slab before a solid (t_solid only shrinks from here)
     for g, (t_in, t_out) in zip(grids, slabs, strict=True):
         ci = np.nonzero((t_in < t_out) & (t_in < t_solid))[0]
+        reaching.append(ci)
         if len(ci) == 0:
             continue
         oc, dc = _take(o3, ci), _take(d3, ci)
@@ -342,8 +344,8 @@ def cast_components(
         closer = tc < t_solid[ci]
         t_solid[ci] = np.where(closer, tc, t_solid[ci])
         m_solid[ci] = np.where(closer, mc, m_solid[ci])
-    for g, (t_in, t_out) in zip(grids, slabs, strict=True):
-        ci = np.nonzero((t_in < t_out) & (t_in < t_solid))[0]
+    for g, (t_in, t_out), before in zip(grids, slabs, reaching, strict=True):
+        ci = before[t_in[before] < t_solid[before]]
         if len(ci) == 0:
             continue
         tl = _woodcock(g, o3, d3, t_in[ci], np.minimum(t_out[ci], t_solid[ci]), rng, rays=ci)
