@@ -23,7 +23,7 @@ from collections.abc import Callable, Mapping, Sequence
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from types import TracebackType
-from typing import IO
+from typing import IO, Literal
 
 import numpy as np
 from mcap.writer import CompressionType, Writer
@@ -42,6 +42,7 @@ from recorder.records import InsSolution
 
 COMPRESSIONS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 DEVICE_LIDAR = "vlp16"
+PacketOutcome = Literal["written", "malformed", "failed"]
 DEVICE_INS = "ins"
 
 
@@ -309,6 +310,24 @@ class DriveWriter:
                 device_ns, receive_ns, lf.PROTOCOL_VLP16_POSITION, payload, self._lidar_frame_id
             )
             return self._write(lf.TOPIC_VELODYNE_POSITION, receive_ns, device_ns, data)
+
+    def write_vlp16(self, protocol: str, receive_ns: int, payload: bytes) -> PacketOutcome:
+        """Validate a received VLP-16 datagram and write it where it belongs.
+
+        ``protocol`` is :data:`~recorder.logformat.PROTOCOL_VLP16_DATA` or ``..._POSITION``. A packet
+        that fails validation (size, block flags) goes to ``/recorder/malformed``, kept, not lost.
+        Returns ``"written"``, ``"malformed"`` or ``"failed"`` (a write error stopped the writer).
+        """
+        if protocol == lf.PROTOCOL_VLP16_DATA:
+            check, write = lf.check_vlp16_data_packet, self.write_lidar_packet
+        elif protocol == lf.PROTOCOL_VLP16_POSITION:
+            check, write = lf.check_vlp16_position_packet, self.write_position_packet
+        else:
+            raise ValueError(f"not a VLP-16 stream: {protocol!r}")
+        if check(payload) is not None:
+            self.write_malformed(receive_ns, payload, protocol)
+            return "malformed"
+        return "written" if write(receive_ns, payload) else "failed"
 
     # --- INS -------------------------------------------------------------------------------------
     def write_ins_raw(self, receive_ns: int, payload: bytes, protocol: str) -> bool:

@@ -179,12 +179,12 @@ def import_pcap(
         "position_port": position_port,
         "compression": compression,
     }
-    lidar = md.lidar_record(
+    lidar_rec = md.lidar_record(
         report.model, return_mode=report.return_mode, model_source=report.model_source, product_id=pid
     )
     metadata = md.drive_records(
         md.recording_record(md.SOURCE_PCAP, config, site=site),
-        lidar,
+        lidar_rec,
         ins=md.ins_record(INS_PROTOCOL_CSV) if ins_rows else None,
     )
     bar = tqdm(total=pcap.stat().st_size, unit="B", unit_scale=True, desc=pcap.name, disable=not progress)
@@ -197,21 +197,16 @@ def import_pcap(
             while ins_i < len(ins_rows) and ins_rows[ins_i].receive_ns <= d.time_ns:
                 w.write_ins_solution(ins_rows[ins_i].receive_ns, ins_rows[ins_i].solution)
                 ins_i += 1
-            if d.dport == lidar_port:
-                problem = lf.check_vlp16_data_packet(d.payload)
-                if problem is None:
-                    w.write_lidar_packet(d.time_ns, d.payload)
+            if d.dport in (lidar_port, position_port):
+                lidar = d.dport == lidar_port
+                protocol = lf.PROTOCOL_VLP16_DATA if lidar else lf.PROTOCOL_VLP16_POSITION
+                outcome = w.write_vlp16(protocol, d.time_ns, d.payload)
+                if outcome == "malformed":
+                    report.malformed += 1
+                elif lidar:
                     report.lidar_packets += 1
                 else:
-                    w.write_malformed(d.time_ns, d.payload, lf.PROTOCOL_VLP16_DATA)
-                    report.malformed += 1
-            elif d.dport == position_port:
-                if lf.check_vlp16_position_packet(d.payload) is None:
-                    w.write_position_packet(d.time_ns, d.payload)
                     report.position_packets += 1
-                else:
-                    w.write_malformed(d.time_ns, d.payload, lf.PROTOCOL_VLP16_POSITION)
-                    report.malformed += 1
             else:
                 report.other_packets += 1
                 other_ports[d.dport] = other_ports.get(d.dport, 0) + 1

@@ -191,22 +191,16 @@ class RecordingSession:
         while True:
             kind, t, payload = item
             n += 1
-            if kind == _LIDAR:
-                data = payload if isinstance(payload, bytes) else b""
-                if lf.check_vlp16_data_packet(data) is None:
-                    if w.write_lidar_packet(t, data):
-                        c_lidar.written += 1
-                else:
-                    c_lidar.malformed += 1
-                    w.write_malformed(t, data, lf.PROTOCOL_VLP16_DATA)
-            elif kind == _POSITION:
-                data = payload if isinstance(payload, bytes) else b""
-                if lf.check_vlp16_position_packet(data) is None:
-                    if w.write_position_packet(t, data):
-                        c_pos.written += 1
-                else:
-                    c_pos.malformed += 1
-                    w.write_malformed(t, data, lf.PROTOCOL_VLP16_POSITION)
+            if kind in (_LIDAR, _POSITION):
+                assert isinstance(payload, bytes)
+                lidar = kind == _LIDAR
+                counter = c_lidar if lidar else c_pos
+                protocol = lf.PROTOCOL_VLP16_DATA if lidar else lf.PROTOCOL_VLP16_POSITION
+                outcome = w.write_vlp16(protocol, t, payload)
+                if outcome == "written":
+                    counter.written += 1
+                elif outcome == "malformed":
+                    counter.malformed += 1
             elif kind == _INS_RAW:
                 assert isinstance(payload, bytes)
                 w.write_ins_raw(t, payload, self.config.ins_protocol)

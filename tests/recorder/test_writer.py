@@ -350,3 +350,23 @@ def test_a_corrupt_top_of_hour_stamp_keeps_the_packet_on_its_receive_time(
         ((m, scan),) = list(d.decoded([lf.TOPIC_VELODYNE_PACKETS]))
     assert scan.packets == [bytes(bad)] + [p.payload for p in data[1:]]  # kept untouched
     assert scan.stamp_ns == m.publish_time_ns == data[0].time_ns
+
+
+def test_write_vlp16_validates_and_routes_each_datagram(tmp_path, rust_vlp16_pcap, udp_reader):
+    packets = udp_reader(rust_vlp16_pcap)
+    data = next(p for p in packets if p.dport == 2368)
+    pos = next(p for p in packets if p.dport == 8308)
+    bad_flag = bytearray(data.payload)
+    bad_flag[300:302] = b"\x00\x00"  # block 3's flag
+    with DriveWriter(tmp_path / "v.mcap") as w:
+        assert w.write_vlp16(lf.PROTOCOL_VLP16_DATA, data.time_ns, data.payload) == "written"
+        assert w.write_vlp16(lf.PROTOCOL_VLP16_DATA, data.time_ns + 1, bytes(bad_flag)) == "malformed"
+        assert w.write_vlp16(lf.PROTOCOL_VLP16_POSITION, pos.time_ns, pos.payload) == "written"
+        assert w.write_vlp16(lf.PROTOCOL_VLP16_POSITION, pos.time_ns + 1, pos.payload[:500]) == "malformed"
+        with pytest.raises(ValueError, match="not a VLP-16 stream: 'nmea'"):
+            w.write_vlp16(lf.PROTOCOL_NMEA, 0, b"")
+    with open_drive(tmp_path / "v.mcap") as d:
+        bad = [(r.protocol, r.data) for _, r in d.decoded([lf.TOPIC_RECORDER_MALFORMED])]
+        counts = d.message_counts()
+    assert bad == [(lf.PROTOCOL_VLP16_DATA, bytes(bad_flag)), (lf.PROTOCOL_VLP16_POSITION, pos.payload[:500])]
+    assert counts[lf.TOPIC_VELODYNE_PACKETS] == counts[lf.TOPIC_VELODYNE_POSITION] == 1
