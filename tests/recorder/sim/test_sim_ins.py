@@ -96,3 +96,22 @@ def test_events_are_in_host_order_with_every_stream() -> None:
     kinds = {k: sum(e.kind == k for e in events) for k in ("lidar", "position", "ins")}
     assert kinds == {"lidar": sd.n_lidar_packets, "position": 147, "ins": 51}
     assert sd.n_lidar_packets == pytest.approx(1.0 / 1327.104e-6, abs=1)
+
+
+def test_rtk_error_is_a_slow_random_walk_of_the_configured_size() -> None:
+    noise = NoiseConfig(
+        attitude_noise_deg=0.0, heading_noise_deg=0.0, rtk_error_m=0.05, rtk_correlation_s=2.0
+    )
+    sd = SimulatedDrive(SimConfig(site="flat", duration_s=30.0, ins_protocol="nmea", noise=noise))
+    sols = _parse(sd)
+    truth = sd.truth
+    _, pos = truth.body_poses(np.array([s.device_time_ns for s in sols]) * 1e-9)
+    enu = truth.origin.to_enu(
+        [s.latitude_deg for s in sols], [s.longitude_deg for s in sols], [s.altitude_m for s in sols]
+    )
+    err = enu - pos
+    rms = np.sqrt((err[:, :2] ** 2).mean())
+    assert 0.01 < rms < 0.15  # sigma 0.05 m horizontal, 15 correlation times
+    assert np.abs(err[:, :2]).max() < 5 * 0.05 and np.abs(err[:, 2]).max() < 5 * 0.1
+    lag1 = np.corrcoef(err[:-1, 0], err[1:, 0])[0, 1]
+    assert lag1 > 0.9  # Gauss-Markov over 2 s, sampled every 20 ms: strongly correlated, not white
