@@ -128,11 +128,8 @@ def test_record_with_bad_endpoints_or_output(tmp_path, capsys):
     one_error_line(capsys, rc, "nothing to record")
 
 
-def test_unwritable_output_releases_the_bound_ports(tmp_path):
-    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    probe.bind(("127.0.0.1", 0))
-    port = probe.getsockname()[1]
-    probe.close()
+def test_unwritable_output_releases_the_bound_ports(tmp_path, free_udp_port):
+    port = free_udp_port
     cfg = RecordConfig(tmp_path / "missing" / "r.mcap", lidar=parse_endpoint(f"udp://127.0.0.1:{port}"))
     with pytest.raises(FileNotFoundError):
         RecordingSession(cfg)

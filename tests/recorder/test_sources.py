@@ -192,12 +192,11 @@ def test_sigterm_finishes_the_file_cleanly(tmp_path):
         assert d.message_counts()[lf.TOPIC_RECORDER_STATS] >= 1
 
 
-def test_kill_9_of_a_live_recording_keeps_everything_up_to_the_last_flush(tmp_path, rust_example_pcap):
+def test_kill_9_of_a_live_recording_keeps_everything_up_to_the_last_flush(
+    tmp_path, free_udp_port, rust_example_pcap
+):
     data, _ = load_capture(rust_example_pcap)
-    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    probe.bind(("127.0.0.1", 0))
-    port = probe.getsockname()[1]
-    probe.close()
+    port = free_udp_port
     out = tmp_path / "killed.mcap"
     env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
     cmd = [
@@ -289,13 +288,10 @@ def _limit_file_size(limit: int) -> None:
 
 
 def test_disk_full_during_a_live_recording_is_reported_and_the_file_stays_readable(
-    tmp_path, rust_example_pcap
+    tmp_path, free_udp_port, rust_example_pcap
 ):
     data, _ = load_capture(rust_example_pcap)
-    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    probe.bind(("127.0.0.1", 0))
-    port = probe.getsockname()[1]
-    probe.close()
+    port = free_udp_port
     out = tmp_path / "full.mcap"
     limit = 60_000
     env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
