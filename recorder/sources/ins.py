@@ -12,8 +12,8 @@ import contextlib
 import socket
 import threading
 import time
-from collections.abc import Callable, Iterator
-from typing import Any, Protocol
+from collections.abc import Callable
+from typing import Protocol
 
 import serial
 
@@ -29,13 +29,10 @@ SolutionHandler = Callable[[int, InsSolution], None]
 REOPEN_INTERVAL_S = 1.0
 
 
-class _Parser(Protocol):
-    def feed(
-        self, data: bytes, *, reference_ns: int | None = None
-    ) -> Iterator[tuple[bytes, InsSolution]]: ...
+InsParser = FrameParser | NmeaParser
 
 
-def make_parser(protocol: str) -> Any:
+def make_parser(protocol: str) -> InsParser:
     """The streaming parser for ``protocol`` (``inertiallabs`` or ``nmea``)."""
     if protocol == lf.PROTOCOL_INERTIALLABS:
         return FrameParser()
@@ -44,10 +41,11 @@ def make_parser(protocol: str) -> Any:
     raise ValueError(f"INS protocol {protocol!r} not one of {', '.join(lf.INS_PROTOCOLS)}")
 
 
-def rejected_count(parser: Any) -> int:
+def rejected_count(parser: InsParser) -> int:
     """Frames or sentences the parser rejected (bad checksum, bad length, malformed)."""
-    st = parser.stats
-    return int(getattr(st, "bad_checksum", 0) + getattr(st, "bad_length", 0) + getattr(st, "malformed", 0))
+    if isinstance(parser, FrameParser):
+        return parser.stats.bad_checksum + parser.stats.bad_length
+    return parser.stats.bad_checksum + parser.stats.malformed
 
 
 class _Transport(Protocol):
