@@ -126,6 +126,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--minutes", type=float, default=10.0, help="length of the long drive")
     parser.add_argument("--short-minutes", type=float, default=2.0, help="length of the memory-check drive")
     parser.add_argument("--site", default="site3")
+    parser.add_argument("--variant", action="store_true", help="also time decoding in a second process")
     parser.add_argument("--pass", dest="kind", choices=("decode", "full", "full2"), help=argparse.SUPPRESS)
     parser.add_argument("--drive", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
@@ -169,12 +170,13 @@ def main(argv: list[str] | None = None) -> None:
         f"in the wall times)"
     )
     print(f"real-time factor: {span / full['seconds']:.1f}x (target >= 20x)", flush=True)
-    alt = _run_pass("full2", long_drive)
-    print(
-        f"variant, decoding in a second process: {alt['seconds']:.1f} s, "
-        f"ratio {alt['seconds'] / base['seconds']:.2f}x, peak {alt['peak_mb']:.0f} MB",
-        flush=True,
-    )
+    if args.variant:
+        alt = _run_pass("full2", long_drive)
+        print(
+            f"variant, decoding in a second process: {alt['seconds']:.1f} s, "
+            f"ratio {alt['seconds'] / base['seconds']:.2f}x, peak {alt['peak_mb']:.0f} MB",
+            flush=True,
+        )
     short = _run_pass("full", short_drive)
     print(
         f"memory vs length: {args.short_minutes:g}-minute drive peak {short['peak_mb']:.0f} MB "

@@ -28,7 +28,7 @@ _BYTES_PER_POINT = 16  # x, y, z, dt as float32
 def context() -> BaseContext:
     """Processes forked from a clean server (none of the main process's threads, e.g. Rerun's)."""
     ctx = mp.get_context("forkserver")
-    ctx.set_forkserver_preload(["replay.reader", "replay.engine"])
+    ctx.set_forkserver_preload(["replay.reader", "replay.engine", "replay.tree_worker"])
     return ctx
 
 

@@ -15,7 +15,6 @@ import math
 import os
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Protocol
@@ -41,16 +40,21 @@ from replay.reader import (
     is_decoder_model,
     iter_scans,
     read_drive_info,
+    read_ins,
     read_ins_and_truth,
     read_truth,
     window_ns,
 )
-from replay.truth import TruthCoverageError, TruthPoses, mean_error, true_nozzle_points, true_world_points
+from replay.truth import (
+    TruthCoverageError,
+    TruthPoses,
+    mean_error,
+    true_nozzle_points_at,
+    true_world_points,
+)
 
 FloatArray = NDArray[np.float64]
 DEFAULT_SPACING_M = 1.22
-#: Trees handed to the workers and not yet back; beyond this the reader waits (bounded memory).
-MAX_TREES_IN_FLIGHT = 8
 _NS = 1_000_000_000
 
 
@@ -166,33 +170,6 @@ class ReplaySink(Protocol):
     def end(self, outcomes: list[TreeOutcome]) -> None: ...
 
 
-# ------------------------------------------------------------------------------------------ worker
-_WORKER: dict[str, object] = {}
-
-
-def _init_worker(timeline: InsTimeline, truth: TruthPoses | None, config: PipelineConfig) -> None:
-    _WORKER["timeline"] = timeline
-    _WORKER["truth"] = truth
-    _WORKER["config"] = config
-
-
-def _work(job: TreeJob) -> list[TreeOutcome] | str:
-    timeline = _WORKER["timeline"]
-    truth = _WORKER["truth"]
-    config = _WORKER["config"]
-    assert isinstance(timeline, InsTimeline) and isinstance(config, PipelineConfig)
-    assert truth is None or isinstance(truth, TruthPoses)
-    return run_tree(job, timeline, truth, config)
-
-
-def _worker_usage() -> tuple[float, float]:
-    """Peak resident memory (MB) and CPU time (s) of this (worker) process."""
-    import resource
-
-    use = resource.getrusage(resource.RUSAGE_SELF)
-    return use.ru_maxrss / 1024, use.ru_utime + use.ru_stime
-
-
 def run_tree(
     job: TreeJob, timeline: InsTimeline, truth: TruthPoses | None, config: PipelineConfig
 ) -> list[TreeOutcome] | str:
@@ -217,12 +194,18 @@ def run_tree(
         world = true_world_points(truth, raw, times)
     except TruthCoverageError:
         return [TreeOutcome(r, None, None) for r in results]
+    # One truth prediction per distance, shared by every model at that distance.
+    distances = sorted({r.distance_m for r in results})
+    nozzles = [config.nozzle(config.distances_m.index(d)) for d in distances]
+    true_at = dict(
+        zip(
+            distances, true_nozzle_points_at(truth, world, job.frame.t_ref_s, distances, nozzles), strict=True
+        )
+    )
     out: list[TreeOutcome] = []
     for r in results:
-        try:
-            nozzle = config.nozzle(config.distances_m.index(r.distance_m))
-            true = true_nozzle_points(truth, raw, times, r.t_ref_s, r.distance_m, nozzle, world=world)
-        except TruthCoverageError:
+        true = true_at[r.distance_m]
+        if true is None:
             out.append(TreeOutcome(r, None, None))
             continue
         out.append(TreeOutcome(r, mean_error(r.scanned_points, true), mean_error(r.corrected_points, true)))
@@ -387,13 +370,24 @@ def pipeline_config(config: ReplayConfig) -> PipelineConfig:
     )
 
 
-def band_scan(
-    scan: Scan, mount: Transform, timeline: InsTimeline, config: ReplayConfig
-) -> tuple[_BandScan, FloatArray] | None:
-    """The scan's target-row band in base_link, its along-row coordinates, deskewed if asked."""
+@dataclass(frozen=True, eq=False)
+class BandCut:
+    """The target-row band of one scan as measured: velodyne-frame points and time offsets.
+
+    This is all the tree stages need of a scan, about a fifth of its points, so it is what the
+    main process hands to the tree process (a few hundred kB a second).
+    """
+
+    index: int
+    t0_s: float
+    points: NDArray[np.float32]
+    dt_s: NDArray[np.float32]
+
+
+def band_cut(scan: Scan, mount: Transform, config: ReplayConfig) -> BandCut | None:
+    """The scan's points inside the band (float32 in the velodyne frame mapped by the mount)."""
     if scan.points.shape[0] == 0:
         return None
-    # Band first (cheap, float32 in the velodyne frame mapped by the mount), then times of the few.
     rot, trans = mount.rotation.astype(np.float32), mount.translation.astype(np.float32)
     (y0, y1), (z0, z1) = config.row_band_y, config.band_z
     yb = scan.points @ rot[1] + trans[1]
@@ -401,8 +395,15 @@ def band_scan(
     band = (yb >= y0) & (yb <= y1) & (zb >= z0) & (zb <= z1)
     if not band.any():
         return None
-    times = scan.times(band)
-    body = mount.apply(scan.points[band].astype(np.float64))
+    return BandCut(scan.index, scan.t0_s, scan.points[band], scan.dt_s[band])
+
+
+def band_from_cut(
+    cut: BandCut, mount: Transform, timeline: InsTimeline, config: ReplayConfig
+) -> tuple[_BandScan, FloatArray] | None:
+    """A band cut in base_link with times and along-row coordinates, deskewed if asked."""
+    times = cut.t0_s + cut.dt_s.astype(np.float64)
+    body = mount.apply(cut.points.astype(np.float64))
     inside = (times >= timeline.t_start) & (times <= timeline.t_end)
     if not inside.all():
         body, times = body[inside], times[inside]
@@ -420,7 +421,15 @@ def band_scan(
         center = float(np.median(along[canopy])) if canopy.any() else float(timeline.distance_at(t_ref))
     except CanopycorrError:
         return None
-    return _BandScan(scan.index, t_ref, center, points, body, times, along), along[canopy]
+    return _BandScan(cut.index, t_ref, center, points, body, times, along), along[canopy]
+
+
+def band_scan(
+    scan: Scan, mount: Transform, timeline: InsTimeline, config: ReplayConfig
+) -> tuple[_BandScan, FloatArray] | None:
+    """The scan's target-row band in base_link, its along-row coordinates, deskewed if asked."""
+    cut = band_cut(scan, mount, config)
+    return None if cut is None else band_from_cut(cut, mount, timeline, config)
 
 
 def _scan_distance(timeline: InsTimeline, scan: Scan) -> float:
@@ -440,16 +449,24 @@ def run_replay(
     *,
     progress: Callable[[int, int], None] | None = None,
 ) -> ReplayOutput:
-    """Replay a drive: every tree through the pipeline (and the truth), every stage to ``sink``."""
+    """Replay a drive: every tree through the pipeline (and the truth), every stage to ``sink``.
+
+    With ``workers > 0`` this process only reads, decodes, logs and cuts the bands; the tree
+    stages (and the truth) run in a second process (:mod:`replay.tree_worker`).
+    """
     path = Path(path)
     info = read_drive_info(path, recover=config.recover)
-    if config.workers > 0:
+    in_process = config.workers == 0
+    if not in_process:
         _warm_up_workers()
     timeline: InsTimeline | None = None
     ins_source = "none"
     truth_track = None
     try:
-        samples, truth_track = read_ins_and_truth(path, recover=config.recover)
+        if in_process:
+            samples, truth_track = read_ins_and_truth(path, recover=config.recover)
+        else:  # the tree process reads the truth itself, on the other core
+            samples = read_ins(path, recover=config.recover)
         ins_source = samples.source
         timeline = build_timeline(samples)
     except NoInsError:
@@ -462,33 +479,21 @@ def run_replay(
     del truth_track  # TruthPoses holds what is needed
     start_ns, end_ns = window_ns(path, config.window, recover=config.recover)
     pconf = pipeline_config(config)
-    tracker = TreeTracker(_spacing(info, config), config.lookahead_spacings)
+    spacing = _spacing(info, config)
+    tracker = TreeTracker(spacing, config.lookahead_spacings)
     if sink is not None:
         sink.begin(info, timeline, config)
 
-    executor: ProcessPoolExecutor | None = None
-    if config.workers > 0 and timeline is not None:
+    trees = None
+    if not in_process and timeline is not None:
         from replay.decode_worker import context
+        from replay.tree_worker import TreeProcess, TreeSetup
 
-        executor = ProcessPoolExecutor(
-            max_workers=config.workers,
-            mp_context=context(),
-            initializer=_init_worker,
-            initargs=(timeline, truth, pconf),
-        )
-    pending: deque[tuple[TreeJob, Future[list[TreeOutcome] | str]]] = deque()
+        setup = TreeSetup(str(path), config.recover, timeline, pconf, config, info.mount, spacing)
+        trees = TreeProcess(setup, context())
     outcomes: list[TreeOutcome] = []
     skipped: list[str] = []
     processed = 0
-
-    def submit(jobs: Iterable[TreeJob]) -> None:
-        nonlocal processed
-        for job in jobs:
-            if executor is None:
-                assert timeline is not None
-                handle(job, run_tree(job, timeline, truth, pconf))
-            else:
-                pending.append((job, executor.submit(_work, job)))
 
     def handle(job: TreeJob, res: list[TreeOutcome] | str) -> None:
         nonlocal processed
@@ -501,14 +506,16 @@ def run_replay(
         # Once logged, points, maps and polygons are dropped so memory does not grow with the drive.
         outcomes.extend(res if config.keep_points else [_light(o) for o in res])
 
-    def drain(block: bool) -> None:
-        # Also wait when too many trees are in flight: a slow worker must not let them pile up.
-        while pending and (block or pending[0][1].done() or len(pending) > MAX_TREES_IN_FLIGHT):
-            job, fut = pending.popleft()
-            handle(job, fut.result())
+    def run_here(jobs: Iterable[TreeJob]) -> None:
+        for job in jobs:
+            assert timeline is not None
+            handle(job, run_tree(job, timeline, truth, pconf))
 
     n_scans = n_points = 0
+    found = 0
+    tree_skips: list[str] = []
     worker_peak = worker_cpu = 0.0
+    simulated = truth is not None
     try:
         for scan in _scans(path, config, start_ns, end_ns, info.lidar_model):
             n_scans += 1
@@ -516,32 +523,42 @@ def run_replay(
             if sink is not None:
                 sink.scan(scan, math.nan if timeline is None else _scan_distance(timeline, scan))
             if timeline is not None:
-                band = band_scan(scan, info.mount, timeline, config)
-                if band is not None:
-                    submit(tracker.add(*band))
-            drain(block=False)
+                cut = band_cut(scan, info.mount, config)
+                if trees is not None:
+                    if cut is not None:
+                        trees.send(cut)
+                    for job, res in trees.ready():
+                        handle(job, res)
+                elif cut is not None:
+                    band = band_from_cut(cut, info.mount, timeline, config)
+                    if band is not None:
+                        run_here(tracker.add(*band))
             if progress is not None:
                 progress(n_scans, scan.points.shape[0])
-        submit(tracker.finish())
-        drain(block=True)
-        if executor is not None:
-            usage = [executor.submit(_worker_usage).result() for _ in range(config.workers)]
-            worker_peak = max(u[0] for u in usage)
-            worker_cpu = max(u[1] for u in usage)
+        if trees is not None:
+            for job, res in trees.finish():
+                handle(job, res)
+            assert trees.report is not None
+            found, tree_skips = trees.report.trees_found, list(trees.report.skipped)
+            simulated = trees.report.simulated
+            worker_peak, worker_cpu = trees.report.peak_mb, trees.report.cpu_s
+        else:
+            run_here(tracker.finish())
+            found, tree_skips = tracker.found, tracker.skipped
     finally:
-        if executor is not None:
-            executor.shutdown(wait=True, cancel_futures=True)
+        if trees is not None:
+            trees.close()
     outcomes.sort(key=lambda o: (o.result.tree_id, o.result.model, o.result.distance_m))
     if sink is not None:
         sink.end(outcomes)
     stats = ReplayStats(
         scans=n_scans,
         points=n_points,
-        trees_found=tracker.found,
+        trees_found=found,
         trees_processed=processed,
-        skipped=tuple(tracker.skipped + skipped),
+        skipped=tuple(tree_skips + skipped),
         ins_source=ins_source,
-        simulated=truth is not None,
+        simulated=simulated,
         worker_peak_mb=worker_peak,
         worker_cpu_s=worker_cpu,
     )

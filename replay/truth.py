@@ -10,6 +10,7 @@ from; the correction models predict that same moment from the INS (``time_after`
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -100,12 +101,51 @@ def true_nozzle_points(
 
     ``world`` (from :func:`true_world_points`) saves recomputing them for every distance.
     """
+    truth.time_after(t_ref_s, distance_m)  # a pass beyond the truth track raises, naming it
     if world is None:
         world = true_world_points(truth, points_body, times_s)
-    t_pass = truth.time_after(t_ref_s, distance_m)
-    r_pass, p_pass = truth.poses(np.array([t_pass]))
-    world_T_nozzle = Transform("world", "base_link", r_pass[0], p_pass[0]) @ body_T_nozzle
-    return world_T_nozzle.inverse().apply(world)
+    out = true_nozzle_points_at(truth, world, t_ref_s, [distance_m], [body_T_nozzle])[0]
+    assert out is not None
+    return out
+
+
+def true_nozzle_points_at(
+    truth: TruthPoses,
+    world: FloatArray,
+    t_ref_s: float,
+    distances_m: Sequence[float],
+    body_T_nozzles: Sequence[Transform],
+) -> list[FloatArray | None]:
+    """:func:`true_nozzle_points` for several distances at once (one slerp for all pass times);
+    None where the truth track ends before the pass.
+
+    The frame algebra is :class:`Transform`'s (compose, invert, apply), written out on arrays
+    in the same order so the values are the same to the bit, without its per-call checks.
+    """
+    passes: list[float | None] = []
+    for d in distances_m:
+        try:
+            passes.append(truth.time_after(t_ref_s, d))
+        except TruthCoverageError:
+            passes.append(None)
+    known = [t for t in passes if t is not None]
+    if not known:
+        return [None] * len(passes)
+    r_all, p_all = truth.poses(np.array(known))
+    out: list[FloatArray | None] = []
+    k = 0
+    for t_pass, nozzle in zip(passes, body_T_nozzles, strict=True):
+        if t_pass is None:
+            out.append(None)
+            continue
+        r_pass, p_pass = np.array(r_all[k]), np.array(p_all[k])
+        k += 1
+        rot = np.array(r_pass @ nozzle.rotation)  # world_T_nozzle = world_T_body @ body_T_nozzle
+        trans = np.array(r_pass @ nozzle.translation + p_pass)
+        rt = rot.T  # its inverse, nozzle_T_world, applied to the world points
+        inv_rot, inv_trans = np.array(rt), np.array(-rt @ trans)
+        out.append(world @ inv_rot.T + inv_trans)
+    return out
 
 
 def mean_error(predicted: FloatArray, true: FloatArray) -> float:
