@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 from numpy.typing import ArrayLike, NDArray
-from scipy.sparse import coo_matrix
+from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import minimum_spanning_tree
 from scipy.spatial import Delaunay, QhullError
 
@@ -78,12 +78,18 @@ def thin_points(points_xz: ArrayLike, cell_m: float) -> FloatArray:
 
 
 def _circumradii(pts: FloatArray, simplices: NDArray[np.int32]) -> FloatArray:
-    a, b, c = pts[simplices[:, 0]], pts[simplices[:, 1]], pts[simplices[:, 2]]
-    la = np.linalg.norm(b - c, axis=1)
-    lb = np.linalg.norm(c - a, axis=1)
-    lc = np.linalg.norm(a - b, axis=1)
-    ab, ac = b - a, c - a
-    area2 = np.abs(ab[:, 0] * ac[:, 1] - ab[:, 1] * ac[:, 0])  # twice the area
+    # Coordinates gathered per column and edge lengths as sqrt(dx^2 + dz^2): the same operations
+    # in the same order as norm() of the edge vectors, so the same values, without its overhead.
+    x, z = pts[:, 0], pts[:, 1]
+    i, j, k = simplices[:, 0], simplices[:, 1], simplices[:, 2]
+    ax, az, bx, bz, cx, cz = x[i], z[i], x[j], z[j], x[k], z[k]
+    abx, abz = bx - ax, bz - az
+    acx, acz = cx - ax, cz - az
+    bcx, bcz = bx - cx, bz - cz
+    la = np.sqrt(bcx * bcx + bcz * bcz)
+    lb = np.sqrt(acx * acx + acz * acz)
+    lc = np.sqrt(abx * abx + abz * abz)
+    area2 = np.abs(abx * acz - abz * acx)  # twice the area
     with np.errstate(divide="ignore"):
         return np.where(area2 > 0, la * lb * lc / (2.0 * area2), np.inf)
 
@@ -154,10 +160,16 @@ def alpha_shape(points_xz: ArrayLike) -> AlphaShape:
     rows, cols = rows[pair], cols[pair]
     weights = np.maximum(radii[rows], radii[cols])
     ok = np.isfinite(weights)
-    graph = coo_matrix((weights[ok], (rows[ok], cols[ok])), shape=(n_tri, n_tri)).tocsr()
+    rows, cols, weights = rows[ok], cols[ok], weights[ok]
+    # rows ascend already: the CSR arrays directly (the MST's sorted weights do not depend on it)
+    indptr = np.searchsorted(rows, np.arange(n_tri + 1))
+    graph = csr_matrix((weights, cols, indptr), shape=(n_tri, n_tri))
     mst_w = np.sort(minimum_spanning_tree(graph).data)
-    spectrum = np.unique(radii[finite])
-    regions = np.searchsorted(np.sort(radii[finite]), spectrum, side="right") - np.searchsorted(
+    ordered = np.sort(radii[finite])
+    first = np.ones(ordered.size, dtype=bool)
+    first[1:] = ordered[1:] != ordered[:-1]
+    spectrum = ordered[first]  # np.unique of the finite radii, from the one sort
+    regions = np.searchsorted(ordered, spectrum, side="right") - np.searchsorted(
         mst_w, spectrum, side="right"
     )
     candidates = np.flatnonzero((regions == 1) & (spectrum >= cover_alpha))
