@@ -471,7 +471,15 @@ def ins_orientation_xyzw(sol: InsSolution) -> tuple[float, float, float, float]:
 
 
 def encode_imu_from_solution(sol: InsSolution, frame_id: str = BODY_FRAME) -> bytes:
-    """``sensor_msgs/msg/Imu`` with the orientation only (rates and accelerations flagged unknown)."""
+    """``sensor_msgs/msg/Imu`` with the orientation only (rates and accelerations flagged unknown).
+
+    A solution without attitude (NaN, e.g. from a position-only source) is written as REP 145
+    says: orientation flagged unknown (``orientation_covariance[0] = -1``), identity quaternion.
+    """
+    if not np.isfinite((sol.roll_deg, sol.pitch_deg, sol.yaw_deg)).all():
+        return encode_imu(
+            sol.device_time_ns, (0.0, 0.0, 0.0, 1.0), orientation_covariance=_UNKNOWN_COV, frame_id=frame_id
+        )
     stds = (sol.roll_std_deg, sol.pitch_std_deg, sol.yaw_std_deg)
     ocov = _diag_cov(np.deg2rad(stds)) if all(np.isfinite(stds)) else (0.0,) * 9
     return encode_imu(

@@ -66,6 +66,22 @@ def _typestore() -> Any:
     return store
 
 
+def _imu_attitude(msg: Any, where: str) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) degrees of an Imu orientation (``R_world_body``); NaN when it is unknown.
+
+    REP 145: ``orientation_covariance[0] == -1`` means the message carries no orientation.
+    """
+    if float(msg.orientation_covariance[0]) == -1.0:
+        return math.nan, math.nan, math.nan
+    q = msg.orientation
+    quat = np.array([q.x, q.y, q.z, q.w], dtype=np.float64)
+    norm = float(np.linalg.norm(quat))
+    if not np.isfinite(quat).all() or abs(norm - 1.0) > 1e-3:
+        raise BagError(f"{where}: orientation {quat.tolist()} is not a unit quaternion (norm {norm:.6g})")
+    roll, pitch, yaw = matrix_to_attitude(Rotation.from_quat(quat).as_matrix())
+    return float(roll), float(pitch), float(yaw)
+
+
 def _deserialised(reader: AnyReader, conns: list[Any], bag: Path) -> Iterator[tuple[Any, int, Any]]:
     """(connection, bag time ns, message) in bag order; a storage or CDR failure is a :class:`BagError`."""
     index = 0
@@ -139,12 +155,9 @@ def import_rosbag(
                         report.ins_solutions += 1
                 else:
                     report.imu_messages += 1
-                    q = msg.orientation
-                    r = Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix()
-                    roll, pitch, yaw = matrix_to_attitude(r)
-                    sol = InsSolution(
-                        _stamp_ns(msg.header.stamp), float(roll), float(pitch), float(yaw), lat, lon, alt
-                    )
+                    where = f"{bag}: {conn.topic} message {report.imu_messages}"
+                    roll, pitch, yaw = _imu_attitude(msg, where)
+                    sol = InsSolution(_stamp_ns(msg.header.stamp), roll, pitch, yaw, lat, lon, alt)
                     w.write_ins_solution(t_ns, sol)
                     report.ins_solutions += 1
         report.rotations = w.rotations_written

@@ -193,3 +193,73 @@ def test_datagrams_on_other_ports_are_reported(tmp_path, rust_vlp16_pcap):
     assert report.notes == [
         "84 UDP datagrams on other ports ignored: 2368 (84); data port 9999, position port 8308"
     ]
+
+
+def _bag(path: Path, packet: bytes, topic: str, schema: str, messages: list[bytes]) -> None:
+    """An MCAP ROS 2 bag: one VelodyneScan, then ``messages`` (CDR) on ``topic`` 20 ms apart."""
+    from mcap.writer import Writer
+
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start(profile=lf.PROFILE)
+        ids = {}
+        for name, sch in ((lf.TOPIC_VELODYNE_PACKETS, lf.SCHEMA_VELODYNE_SCAN), (topic, schema)):
+            sid = w.register_schema(sch, lf.SCHEMA_ENCODING, lf.MSGDEFS[sch].encode())
+            ids[name] = w.register_channel(name, lf.MESSAGE_ENCODING, sid)
+        t0 = 10**18
+        w.add_message(ids[lf.TOPIC_VELODYNE_PACKETS], t0, lf.encode_velodyne_scan(t0, [t0], [packet]), t0)
+        for i, data in enumerate(messages):
+            t = t0 + (i + 1) * 20_000_000
+            w.add_message(ids[topic], t, data, t)
+        w.finish()
+
+
+def _bag_with_imu(path: Path, packet: bytes, orientations: list[tuple[tuple[float, ...], float]]) -> None:
+    """A bag with Imu messages (quaternion xyzw, orientation covariance[0]), stamps from 1e18 + 20 ms."""
+    msgs = [
+        lf.encode_imu(10**18 + (i + 1) * 20_000_000, q, orientation_covariance=(c0,) + (0.0,) * 8)
+        for i, (q, c0) in enumerate(orientations)
+    ]
+    _bag(path, packet, "/imu", lf.SCHEMA_IMU, msgs)
+
+
+def test_bag_imu_orientation_unknown_or_invalid(tmp_path, rust_example_pcap, udp_reader):
+    packet = next(p.payload for p in udp_reader(rust_example_pcap) if p.dport == 2368)
+    half = math.sqrt(0.5)
+    ok = tmp_path / "ok.mcap"
+    # heading east (yaw 90: R_world_body = identity) and an orientation flagged unknown (REP 145)
+    _bag_with_imu(
+        ok, packet, [((0.0, 0.0, 0.0, 1.0), 0.0), ((0.0, 0.0, half, half), 0.0), ((0.0,) * 4, -1.0)]
+    )
+    report = import_rosbag(ok, tmp_path / "ok_out.mcap")
+    assert report.imu_messages == report.ins_solutions == 3
+    with open_drive(tmp_path / "ok_out.mcap") as d:
+        sols = [s for _, s in d.decoded([lf.TOPIC_INS_SOLUTION])]
+    assert sols[0].yaw_deg == pytest.approx(90.0) and sols[1].yaw_deg == pytest.approx(0.0, abs=1e-9)
+    assert all(math.isnan(a) for a in (sols[2].roll_deg, sols[2].pitch_deg, sols[2].yaw_deg))
+    bad = tmp_path / "bad.mcap"
+    _bag_with_imu(bad, packet, [((0.0, 0.0, 0.0, 1.0), 0.0), ((0.0,) * 4, 0.0)])
+    with pytest.raises(BagError, match=r"bad\.mcap: /imu message 2: orientation .* is not a unit quaternion"):
+        import_rosbag(bad, tmp_path / "bad_out.mcap")
+
+
+def test_bag_with_navsatfix_only_gives_solutions_without_attitude(
+    tmp_path, rust_example_pcap, udp_reader, rosbags_check
+):
+    packet = next(p.payload for p in udp_reader(rust_example_pcap) if p.dport == 2368)
+    bag = tmp_path / "fix.mcap"
+    fixes = [
+        lf.encode_navsatfix(10**18 + (i + 1) * 20_000_000, 39.93 + 1e-6 * i, -77.25, 210.0) for i in range(4)
+    ]
+    _bag(bag, packet, "/fix", lf.SCHEMA_NAVSATFIX, fixes)
+    out = tmp_path / "out.mcap"
+    report = import_rosbag(bag, out)
+    assert (report.fix_messages, report.imu_messages, report.ins_solutions) == (4, 0, 4)
+    with open_drive(out) as d:
+        sols = [s for _, s in d.decoded([lf.TOPIC_INS_SOLUTION])]
+        imus = [m for _, m in d.decoded([lf.TOPIC_INS_IMU])]
+        assert d.metadata()[lf.METADATA_INS][lf.KEY_PROTOCOL] == "ros2 sensor_msgs"
+    assert [s.latitude_deg for s in sols] == [39.93 + 1e-6 * i for i in range(4)]
+    assert all(math.isnan(s.yaw_deg) for s in sols)
+    assert all(m.orientation_covariance[0] == -1.0 for m in imus)  # REP 145: orientation unknown
+    assert rosbags_check(out)[lf.TOPIC_INS_IMU] == 4
