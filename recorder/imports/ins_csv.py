@@ -69,6 +69,28 @@ def _int(row: dict[str, str], col: str, where: str, default: int) -> int:
         raise InsCsvError(f"{where}: column {col!r} holds {raw!r}, not an integer") from None
 
 
+_RANGES = {
+    "pitch_deg": (-90.0, 90.0),
+    "latitude_deg": (-90.0, 90.0),
+    "longitude_deg": (-180.0, 180.0),
+}
+_MAX_TIME_NS = 2**31 * 1_000_000_000  # builtin_interfaces/Time holds int32 seconds
+
+
+def _check_row(t_ns: int, receive_s: float, values: dict[str, float], where: str) -> None:
+    """Refuse values no INS reports (naming the column), rather than writing a wrong drive."""
+    if not 0 <= t_ns < _MAX_TIME_NS:
+        raise InsCsvError(f"{where}: device time {t_ns} ns is outside 1970..2038 (UTC epoch)")
+    if not math.isnan(receive_s) and not 0 <= receive_s * 1e9 < _MAX_TIME_NS:
+        raise InsCsvError(f"{where}: column 'receive_time_utc_s' holds {receive_s}, outside 1970..2038")
+    for col, value in values.items():
+        if not math.isfinite(value):
+            raise InsCsvError(f"{where}: column {col!r} holds {value}, not a finite number")
+        lo, hi = _RANGES.get(col, (-math.inf, math.inf))
+        if not lo <= value <= hi:
+            raise InsCsvError(f"{where}: column {col!r} holds {value}, outside [{lo}, {hi}]")
+
+
 def read_ins_csv(path: str | Path) -> list[InsCsvRow]:
     """All rows of an INS CSV, sorted by receive time; :class:`InsCsvError` names what is wrong."""
     path = Path(path)
@@ -97,9 +119,13 @@ def _read_rows(path: Path) -> list[InsCsvRow]:
             if "time_utc_ns" in cols and (row.get("time_utc_ns") or "").strip():
                 t_ns = _int(row, "time_utc_ns", where, 0)
             else:
-                t_ns = round(_float(row, "time_utc_s", where, required=True) * 1e9)
+                t_s = _float(row, "time_utc_s", where, required=True)
+                if not math.isfinite(t_s):
+                    raise InsCsvError(f"{where}: column 'time_utc_s' holds {t_s}, not a finite number")
+                t_ns = round(t_s * 1e9)
             rx = _float(row, "receive_time_utc_s", where, required=False)
             v = [_float(row, c, where, required=True) for c in REQUIRED]
+            _check_row(t_ns, rx, dict(zip(REQUIRED, v, strict=True)), where)
             sol = InsSolution(
                 device_time_ns=t_ns,
                 roll_deg=v[0],

@@ -95,6 +95,20 @@ def test_ins_csv_errors_name_line_and_column(tmp_path):
     bad.write_text("roll_deg,pitch_deg\n")
     with pytest.raises(InsCsvError, match=r"line 1: missing column.*time_utc_s or time_utc_ns, yaw_deg"):
         read_ins_csv(bad)
+    header = (
+        "time_utc_s,roll_deg,pitch_deg,yaw_deg,latitude_deg,longitude_deg,altitude_m,receive_time_utc_s\n"
+    )
+    for row, match in [
+        ("inf,0,0,0,40,-77,1,", r"line 3: column 'time_utc_s' holds inf, not a finite"),
+        ("1e12,0,0,0,40,-77,1,", r"line 3: device time 1000000000000000000000 ns is outside 1970..2038"),
+        ("1.0,0,0,0,40,-77,1,-5", r"line 3: column 'receive_time_utc_s' holds -5.0, outside"),
+        ("1.0,0,91,0,40,-77,1,", r"line 3: column 'pitch_deg' holds 91.0, outside \[-90.0, 90.0\]"),
+        ("1.0,0,0,0,40,-181,1,", r"line 3: column 'longitude_deg' holds -181.0, outside"),
+        ("1.0,nan,0,0,40,-77,1,", r"line 3: column 'roll_deg' holds nan, not a finite number"),
+    ]:
+        bad.write_text(header + "1.0,0,0,0,40,-77,1,\n" + row + "\n")
+        with pytest.raises(InsCsvError, match=match):
+            read_ins_csv(bad)
 
 
 def test_pcap_errors_are_named(tmp_path):
