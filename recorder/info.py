@@ -17,7 +17,7 @@ import numpy as np
 
 from recorder import logformat as lf
 from recorder.clock import vlp16_device_time_ns
-from recorder.reading import open_drive
+from recorder.reading import DriveMessage, DriveReadError, open_drive
 
 _DEVICE_STAMPED = {lf.TOPIC_VELODYNE_POSITION, lf.TOPIC_INS_SOLUTION, lf.TOPIC_INS_IMU, lf.TOPIC_INS_FIX}
 """Topics whose gaps and rates are measured on device time (receive times are bursty on a network)."""
@@ -79,6 +79,36 @@ def _gaps(times: np.ndarray, gap_factor: float) -> tuple[int, float, int, float]
     return int(big.sum()), float(dt.max()) / 1e9, missing, rate
 
 
+def _tally(
+    m: DriveMessage,
+    counts: dict[str, int],
+    spans: dict[str, list[int]],
+    times: dict[str, list[int]],
+    offsets: dict[str, list[int]],
+) -> lf.RecorderStats | None:
+    """Count one message into the per-topic tallies; the decoded stats when it is a stats message."""
+    counts[m.topic] = counts.get(m.topic, 0) + 1
+    span = spans.setdefault(m.topic, [m.log_time_ns, m.log_time_ns])
+    span[0] = min(span[0], m.log_time_ns)
+    span[1] = max(span[1], m.log_time_ns)
+    if m.topic == lf.TOPIC_VELODYNE_PACKETS:
+        scan = lf.decode_velodyne_scan(m.data)
+        # device times: capture/receive times of a real network are bursty
+        dev = times.setdefault(m.topic, [])
+        for rx, p in zip(scan.packet_stamps_ns.tolist(), scan.packets, strict=True):
+            dev.append(vlp16_device_time_ns(lf.vlp16_top_of_hour_us(p), rx))
+        if scan.packets:
+            offsets.setdefault(m.topic, []).append(scan.stamp_ns - int(scan.packet_stamps_ns[0]))
+        return None
+    device_stamped = m.topic in _DEVICE_STAMPED
+    times.setdefault(m.topic, []).append(m.publish_time_ns if device_stamped else m.log_time_ns)
+    if m.topic in (lf.TOPIC_INS_SOLUTION, lf.TOPIC_VELODYNE_POSITION):
+        offsets.setdefault(m.topic, []).append(m.publish_time_ns - m.log_time_ns)
+    if m.topic == lf.TOPIC_RECORDER_STATS:
+        return lf.decode_recorder_stats(m.data)
+    return None
+
+
 def drive_info(path: str | Path, *, gap_factor: float = 3.0, recover: bool | None = None) -> DriveInfo:
     """Read a whole drive once and summarise it (bounded memory: one int64 per packet/message)."""
     path = Path(path)
@@ -92,25 +122,12 @@ def drive_info(path: str | Path, *, gap_factor: float = 3.0, recover: bool | Non
         metadata = d.metadata()
         closed = d.has_summary
         for m in d.messages():
-            counts[m.topic] = counts.get(m.topic, 0) + 1
-            span = spans.setdefault(m.topic, [m.log_time_ns, m.log_time_ns])
-            span[0] = min(span[0], m.log_time_ns)
-            span[1] = max(span[1], m.log_time_ns)
-            if m.topic == lf.TOPIC_VELODYNE_PACKETS:
-                scan = lf.decode_velodyne_scan(m.data)
-                # device times: capture/receive times of a real network are bursty
-                dev = times.setdefault(m.topic, [])
-                for rx, p in zip(scan.packet_stamps_ns.tolist(), scan.packets, strict=True):
-                    dev.append(vlp16_device_time_ns(lf.vlp16_top_of_hour_us(p), rx))
-                if scan.packets:
-                    offsets.setdefault(m.topic, []).append(scan.stamp_ns - int(scan.packet_stamps_ns[0]))
-                continue
-            device_stamped = m.topic in _DEVICE_STAMPED
-            times.setdefault(m.topic, []).append(m.publish_time_ns if device_stamped else m.log_time_ns)
-            if m.topic in (lf.TOPIC_INS_SOLUTION, lf.TOPIC_VELODYNE_POSITION):
-                offsets.setdefault(m.topic, []).append(m.publish_time_ns - m.log_time_ns)
-            if m.topic == lf.TOPIC_RECORDER_STATS:
-                last_stats = lf.decode_recorder_stats(m.data)
+            try:
+                last_stats = _tally(m, counts, spans, times, offsets) or last_stats
+            except lf.LogFormatError as e:
+                raise DriveReadError(
+                    f"{path}: {m.topic} message at log time {m.log_time_ns} ns (sequence {m.sequence}): {e}"
+                ) from None
         stopped = d.report.stopped_reason if d.recover else "footer"
     streams = []
     start = end = 0

@@ -74,6 +74,25 @@ def test_info_of_a_cut_drive_reports_where_it_ends(tmp_path, capsys):
     one_error_line(capsys, rc, "cut.mcap", "--repair needs a different output file")
 
 
+def test_info_of_a_drive_with_a_corrupt_message(tmp_path, capsys):
+    from mcap.writer import Writer
+
+    from recorder import logformat as lf
+
+    path = tmp_path / "bad.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start(profile=lf.PROFILE)
+        sid = w.register_schema(
+            lf.SCHEMA_VELODYNE_SCAN, lf.SCHEMA_ENCODING, lf.MSGDEFS[lf.SCHEMA_VELODYNE_SCAN].encode()
+        )
+        cid = w.register_channel(lf.TOPIC_VELODYNE_PACKETS, lf.MESSAGE_ENCODING, sid)
+        w.add_message(cid, 5, b"\x00\x01\x00\x00cut", 5)
+        w.finish()
+    rc = main(["info", str(path)])
+    one_error_line(capsys, rc, "bad.mcap: /velodyne_packets message at log time 5 ns", "header.stamp")
+
+
 def test_import_of_bad_captures(tmp_path, capsys):
     out = str(tmp_path / "o.mcap")
     junk = tmp_path / "junk.pcap"
