@@ -106,6 +106,8 @@ class RecordingSession:
     """Binds the sources at construction (so ports are known), records in :meth:`run`."""
 
     def __init__(self, config: RecordConfig, *, clock: HostClock | None = None, status: TextIO | None = None):
+        if config.duration_s is not None and not config.duration_s > 0:
+            raise ValueError(f"duration {config.duration_s} s: give a positive number of seconds (or none)")
         self.config = config
         self.clock = clock or HostClock()
         self._status = status

@@ -145,6 +145,9 @@ def test_record_with_bad_endpoints_or_output(tmp_path, capsys):
     assert "[Errno" not in line
     rc = main(["record", "--out", out, "--duration", "0.1"])
     one_error_line(capsys, rc, "nothing to record")
+    rc = main(["record", "--out", out, "--lidar", "udp://127.0.0.1:0", "--duration", "0"])
+    one_error_line(capsys, rc, "duration 0.0 s: give a positive number")
+    assert not Path(out).exists()
 
 
 def test_unwritable_output_releases_the_bound_ports(tmp_path, free_udp_port):
