@@ -30,6 +30,8 @@ IntArray = NDArray[np.int64]
 BoolArray = NDArray[np.bool_]
 
 CELL_SIZE_M = (0.15, 0.19)
+MAX_CELLS = 10_000_000
+"""Largest grid :func:`shared_grid` builds (80 MB of counts): a tree spans a few thousand cells."""
 
 
 @dataclass(frozen=True)
@@ -97,7 +99,13 @@ def shared_grid(*clouds: ArrayLike, cell_size: tuple[float, float] = CELL_SIZE_M
     ix = np.concatenate([np.floor(a[:, 0] / dx) for a in arrays]).astype(np.int64)
     iz = np.concatenate([np.floor(a[:, 2] / dz) for a in arrays]).astype(np.int64)
     ix0, iz0 = int(ix.min()), int(iz.min())
-    return DensityGrid((ix0, iz0), (int(iz.max()) - iz0 + 1, int(ix.max()) - ix0 + 1), (dx, dz))
+    shape = (int(iz.max()) - iz0 + 1, int(ix.max()) - ix0 + 1)
+    if shape[0] * shape[1] > MAX_CELLS:
+        raise ConfigError(
+            f"shared_grid: the clouds span {shape[1] * dx:.3g} m in x by {shape[0] * dz:.3g} m in z, "
+            f"{shape[0] * shape[1]:,} cells of {dx} x {dz} m (at most {MAX_CELLS:,}); crop them first"
+        )
+    return DensityGrid((ix0, iz0), shape, (dx, dz))
 
 
 @dataclass(frozen=True, eq=False)

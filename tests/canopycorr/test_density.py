@@ -140,6 +140,9 @@ def test_bad_input_names_the_problem() -> None:
         shared_grid(np.zeros((1, 3)), cell_size=(0.0, 0.19))
     with pytest.raises(ConfigError, match="shape"):
         DensityGrid((0, 0), (0, 3))
+    far = np.array([[0.0, 0.0, 0.0], [1e6, 0.0, 1e6]])  # a stray point a thousand km away
+    with pytest.raises(ConfigError, match=r"span 1e\+06 m in x .* crop them first"):
+        shared_grid(far)
 
 
 @pytest.mark.realdata
