@@ -30,6 +30,7 @@ def split_ns(t_ns: int) -> tuple[int, int]:
 
 
 def join_ns(sec: int, nsec: int) -> int:
+    """(sec, nanosec) of a builtin_interfaces/Time -> integer nanoseconds."""
     return sec * NS_PER_S + nsec
 
 

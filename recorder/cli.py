@@ -38,6 +38,7 @@ def _fail(problem: str | Exception) -> int:
 
 
 def cmd_record(a: argparse.Namespace) -> int:
+    """``canopycorr record``: a live session until the duration, Ctrl-C or SIGTERM."""
     try:
         lidar = parse_endpoint(a.lidar, default_port=2368) if a.lidar else None
         if a.position:
@@ -103,6 +104,7 @@ def cmd_record(a: argparse.Namespace) -> int:
 
 
 def cmd_import(a: argparse.Namespace) -> int:
+    """``canopycorr import``: a pcap/pcapng capture or a ROS 2 bag into a drive."""
     try:
         if a.pcap:
             r = import_pcap(
@@ -143,6 +145,7 @@ def cmd_import(a: argparse.Namespace) -> int:
 
 
 def cmd_info(a: argparse.Namespace) -> int:
+    """``canopycorr info``: the drive's report, optionally a repaired copy."""
     if a.repair and Path(a.repair).resolve() == Path(a.drive).resolve():
         return _fail(f"{a.drive}: --repair needs a different output file")
     try:

@@ -25,6 +25,8 @@ _DEVICE_STAMPED = {lf.TOPIC_VELODYNE_POSITION, lf.TOPIC_INS_SOLUTION, lf.TOPIC_I
 
 @dataclass(frozen=True)
 class StreamInfo:
+    """One topic of a drive: counts, span, rate, gaps and the measured clock offset."""
+
     topic: str
     schema: str
     messages: int
@@ -42,6 +44,8 @@ class StreamInfo:
 
 @dataclass(frozen=True)
 class DriveInfo:
+    """What :func:`drive_info` found in a drive: size, clean close, streams, metadata."""
+
     path: Path
     size_bytes: int
     closed_cleanly: bool
@@ -57,6 +61,7 @@ class DriveInfo:
         return max(0, self.end_ns - self.start_ns) / 1e9
 
     def stream(self, topic: str) -> StreamInfo:
+        """The :class:`StreamInfo` of ``topic`` (KeyError naming the file when absent)."""
         for s in self.streams:
             if s.topic == topic:
                 return s

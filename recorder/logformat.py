@@ -257,6 +257,8 @@ class RawPacketMsg:
 
 @dataclass(frozen=True)
 class ImuMsg:
+    """A decoded ``sensor_msgs/msg/Imu``."""
+
     stamp_ns: int
     frame_id: str
     orientation_xyzw: tuple[float, float, float, float]
@@ -269,6 +271,8 @@ class ImuMsg:
 
 @dataclass(frozen=True)
 class NavSatFixMsg:
+    """A decoded ``sensor_msgs/msg/NavSatFix``."""
+
     stamp_ns: int
     frame_id: str
     status: int
@@ -383,6 +387,7 @@ def decode_velodyne_scan(data: bytes) -> VelodyneScanMsg:
 def encode_raw_packet(
     stamp_ns: int, receive_ns: int, protocol: str, payload: bytes, frame_id: str = ""
 ) -> bytes:
+    """``canopycorr_msgs/msg/RawPacket``: bytes as received, with device and receive stamps."""
     out = CdrWriter()
     out.header(stamp_ns, frame_id)
     out.time(receive_ns)
@@ -392,6 +397,7 @@ def encode_raw_packet(
 
 
 def decode_raw_packet(data: bytes) -> RawPacketMsg:
+    """Inverse of :func:`encode_raw_packet`."""
     r = CdrReader(data, SCHEMA_RAW_PACKET)
     stamp_ns, frame_id = r.header()
     receive_ns = r.time("receive_stamp")
@@ -406,6 +412,7 @@ _I32 = struct.Struct("<i")
 
 
 def encode_ins_solution(sol: InsSolution, frame_id: str = INS_FRAME) -> bytes:
+    """``canopycorr_msgs/msg/InsSolution`` of a decoded INS solution."""
     out = CdrWriter()
     out.header(sol.device_time_ns, frame_id)
     out.pack(_I64, 8, int(sol.device_time_ns))
@@ -427,6 +434,7 @@ def encode_ins_solution(sol: InsSolution, frame_id: str = INS_FRAME) -> bytes:
 
 
 def decode_ins_solution(data: bytes) -> InsSolution:
+    """Inverse of :func:`encode_ins_solution`."""
     r = CdrReader(data, SCHEMA_INS_SOLUTION)
     r.header()
     (device_ns,) = r.unpack(_I64, 8, "device_time_ns")
@@ -501,6 +509,7 @@ def encode_imu(
     linear_acceleration_covariance: Sequence[float] = _UNKNOWN_COV,
     frame_id: str = BODY_FRAME,
 ) -> bytes:
+    """``sensor_msgs/msg/Imu`` from its fields (rates and accelerations default to unknown)."""
     out = CdrWriter()
     out.header(stamp_ns, frame_id)
     out.f64s(
@@ -515,6 +524,7 @@ def encode_imu(
 
 
 def decode_imu(data: bytes) -> ImuMsg:
+    """Inverse of :func:`encode_imu`."""
     r = CdrReader(data, SCHEMA_IMU)
     stamp_ns, frame_id = r.header()
     v = r.f64s(4 + 9 + 3 + 9 + 3 + 9, "imu body")
@@ -562,6 +572,7 @@ def encode_navsatfix(
     position_covariance_type: int = COVARIANCE_TYPE_UNKNOWN,
     frame_id: str = INS_FRAME,
 ) -> bytes:
+    """``sensor_msgs/msg/NavSatFix`` from its fields."""
     out = CdrWriter()
     out.header(stamp_ns, frame_id)
     out.pack(_I8, 1, status)
@@ -572,6 +583,7 @@ def encode_navsatfix(
 
 
 def decode_navsatfix(data: bytes) -> NavSatFixMsg:
+    """Inverse of :func:`encode_navsatfix`."""
     r = CdrReader(data, SCHEMA_NAVSATFIX)
     stamp_ns, frame_id = r.header()
     (status,) = r.unpack(_I8, 1, "status.status")
@@ -599,6 +611,7 @@ def encode_pose_stamped(
 
 
 def decode_pose_stamped(data: bytes) -> PoseMsg:
+    """Inverse of :func:`encode_pose_stamped`."""
     r = CdrReader(data, SCHEMA_POSE_STAMPED)
     stamp_ns, frame_id = r.header()
     v = r.f64s(7, "pose")
@@ -611,6 +624,7 @@ _F64 = struct.Struct("<d")
 
 
 def encode_recorder_stats(stats: RecorderStats, frame_id: str = "") -> bytes:
+    """``canopycorr_msgs/msg/RecorderStats``: the once-a-second counters of a live recording."""
     out = CdrWriter()
     out.header(stats.stamp_ns, frame_id)
     out.pack(_F64, 8, float(stats.uptime_s))
@@ -629,6 +643,7 @@ def encode_recorder_stats(stats: RecorderStats, frame_id: str = "") -> bytes:
 
 
 def decode_recorder_stats(data: bytes) -> RecorderStats:
+    """Inverse of :func:`encode_recorder_stats`."""
     r = CdrReader(data, SCHEMA_RECORDER_STATS)
     stamp_ns, _ = r.header()
     (uptime,) = r.unpack(_F64, 8, "uptime_s")

@@ -358,6 +358,7 @@ class DriveWriter:
             return self._write(lf.TOPIC_TRUTH_POSE, t_ns, t_ns, data)
 
     def write_stats(self, receive_ns: int, stats: lf.RecorderStats) -> bool:
+        """One ``/recorder/stats`` message."""
         with self._lock:
             return self._write(
                 lf.TOPIC_RECORDER_STATS, receive_ns, receive_ns, lf.encode_recorder_stats(stats)

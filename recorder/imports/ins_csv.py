@@ -43,6 +43,8 @@ class InsCsvError(ValueError):
 
 @dataclass(frozen=True)
 class InsCsvRow:
+    """One CSV row: the host receive time (ns) and the solution."""
+
     receive_ns: int
     solution: InsSolution
 

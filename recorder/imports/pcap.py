@@ -62,6 +62,8 @@ class PcapImportReport:
 
 @dataclass(frozen=True)
 class UdpDatagram:
+    """One UDP datagram of a capture: capture time (ns), destination port, payload."""
+
     time_ns: int
     dport: int
     payload: bytes

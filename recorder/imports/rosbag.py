@@ -45,6 +45,8 @@ class BagError(ValueError):
 
 @dataclass
 class BagImportReport:
+    """What a bag import read and wrote."""
+
     source: Path
     output: Path
     scans_read: int = 0

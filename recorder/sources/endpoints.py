@@ -17,6 +17,8 @@ class EndpointError(ValueError):
 
 @dataclass(frozen=True)
 class Endpoint:
+    """A parsed source URL: scheme, host/port or device path and baud, optional source filter."""
+
     scheme: str
     host: str = ""
     port: int = 0
@@ -27,6 +29,7 @@ class Endpoint:
 
     @property
     def url(self) -> str:
+        """The endpoint written back as a URL (for the configuration record)."""
         if self.scheme in ("serial", "pty"):
             return f"{self.scheme}://{self.path}?baud={self.baud}"
         q = f"?source={self.source}" if self.source else ""

@@ -33,6 +33,8 @@ VLP16_DUAL_RATE_HZ = 1508.0
 
 @dataclass(frozen=True)
 class SendPlan:
+    """What the loopback sender sends: the real-time span and rates, then an optional burst."""
+
     realtime_s: float = 3.0
     lidar_rate_hz: float = VLP16_DUAL_RATE_HZ
     position_rate_hz: float = 145.0
@@ -43,6 +45,8 @@ class SendPlan:
 
 @dataclass(frozen=True)
 class SendReport:
+    """What the loopback sender sent, counted per stream."""
+
     lidar: int
     position: int
     ins_frames: int
