@@ -38,7 +38,9 @@ def drive_packets(path: Path) -> tuple[list[tuple[int, bytes]], list[tuple[int, 
         ("rust_example_pcap", 84, 0, "product id"),
     ],
 )
-def test_pcap_import_keeps_every_packet(request, tmp_path, udp_reader, fixture, n_data, n_pos, model_source):
+def test_pcap_import_keeps_every_packet(
+    request, tmp_path, udp_reader, rosbags_check, fixture, n_data, n_pos, model_source
+):
     pcap = request.getfixturevalue(fixture)
     src = udp_reader(pcap)
     want_data = [(p.time_ns, p.payload) for p in src if p.dport == 2368]
@@ -54,6 +56,8 @@ def test_pcap_import_keeps_every_packet(request, tmp_path, udp_reader, fixture, 
     with open_drive(out) as d:
         lidar = d.metadata()[lf.METADATA_LIDAR]
     assert lidar[lf.KEY_MODEL] == "VLP16" and lidar[lf.KEY_RETURN_MODE] == "strongest"
+    with open_drive(out) as d:  # rosbags opens the import and deserialises every message
+        assert rosbags_check(out) == d.message_counts()
 
 
 def test_model_override_never_fails_on_product_id_0x21(tmp_path, rust_vlp16_pcap):
@@ -134,7 +138,7 @@ def _bag_scans(bag: Path) -> list[tuple[int, int, list[int], list[bytes]]]:
     return out
 
 
-def test_rosbag_import_keeps_every_scan_and_packet(tmp_path, nebula_bag):
+def test_rosbag_import_keeps_every_scan_and_packet(tmp_path, nebula_bag, rosbags_check):
     want = _bag_scans(nebula_bag)
     assert len(want) == 4 and sum(len(s[3]) for s in want) == 603
     out = tmp_path / "bag.mcap"
@@ -144,6 +148,7 @@ def test_rosbag_import_keeps_every_scan_and_packet(tmp_path, nebula_bag):
         got = [(m.log_time_ns, s.stamp_ns, s.packet_stamps_ns.tolist(), s.packets) for m, s in d.decoded()]
     assert got == want
     assert {p[1205] for s in want for p in s[3]} == {0x22} and {p[1204] for s in want for p in s[3]} == {0x39}
+    assert rosbags_check(out) == {lf.TOPIC_VELODYNE_PACKETS: 4}
 
 
 def test_rosbag_resplit_and_mcap_bag_with_ins(tmp_path, nebula_bag, rust_example_pcap):
