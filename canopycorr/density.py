@@ -130,10 +130,6 @@ class DensityMap:
         """Observed cells without points: gaps inside the canopy."""
         return self.observed & (self.counts == 0)
 
-    @property
-    def points_per_m2(self) -> FloatArray:
-        return self.counts / self.grid.cell_area_m2
-
 
 def observed_cells(grid: DensityGrid, region_xz: ArrayLike | shapely.Geometry) -> BoolArray:
     """Cells of ``grid`` whose centre lies inside (or on the edge of) a polygon in x-z."""

@@ -38,10 +38,6 @@ class HostClock:
     def now_ns(self) -> int:
         return self._anchor_wall_ns + (time.monotonic_ns() - self._anchor_mono_ns)
 
-    def from_monotonic_ns(self, mono_ns: int) -> int:
-        """Map a ``time.monotonic_ns()`` reading onto this clock."""
-        return self._anchor_wall_ns + (mono_ns - self._anchor_mono_ns)
-
     def drift_from_wall_ns(self) -> int:
         """How far the wall clock has moved from this clock since the anchor (NTP slews and steps)."""
         return time.time_ns() - self.now_ns()

@@ -140,11 +140,6 @@ class DriveWriter:
         return self._failed
 
     @property
-    def flushed_bytes(self) -> int:
-        """File size at the last successful flush: what survives a crash from now on."""
-        return self._bytes_flushed
-
-    @property
     def bytes_written(self) -> int:
         """Bytes handed to the file so far (flushed chunks and records)."""
         if self._closed or self._failed:
