@@ -4,6 +4,7 @@ serial port)."""
 
 from __future__ import annotations
 
+import ipaddress
 from dataclasses import dataclass
 from urllib.parse import parse_qs, urlsplit
 
@@ -64,4 +65,12 @@ def parse_endpoint(url: str, *, default_port: int | None = None) -> Endpoint:
     host = parts.hostname or ("0.0.0.0" if scheme == "udp" else "")
     if not host:
         raise EndpointError(f"{url!r}: no host")
-    return Endpoint(scheme, host=host, port=port, source=query.get("source"))
+    source = query.get("source")
+    if source is not None:
+        try:
+            ipaddress.IPv4Address(source)
+        except ValueError:
+            raise EndpointError(
+                f"{url!r}: source {source!r} is not an IPv4 address (e.g. 192.168.1.201)"
+            ) from None
+    return Endpoint(scheme, host=host, port=port, source=source)

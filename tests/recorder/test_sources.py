@@ -49,6 +49,8 @@ def test_endpoints_parse_and_name_errors():
         parse_endpoint("udp://127.0.0.1")
     with pytest.raises(EndpointError, match="unknown option"):
         parse_endpoint("udp://127.0.0.1:5?rate=3")
+    with pytest.raises(EndpointError, match="source 'lidar' is not an IPv4 address"):
+        parse_endpoint("udp://0.0.0.0:2368?source=lidar")  # would silently filter out every packet
 
 
 def test_source_filter_accepts_only_the_sensor_address():
