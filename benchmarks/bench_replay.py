@@ -99,6 +99,8 @@ def full_replay(drive: Path, *, decode_in_worker: bool = False) -> dict[str, flo
         "rrd_mb": size / 1e6,
         "tree_worker_peak_mb": out.stats.worker_peak_mb,
         "cpu_s": cpu + out.stats.worker_cpu_s,
+        "main_cpu_s": cpu,
+        "worker_cpu_s": out.stats.worker_cpu_s,
     }
 
 
@@ -164,7 +166,8 @@ def main(argv: list[str] | None = None) -> None:
     )
     print(f"ratio full / decode-only: {ratio:.2f}x (target <= 1.5x)")
     print(
-        f"CPU work: full {full['cpu_s']:.1f} s (main + tree worker) vs decode-only {base['cpu_s']:.1f} s "
+        f"CPU work: full {full['cpu_s']:.1f} s (main {full['main_cpu_s']:.1f} s + tree process "
+        f"{full['worker_cpu_s']:.1f} s) vs decode-only {base['cpu_s']:.1f} s "
         f"= {full['cpu_s'] / base['cpu_s']:.2f}x; on two free cores the wall-clock floor is about "
         f"{max(base['seconds'], full['cpu_s'] / 2) / base['seconds']:.2f}x (the machine's other load shows "
         f"in the wall times)"

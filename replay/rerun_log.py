@@ -29,6 +29,8 @@ from replay.results import markdown_table, results_table
 
 _NS = 1_000_000_000
 COLUMN_BLOCK = 4096
+#: Trees whose density images and boundaries are buffered before one send_columns per entity.
+TREE_BLOCK = 32
 SCANNED_COLOR = (40, 200, 80)
 CORRECTED_COLOR = (255, 140, 0)
 RAW_RADIUS = 0.02
@@ -76,6 +78,10 @@ class RerunLogger:
         self._series: dict[str, list[tuple[float, float]]] = defaultdict(list)
         self._n_raw_points = 0
         self._since_flush = 0
+        # Per tree and distance: density images and boundaries, sent in columns every TREE_BLOCK trees.
+        self._images: dict[str, list[tuple[float, float, NDArray[np.float32], float]]] = defaultdict(list)
+        self._rings: dict[str, list[tuple[float, float, list[NDArray[np.float64]]]]] = defaultdict(list)
+        self._trees_buffered = 0
 
     # -------------------------------------------------------------------------------- lifecycle
     def begin(self, info: DriveInfo, timeline: InsTimeline | None, config: ReplayConfig) -> None:
@@ -168,29 +174,20 @@ class RerunLogger:
                 ),
             )
             top = float(max(1, r.density_before.counts.max(), r.density_after.counts.max()))
-            for path, dmap in (
-                (paths.density_before(r.model, r.distance_m), r.density_before),
-                (paths.density_after(r.model, r.distance_m), r.density_after),
-            ):
-                rec.log(
-                    path,
-                    rr.DepthImage(
-                        _density_image(dmap),
-                        meter=1.0,
-                        colormap=rr.components.Colormap.Viridis,
-                        depth_range=[0.0, top],
-                    ),
-                )
+            when = (first.t_ref_s, job.row_position_m)
+            self._images[paths.density_before(r.model, r.distance_m)].append(
+                (*when, _density_image(r.density_before), top)
+            )
+            self._images[paths.density_after(r.model, r.distance_m)].append(
+                (*when, _density_image(r.density_after), top)
+            )
             # 2D views have y down: draw x-z with z up by negating z; close both rings.
             rings = [
                 np.vstack([p, p[:1]]) * [1.0, -1.0]
                 for p in (r.polygon_scanned, r.polygon_corrected)
                 if len(p)
             ]
-            rec.log(
-                paths.boundary(r.model, r.distance_m),
-                rr.LineStrips2D(rings, colors=[SCANNED_COLOR, CORRECTED_COLOR][: len(rings)], radii=0.01),
-            )
+            self._rings[paths.boundary(r.model, r.distance_m)].append((*when, rings))
             self._series[paths.offtarget_series(r.model, r.distance_m)].append((r.t_ref_s, r.offtarget_pct))
             if o.error_corrected_m is not None and o.error_uncorrected_m is not None:
                 self._series[paths.error_series(r.model, r.distance_m)].append(
@@ -200,8 +197,66 @@ class RerunLogger:
                     (r.t_ref_s, o.error_uncorrected_m)
                 )
 
+        self._trees_buffered += 1
+        if self._trees_buffered >= TREE_BLOCK:
+            self._send_tree_columns()
+
+    def _send_tree_columns(self) -> None:
+        """The buffered density images and boundaries, one ``send_columns`` per entity."""
+        rec = self.rec
+        for path, images in self._images.items():
+            if not images:
+                continue
+            t, dist, imgs, tops = zip(*images, strict=True)
+            fmt = [
+                rr.components.ImageFormat(
+                    width=im.shape[1], height=im.shape[0], channel_datatype=rr.ChannelDatatype.F32
+                )
+                for im in imgs
+            ]
+            rec.send_columns(
+                path,
+                indexes=self._tree_index(t, dist),
+                columns=rr.DepthImage.columns(
+                    buffer=[im.tobytes() for im in imgs],
+                    format=fmt,
+                    meter=[1.0] * len(imgs),
+                    colormap=[rr.components.Colormap.Viridis] * len(imgs),
+                    depth_range=[[0.0, top] for top in tops],
+                ),
+            )
+            images.clear()
+        for path, rows in self._rings.items():
+            if not rows:
+                continue
+            t, dist, rings = zip(*rows, strict=True)
+            strips = [ring for row in rings for ring in row]
+            colors = [c for row in rings for c in (SCANNED_COLOR, CORRECTED_COLOR)[: len(row)]]
+            lengths = [len(row) for row in rings]
+            rec.send_columns(
+                path,
+                indexes=self._tree_index(t, dist),
+                columns=[
+                    *rr.LineStrips2D.columns(strips=strips, colors=colors).partition(lengths),
+                    *rr.LineStrips2D.columns(radii=[0.01] * len(rings)),
+                ],
+            )
+            rows.clear()
+        self._trees_buffered = 0
+
+    @staticmethod
+    def _tree_index(t: Sequence[float], dist: Sequence[float]) -> list[rr.TimeColumn]:
+        index = [rr.TimeColumn(paths.TIMELINE_CLOCK, timestamp=_datetimes(np.asarray(t)))]
+        d = np.asarray(dist, dtype=np.float64)
+        if np.isfinite(d).all():
+            index.append(
+                rr.TimeColumn(paths.TIMELINE_ROW_DISTANCE, sequence=np.round(d * 1000).astype(np.int64))
+            )
+        return index
+
     def end(self, outcomes: list[TreeOutcome]) -> None:
         rec = self.rec
+        self._send_tree_columns()
         for path, rows in sorted(self._series.items()):
             uniq = dict(rows)  # the "none" series gets one value per model: keep one per time
             t = np.array(sorted(uniq), dtype=np.float64)
