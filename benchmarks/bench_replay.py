@@ -123,6 +123,22 @@ def _drive_seconds(drive: Path) -> float:
     return 0.0 if first is None or last is None else (last - first) / 1e9
 
 
+def _held_per_minute(drive: Path, minutes: float) -> tuple[float, float]:
+    """MB a minute of drive of the two records held whole: the INS timeline and the truth poses."""
+    import pickle
+
+    from replay.reader import build_timeline, read_ins
+    from replay.tree_worker import truth_poses
+
+    ins = len(pickle.dumps(build_timeline(read_ins(drive))))
+    truth = truth_poses(drive)
+    held = 0 if truth is None else sum(a.nbytes for a in (truth.t_s, truth.rotation, truth.translation))
+    held += (
+        0 if truth is None else 2 * truth.t_s.nbytes + 4 * truth.t_s.nbytes
+    )  # arc length, slerp quaternions
+    return ins / 1e6 / minutes, held / 1e6 / minutes
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--minutes", type=float, default=10.0, help="length of the long drive")
@@ -181,10 +197,17 @@ def main(argv: list[str] | None = None) -> None:
             flush=True,
         )
     short = _run_pass("full", short_drive)
+    ins_mb, truth_mb = _held_per_minute(short_drive, args.short_minutes)
     print(
         f"memory vs length: {args.short_minutes:g}-minute drive peak {short['peak_mb']:.0f} MB "
         f"(+ worker {short['worker_peak_mb']:.0f} MB) vs {args.minutes:g}-minute {full['peak_mb']:.0f} MB "
         f"(+ worker {full['worker_peak_mb']:.0f} MB): ratio {full['peak_mb'] / short['peak_mb']:.2f}"
+    )
+    print(
+        f"held whole for the drive: the INS timeline, {ins_mb:.2f} MB a minute (main process), and on "
+        f"simulated drives the truth poses, {truth_mb:.2f} MB a minute (tree process); everything else "
+        "is bounded (band scans of a few metres, 256 queued band cuts, the Rerun sink waited on every "
+        "1.5 M points)"
     )
 
 

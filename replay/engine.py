@@ -1,12 +1,13 @@
 """Per-tree processing over a whole drive, in one streaming pass.
 
-Each decoded rotation goes to the logger (raw points) and is cut down to the target-row band in
-base_link. The band points' along-row coordinates (track distance at their time plus their x)
-feed an incremental tree finder: once the vehicle is a few tree spacings past a tree, the tree is
-final, its reference scan (the buffered scan centred nearest on it) becomes a ``TreeFrame`` and
-goes to a worker process that runs :func:`canopycorr.pipeline.process_tree` and, on simulated
-drives, scores every prediction against the truth. Only a few metres of band points are buffered,
-so memory does not grow with the drive's length; tree work overlaps decoding on the second core.
+Each decoded rotation goes to the logger (raw points) and is cut down to the target-row band.
+The band points in base_link and their along-row coordinates (track distance at their time plus
+their x) feed an incremental tree finder: once the vehicle is a few tree spacings past a tree,
+the tree is final, its reference scan (the buffered scan centred nearest on it) becomes a
+``TreeFrame``, :func:`canopycorr.pipeline.process_tree` runs on it and, on simulated drives, every
+prediction is scored against the truth. Only a few metres of band points are buffered, so memory
+does not grow with the drive's length. With ``workers > 0`` everything after the band cut runs in
+one second process (:mod:`replay.tree_worker`), overlapping the reading and decoding here.
 """
 
 from __future__ import annotations
@@ -165,7 +166,7 @@ class ReplaySink(Protocol):
 
     def scan(self, scan: Scan, distance_m: float) -> None: ...
 
-    def tree(self, job: TreeJob, outcomes: list[TreeOutcome], timeline: InsTimeline) -> None: ...
+    def tree(self, row_position_m: float, outcomes: list[TreeOutcome], timeline: InsTimeline) -> None: ...
 
     def end(self, outcomes: list[TreeOutcome]) -> None: ...
 
@@ -495,21 +496,21 @@ def run_replay(
     skipped: list[str] = []
     processed = 0
 
-    def handle(job: TreeJob, res: list[TreeOutcome] | str) -> None:
+    def handle(row_position_m: float, res: list[TreeOutcome] | str) -> None:
         nonlocal processed
         if isinstance(res, str):
             skipped.append(res)
             return
         processed += 1
         if sink is not None and timeline is not None:
-            sink.tree(job, res, timeline)
+            sink.tree(row_position_m, res, timeline)
         # Once logged, points, maps and polygons are dropped so memory does not grow with the drive.
         outcomes.extend(res if config.keep_points else [_light(o) for o in res])
 
     def run_here(jobs: Iterable[TreeJob]) -> None:
         for job in jobs:
             assert timeline is not None
-            handle(job, run_tree(job, timeline, truth, pconf))
+            handle(job.row_position_m, run_tree(job, timeline, truth, pconf))
 
     n_scans = n_points = 0
     found = 0
@@ -527,8 +528,8 @@ def run_replay(
                 if trees is not None:
                     if cut is not None:
                         trees.send(cut)
-                    for job, res in trees.ready():
-                        handle(job, res)
+                    for position, res in trees.ready():
+                        handle(position, res)
                 elif cut is not None:
                     band = band_from_cut(cut, info.mount, timeline, config)
                     if band is not None:
@@ -536,8 +537,8 @@ def run_replay(
             if progress is not None:
                 progress(n_scans, scan.points.shape[0])
         if trees is not None:
-            for job, res in trees.finish():
-                handle(job, res)
+            for position, res in trees.finish():
+                handle(position, res)
             assert trees.report is not None
             found, tree_skips = trees.report.trees_found, list(trees.report.skipped)
             simulated = trees.report.simulated

@@ -23,7 +23,7 @@ from blueprints.review import build_blueprint
 from canopycorr.density import DensityMap
 from canopycorr.pipeline import TreeResult
 from canopycorr.timeline import InsTimeline
-from replay.engine import ReplayConfig, TreeJob, TreeOutcome
+from replay.engine import ReplayConfig, TreeOutcome
 from replay.reader import DriveInfo, Scan
 from replay.results import markdown_table, results_table
 
@@ -147,7 +147,7 @@ class RerunLogger:
             self.rec.flush()
             self._since_flush = 0
 
-    def tree(self, job: TreeJob, outcomes: list[TreeOutcome], timeline: InsTimeline) -> None:
+    def tree(self, row_position_m: float, outcomes: list[TreeOutcome], timeline: InsTimeline) -> None:
         if not outcomes:
             return
         rec = self.rec
@@ -155,7 +155,7 @@ class RerunLogger:
         if len(results) != len(outcomes):
             raise TypeError("RerunLogger.tree needs the full tree results (with points)")
         first = results[0]
-        self._set_time(first.t_ref_s, job.row_position_m)
+        self._set_time(first.t_ref_s, row_position_m)
         tree_id = first.tree_id
         pose = timeline.pose_at(first.t_ref_s)
         rec.log(
@@ -174,7 +174,7 @@ class RerunLogger:
                 ),
             )
             top = float(max(1, r.density_before.counts.max(), r.density_after.counts.max()))
-            when = (first.t_ref_s, job.row_position_m)
+            when = (first.t_ref_s, row_position_m)
             self._images[paths.density_before(r.model, r.distance_m)].append(
                 (*when, _density_image(r.density_before), top)
             )

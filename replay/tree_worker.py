@@ -5,7 +5,7 @@ fifth of the points); everything after that (base_link, times, along-row coordin
 finding, the per-tree pipeline and, on simulated drives, the truth, which this process reads from
 the file itself) runs here, on the other core. Band cuts travel through a bounded queue, so a slow
 tree process holds the reader back instead of queueing the drive in memory; outcomes come back
-with their job for logging. Any failure here comes back as one line and is raised in the main
+with their row position for logging. Any failure here comes back as one line and is raised in the main
 process.
 """
 
@@ -27,8 +27,10 @@ from replay.engine import BandCut, ReplayConfig, TreeJob, TreeOutcome, TreeTrack
 from replay.reader import read_truth
 from replay.truth import TruthPoses
 
-#: Band cuts queued for the tree process (about 100 kB each) before the reader waits.
-MAX_CUTS_QUEUED = 32
+#: Band cuts queued for the tree process (about 100 kB each) before the reader waits: enough for
+#: the reader to keep going while the tree process starts and reads the truth (a few seconds),
+#: bounded whatever the drive's length.
+MAX_CUTS_QUEUED = 256
 _POLL_S = 0.5
 
 
@@ -75,7 +77,10 @@ def _serve(setup: TreeSetup, inbox: Any, outbox: Any) -> None:
 
         def run(jobs: list[TreeJob]) -> None:
             for job in jobs:
-                outbox.put(("tree", (job, run_tree(job, setup.timeline, truth, setup.pipeline))))
+                # Only the row position goes back with the outcomes, not the job's points.
+                outbox.put(
+                    ("tree", (job.row_position_m, run_tree(job, setup.timeline, truth, setup.pipeline)))
+                )
 
         while (cut := inbox.get()) is not None:
             band = band_from_cut(cut, setup.mount, setup.timeline, setup.replay)
@@ -116,7 +121,7 @@ class TreeProcess:
             except queue.Full:
                 self._check_alive()
 
-    def ready(self) -> Iterator[tuple[TreeJob, list[TreeOutcome] | str]]:
+    def ready(self) -> Iterator[tuple[float, list[TreeOutcome] | str]]:
         """Outcomes finished so far, without waiting."""
         while True:
             try:
@@ -127,7 +132,7 @@ class TreeProcess:
             if out is not None:
                 yield out
 
-    def finish(self) -> Iterator[tuple[TreeJob, list[TreeOutcome] | str]]:
+    def finish(self) -> Iterator[tuple[float, list[TreeOutcome] | str]]:
         """Signal the end, then every remaining outcome until the process reports."""
         self.send(None)
         while self.report is None:
@@ -147,7 +152,7 @@ class TreeProcess:
             self._proc.terminate()
         self._proc.join()
 
-    def _take(self, item: tuple[str, Any]) -> tuple[TreeJob, list[TreeOutcome] | str] | None:
+    def _take(self, item: tuple[str, Any]) -> tuple[float, list[TreeOutcome] | str] | None:
         kind, payload = item
         if kind == "tree":
             return payload
