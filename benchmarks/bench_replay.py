@@ -185,8 +185,8 @@ def main(argv: list[str] | None = None) -> None:
         f"CPU work: full {full['cpu_s']:.1f} s (main {full['main_cpu_s']:.1f} s + tree process "
         f"{full['worker_cpu_s']:.1f} s) vs decode-only {base['cpu_s']:.1f} s "
         f"= {full['cpu_s'] / base['cpu_s']:.2f}x; on two free cores the wall-clock floor is about "
-        f"{max(base['seconds'], full['cpu_s'] / 2) / base['seconds']:.2f}x (the machine's other load shows "
-        f"in the wall times)"
+        f"{max(full['main_cpu_s'], full['worker_cpu_s'], full['cpu_s'] / 2) / base['cpu_s']:.2f}x "
+        "(the busier process against decode-only; the machine's other load shows in the wall times)"
     )
     print(f"real-time factor: {span / full['seconds']:.1f}x (target >= 20x)", flush=True)
     if args.variant:
@@ -206,7 +206,7 @@ def main(argv: list[str] | None = None) -> None:
     print(
         f"held whole for the drive: the INS timeline, {ins_mb:.2f} MB a minute (main process), and on "
         f"simulated drives the truth poses, {truth_mb:.2f} MB a minute (tree process); everything else "
-        "is bounded (band scans of a few metres, 256 queued band cuts, the Rerun sink waited on every "
+        "is bounded (band scans of a few metres, 64 queued band cuts, the Rerun sink waited on every "
         "1.5 M points)"
     )
 

@@ -28,9 +28,9 @@ from replay.reader import read_truth
 from replay.truth import TruthPoses
 
 #: Band cuts queued for the tree process (about 100 kB each) before the reader waits: enough for
-#: the reader to keep going while the tree process starts and reads the truth (a few seconds),
+#: the reader to keep going while the tree process starts (about 0.2 s of scans; ~7 MB),
 #: bounded whatever the drive's length.
-MAX_CUTS_QUEUED = 256
+MAX_CUTS_QUEUED = 64
 _POLL_S = 0.5
 
 
