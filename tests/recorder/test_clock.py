@@ -89,13 +89,14 @@ def test_offset_estimator_median_jitter_and_minimum():
     assert e.jitter_s == pytest.approx((-5 - -20) / 2 * 1e-9)
 
 
-@given(st.integers(1_000_000_000 * 10**9, 3_000_000_000 * 10**9), st.integers(0, 604_799_999))
-def test_gps_time_agrees_with_the_protocol_parsers_conversion(ref, ms):
+def test_the_protocol_parsers_use_the_clocks_gps_time():
+    # one implementation: the parsers' names are the clock's functions, not a second copy
     from recorder.protocols import gpstime
 
-    assert resolve_ms_of_week(ms, ref) == gpstime.resolve_ms_of_week(ms, ref)
-    week, _ = utc_ns_to_gps_time(ref)
-    assert gps_time_to_utc_ns(week, ms) == gpstime.gps_to_utc_ns(week, ms)
+    assert gpstime.resolve_ms_of_week is resolve_ms_of_week
+    assert gpstime.gps_to_utc_ns is gps_time_to_utc_ns
+    assert gpstime.utc_ns_to_gps is utc_ns_to_gps_time
+    assert gpstime.LEAP_SECONDS == 18 and utc_ns(1980, 1, 6) == gpstime.GPS_EPOCH_UTC_NS
 
 
 def test_host_clock_ignores_wall_clock_steps(monkeypatch):
