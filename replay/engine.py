@@ -41,7 +41,6 @@ from replay.reader import (
     is_decoder_model,
     iter_scans,
     read_drive_info,
-    read_ins,
     read_ins_and_truth,
     read_truth,
     window_ns,
@@ -453,7 +452,7 @@ def run_replay(
     """Replay a drive: every tree through the pipeline (and the truth), every stage to ``sink``.
 
     With ``workers > 0`` this process only reads, decodes, logs and cuts the bands; the tree
-    stages (and the truth) run in a second process (:mod:`replay.tree_worker`).
+    stages run in a second process (:mod:`replay.tree_worker`), which gets the truth track too.
     """
     path = Path(path)
     info = read_drive_info(path, recover=config.recover)
@@ -464,20 +463,17 @@ def run_replay(
     ins_source = "none"
     truth_track = None
     try:
-        if in_process:
-            samples, truth_track = read_ins_and_truth(path, recover=config.recover)
-        else:  # the tree process reads the truth itself, on the other core
-            samples = read_ins(path, recover=config.recover)
+        samples, truth_track = read_ins_and_truth(path, recover=config.recover)  # one pass for both
         ins_source = samples.source
         timeline = build_timeline(samples)
     except NoInsError:
         truth_track = read_truth(path, recover=config.recover)  # a LiDAR-only capture: no trees
     truth = (
         TruthPoses(truth_track.t_s, truth_track.rotation, truth_track.translation)
-        if truth_track is not None and truth_track.t_s.size >= 2
+        if in_process and truth_track is not None and truth_track.t_s.size >= 2
         else None
     )
-    del truth_track  # TruthPoses holds what is needed
+    simulated = truth is not None or (truth_track is not None and truth_track.t_s.size >= 2)
     start_ns, end_ns = window_ns(path, config.window, recover=config.recover)
     pconf = pipeline_config(config)
     spacing = _spacing(info, config)
@@ -490,8 +486,9 @@ def run_replay(
         from replay.decode_worker import context
         from replay.tree_worker import TreeProcess, TreeSetup
 
-        setup = TreeSetup(str(path), config.recover, timeline, pconf, config, info.mount, spacing)
-        trees = TreeProcess(setup, context())
+        setup = TreeSetup(timeline, pconf, config, info.mount, spacing)
+        trees = TreeProcess(setup, truth_track, context())
+    del truth_track  # TruthPoses (here or in the tree process) holds what is needed
     outcomes: list[TreeOutcome] = []
     skipped: list[str] = []
     processed = 0
@@ -516,7 +513,6 @@ def run_replay(
     found = 0
     tree_skips: list[str] = []
     worker_peak = worker_cpu = 0.0
-    simulated = truth is not None
     try:
         for scan in _scans(path, config, start_ns, end_ns, info.lidar_model):
             n_scans += 1
@@ -541,7 +537,6 @@ def run_replay(
                 handle(position, res)
             assert trees.report is not None
             found, tree_skips = trees.report.trees_found, list(trees.report.skipped)
-            simulated = trees.report.simulated
             worker_peak, worker_cpu = trees.report.peak_mb, trees.report.cpu_s
         else:
             run_here(tracker.finish())

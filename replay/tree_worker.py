@@ -2,11 +2,11 @@
 
 The main process reads, decodes and logs every rotation and cuts out the target-row band (a
 fifth of the points); everything after that (base_link, times, along-row coordinates, tree
-finding, the per-tree pipeline and, on simulated drives, the truth, which this process reads from
-the file itself) runs here, on the other core. Band cuts travel through a bounded queue, so a slow
-tree process holds the reader back instead of queueing the drive in memory; outcomes come back
-with their row position for logging. Any failure here comes back as one line and is raised in the main
-process.
+finding, the per-tree pipeline and, on simulated drives, the scoring against the truth track,
+the first thing sent) runs here, on the other core. Band cuts travel through a bounded queue, so
+a slow tree process holds the reader back instead of queueing the drive in memory; outcomes come
+back with their row position for logging. Any failure here comes back as one line and is raised
+in the main process.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from canopycorr.frames import Transform
 from canopycorr.pipeline import PipelineConfig
 from canopycorr.timeline import InsTimeline
 from replay.engine import BandCut, ReplayConfig, TreeJob, TreeOutcome, TreeTracker, band_from_cut, run_tree
-from replay.reader import read_truth
+from replay.reader import TruthTrack, read_truth
 from replay.truth import TruthPoses
 
 #: Band cuts queued for the tree process (about 100 kB each) before the reader waits: enough for
@@ -53,8 +53,6 @@ class TreeProcessReport:
 class TreeSetup:
     """Everything the tree process needs besides the band cuts."""
 
-    path: str
-    recover: bool
     timeline: InsTimeline
     pipeline: PipelineConfig
     replay: ReplayConfig
@@ -72,7 +70,12 @@ def truth_poses(path: str | Path, *, recover: bool = False) -> TruthPoses | None
 
 def _serve(setup: TreeSetup, inbox: Any, outbox: Any) -> None:
     try:
-        truth = truth_poses(setup.path, recover=setup.recover)
+        track: TruthTrack | None = inbox.get()  # the first message: the truth track (or None)
+        truth = (
+            None
+            if track is None or track.t_s.size < 2
+            else TruthPoses(track.t_s, track.rotation, track.translation)
+        )
         tracker = TreeTracker(setup.spacing_m, setup.replay.lookahead_spacings)
 
         def run(jobs: list[TreeJob]) -> None:
@@ -103,8 +106,9 @@ def _serve(setup: TreeSetup, inbox: Any, outbox: Any) -> None:
 class TreeProcess:
     """Client side: start the process, feed it band cuts, collect outcomes as they come."""
 
-    def __init__(self, setup: TreeSetup, ctx: BaseContext) -> None:
+    def __init__(self, setup: TreeSetup, truth: TruthTrack | None, ctx: BaseContext) -> None:
         self._inbox = ctx.Queue(maxsize=MAX_CUTS_QUEUED)
+        self._inbox.put(truth)  # through the queue, so this process lets go of it once sent
         self._outbox = ctx.Queue()
         self._proc = ctx.Process(target=_serve, args=(setup, self._inbox, self._outbox), daemon=True)  # type: ignore[attr-defined]
         # Started from a thread: the fork server may still be importing, and the reader need not wait.
