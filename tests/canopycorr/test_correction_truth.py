@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from canopycorr.correction import Pose, attitude_difference, correct, correct_points
+from canopycorr.correction import Pose, attitude_difference, correct, correct_points, relative_rotation
 from canopycorr.frames import nozzle_lever_arm
 from recorder.sim import SimConfig, SimulatedDrive
 
@@ -52,3 +52,37 @@ def test_models_against_the_simulators_truth(site: str) -> None:
         assert abs(e_flipped - e_so3) < 0.01, (tree, e_flipped, e_so3)  # flipped roll ~ SO(3)
         assert e_so3 < e_none < e_paper, (tree, e_so3, e_none, e_paper)
     assert rolling >= 3
+
+
+def _residual_spread(truth: np.ndarray, predicted: np.ndarray) -> float:
+    """RMS distance of the residuals from their mean: 0 when prediction and truth differ by a shift."""
+    residual = truth - predicted
+    return float(np.sqrt(np.mean(np.sum((residual - residual.mean(axis=0)) ** 2, axis=1))))
+
+
+@pytest.mark.parametrize("site", ["site1", "site2", "site3"])
+def test_so3_turns_the_canopy_the_right_way(site: str) -> None:
+    """Between sensing and spraying the canopy undergoes one rotation and one translation, so the
+    residual of a correctly oriented rotation is one vector for every point (zero spread), whatever
+    the translation that so3 ignores. R_spray^T R_sense gives that; its inverse does not."""
+    truth = SimulatedDrive(SimConfig(site=site, duration_s=14.0, seed=5)).truth
+    turned = 0
+    for tree in truth.sensed_trees():
+        t_sense = truth.sensing_time(tree)
+        for distance in (2.44, 4.88, 7.32):
+            try:
+                t_spray, canopy_nozzle = truth.canopy_points_nozzle(tree, distance)
+            except ValueError:
+                continue  # the nozzle does not reach this tree inside the drive
+            rot, pos = truth.body_poses(np.array([t_sense, t_spray]))
+            sense, spray = Pose(t_sense, rot[0], pos[0]), Pose(t_spray, rot[1], pos[1])
+            canopy_body = truth.canopy_points_body(tree, t_sense)
+            so3 = correct("so3", canopy_body, sense, spray, nozzle_lever_arm(distance))
+            assert _residual_spread(canopy_nozzle, so3) < 1e-9, (tree, distance)
+            rel = relative_rotation(sense.rotation, spray.rotation)
+            inverse = canopy_body @ rel  # rows: rel^T @ p, the opposite direction
+            angle = np.degrees(np.arccos(np.clip((np.trace(rel) - 1) / 2, -1, 1)))
+            if angle > 1.0:  # a real attitude change: the wrong direction must be clearly worse
+                assert _residual_spread(canopy_nozzle, inverse) > 0.01, (tree, distance, angle)
+                turned += 1
+    assert turned >= 3
