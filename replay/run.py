@@ -9,6 +9,7 @@ from typing import Any
 import polars as pl
 from tqdm import tqdm
 
+from recorder.reading import DriveReadError
 from replay.engine import ReplayConfig, ReplayOutput, default_workers, run_replay
 from replay.reader import lidar_message_count
 from replay.results import results_table, summarize, write_results, write_summary
@@ -56,6 +57,11 @@ def replay_drive(
     """Replay with the Rerun logger when a sink is asked for, then write the tables."""
     from replay.rerun_log import RerunLogger, open_recording
 
+    try:  # bad input fails here, before a recording or a progress bar exists
+        with Path(drive).open("rb"):
+            pass
+    except OSError as e:
+        raise DriveReadError(f"{drive}: cannot open ({e.strerror})") from None
     logger = None
     if rrd is not None or spawn or connect is not None:
         logger = RerunLogger(

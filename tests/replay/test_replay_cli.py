@@ -39,6 +39,16 @@ def test_missing_drive_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture
     assert len(err.splitlines()) == 1 and "nope.mcap" in err
 
 
+def test_missing_drive_creates_no_output(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Bad input fails before a recording or a progress bar exists."""
+    rrd = tmp_path / "out.rrd"
+    code = main(["replay", str(tmp_path / "nope.mcap"), "--rrd", str(rrd)])
+    err = capsys.readouterr().err.strip()
+    assert code == EXIT_BAD_INPUT
+    assert err.splitlines() == [err] and "cannot open" in err
+    assert not rrd.exists()
+
+
 def test_not_an_mcap_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"hello world, not a drive")
