@@ -3,7 +3,6 @@
 * :mod:`recorder.protocols.position` - VLP-16 512-byte position (telemetry) packet.
 * :mod:`recorder.protocols.inertiallabs` - Inertial Labs binary frames, OPVT (0x52) output.
 * :mod:`recorder.protocols.nmea` - NMEA 0183 checksum, ``$PASHR``/``$GPGGA``/``$GPRMC``/``$GPHDT``.
-* :mod:`recorder.protocols.gpstime` - GPS week/ms-of-week <-> UTC nanoseconds.
 
 Layouts follow the project's sensor notes (docs/sensors.md). Decoders never raise on a corrupt
 stream: streaming parsers skip to the next frame and count what they dropped; one-shot decoders of a

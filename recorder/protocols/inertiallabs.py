@@ -26,8 +26,8 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 
+from recorder.clock import resolve_ms_of_week, utc_ns_to_gps_time
 from recorder.protocols import ProtocolError
-from recorder.protocols.gpstime import resolve_ms_of_week, utc_ns_to_gps
 from recorder.records import InsSolution
 
 HEADER = b"\xaa\x55"
@@ -208,7 +208,7 @@ def encode_opvt_payload(data: OpvtData) -> bytes:
 def opvt_data(sol: InsSolution, extras: ImuExtras | None = None) -> OpvtData:
     """Combine a solution and the sensor extras into the OPVT field set."""
     ex = extras or ImuExtras()
-    ms = sol.gps_ms_of_week if sol.gps_ms_of_week >= 0 else utc_ns_to_gps(sol.device_time_ns)[1]
+    ms = sol.gps_ms_of_week if sol.gps_ms_of_week >= 0 else utc_ns_to_gps_time(sol.device_time_ns)[1]
     ve, vn, vu = (0.0 if v != v else v for v in sol.velocity_enu_mps)
     glat, glon, galt = ex.gnss_position or (sol.latitude_deg, sol.longitude_deg, sol.altitude_m)
     return OpvtData(

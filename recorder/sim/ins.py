@@ -15,8 +15,8 @@ from numpy.typing import NDArray
 
 from canopycorr.frames import matrix_to_attitude
 from canopycorr.geodesy import LocalTangentPlane
+from recorder.clock import utc_ns_to_gps_time
 from recorder.protocols import nmea
-from recorder.protocols.gpstime import utc_ns_to_gps
 from recorder.protocols.inertiallabs import ImuExtras, encode_opvt
 from recorder.records import InsSolution
 from recorder.sim.clocks import Clocks
@@ -88,7 +88,7 @@ def simulate_ins(
 
     out = []
     for k in range(n):
-        week_ms = utc_ns_to_gps(int(t_ns[k]), config.clock.leap_seconds)[1]
+        week_ms = utc_ns_to_gps_time(int(t_ns[k]), config.clock.leap_seconds)[1]
         sol = InsSolution(
             device_time_ns=int(t_ns[k]),
             roll_deg=float(roll[k]),

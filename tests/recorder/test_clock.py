@@ -10,7 +10,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from recorder.clock import (
+    GPS_EPOCH_UTC_NS,
     HOUR_NS,
+    LEAP_SECONDS,
     HostClock,
     OffsetEstimator,
     gps_time_to_utc_ns,
@@ -90,13 +92,15 @@ def test_offset_estimator_median_jitter_and_minimum():
 
 
 def test_the_protocol_parsers_use_the_clocks_gps_time():
-    # one implementation: the parsers' names are the clock's functions, not a second copy
-    from recorder.protocols import gpstime
+    # one implementation: the parser and the simulator call the clock's functions, not a second copy
+    from recorder.protocols import inertiallabs
+    from recorder.sim import ins
 
-    assert gpstime.resolve_ms_of_week is resolve_ms_of_week
-    assert gpstime.gps_to_utc_ns is gps_time_to_utc_ns
-    assert gpstime.utc_ns_to_gps is utc_ns_to_gps_time
-    assert gpstime.LEAP_SECONDS == 18 and utc_ns(1980, 1, 6) == gpstime.GPS_EPOCH_UTC_NS
+    assert inertiallabs.resolve_ms_of_week is resolve_ms_of_week
+    assert inertiallabs.utc_ns_to_gps_time is utc_ns_to_gps_time
+    assert ins.utc_ns_to_gps_time is utc_ns_to_gps_time
+    assert LEAP_SECONDS == 18 and utc_ns(1980, 1, 6) == GPS_EPOCH_UTC_NS
+    assert gps_time_to_utc_ns(*utc_ns_to_gps_time(utc_ns(2021, 6, 1))) == utc_ns(2021, 6, 1)
 
 
 def test_host_clock_ignores_wall_clock_steps(monkeypatch):

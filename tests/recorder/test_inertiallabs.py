@@ -8,8 +8,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from recorder.clock import LEAP_SECONDS, resolve_ms_of_week
+from recorder.clock import gps_time_to_utc_ns as gps_to_utc_ns
+from recorder.clock import utc_ns_to_gps_time as utc_ns_to_gps
 from recorder.protocols import ProtocolError
-from recorder.protocols.gpstime import LEAP_SECONDS, gps_to_utc_ns, resolve_ms_of_week, utc_ns_to_gps
 from recorder.protocols.inertiallabs import (
     OPVT_FRAME_SIZE,
     FrameParser,
