@@ -504,13 +504,11 @@ __all__ = [
 
 
 def lidar_message_count(path: str | Path, *, recover: bool = False) -> int | None:
-    """Rotations in the file from the summary (None when unknown, e.g. in recover mode)."""
-    if recover:
-        return None
-    try:
-        with open_drive(path) as drive:
-            if not drive.has_summary:
-                return None
-            return drive.message_counts().get(lf.TOPIC_VELODYNE_PACKETS, 0)
-    except DriveReadError:
-        return None
+    """Rotations in the file from the summary (None when unknown: recover mode, no summary).
+
+    It opens the drive, so a file that cannot be read fails here with its :class:`DriveReadError`.
+    """
+    with open_drive(path, recover=True if recover else None) as drive:
+        if drive.recover:
+            return None
+        return drive.message_counts().get(lf.TOPIC_VELODYNE_PACKETS, 0)

@@ -9,7 +9,6 @@ from typing import Any
 import polars as pl
 from tqdm import tqdm
 
-from recorder.reading import DriveReadError
 from replay.engine import ReplayConfig, ReplayOutput, default_workers, run_replay
 from replay.reader import lidar_message_count
 from replay.results import results_table, summarize, write_results, write_summary
@@ -57,11 +56,7 @@ def replay_drive(
     """Replay with the Rerun logger when a sink is asked for, then write the tables."""
     from replay.rerun_log import RerunLogger, open_recording
 
-    try:  # bad input fails here, before a recording or a progress bar exists
-        with Path(drive).open("rb"):
-            pass
-    except OSError as e:
-        raise DriveReadError(f"{drive}: cannot open ({e.strerror})") from None
+    total = lidar_message_count(drive, recover=config.recover)  # bad input fails before any output
     logger = None
     if rrd is not None or spawn or connect is not None:
         logger = RerunLogger(
@@ -69,7 +64,6 @@ def replay_drive(
         )
     bar = None
     if progress:
-        total = lidar_message_count(drive, recover=config.recover)
         bar = tqdm(total=total, unit="scan", desc=f"replay {drive.name}", dynamic_ncols=True)
 
     def tick(_n: int, _points: int) -> None:
