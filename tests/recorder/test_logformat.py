@@ -13,7 +13,7 @@ from mcap_ros2._dynamic import serialize_dynamic
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from recorder import logformat as lf
-from recorder.cdr import join_ns, split_ns
+from recorder.cdr import CdrWriter, join_ns, split_ns
 from recorder.records import InsSolution
 
 _ENCODERS: dict[str, object] = {}
@@ -348,3 +348,188 @@ def test_every_topic_has_a_msgdef():
     for topic, schema in lf.TOPIC_SCHEMAS.items():
         assert schema in lf.MSGDEFS, topic
         assert schema in lf.DECODERS, topic
+
+
+# --- batch decoders ---------------------------------------------------------------------------------
+def _bits(a: object) -> bytes:
+    return np.ascontiguousarray(np.asarray(a, dtype=np.float64)).tobytes()
+
+
+def _assert_pose_batch_matches(payloads: list[bytes], batch: lf.PoseArrays) -> None:
+    assert len(batch) == len(payloads)
+    for i, data in enumerate(payloads):
+        one = lf.decode_pose_stamped(data)
+        assert int(batch.stamp_ns[i]) == one.stamp_ns
+        assert _bits(batch.translation[i]) == _bits(one.translation)
+        assert _bits(batch.quaternion_xyzw[i]) == _bits(one.quaternion_xyzw)
+
+
+def _assert_ins_batch_matches(payloads: list[bytes], batch: lf.InsSolutionArrays) -> None:
+    assert len(batch) == len(payloads)
+    for i, data in enumerate(payloads):
+        s = lf.decode_ins_solution(data)
+        assert int(batch.device_time_ns[i]) == s.device_time_ns
+        assert int(batch.stamp_ns[i]) == s.device_time_ns  # the encoder stamps the header with it
+        assert int(batch.gps_ms_of_week[i]) == s.gps_ms_of_week
+        assert int(batch.status[i]) == s.status
+        assert _bits(batch.values[i]) == _bits(
+            (s.roll_deg, s.pitch_deg, s.yaw_deg, s.latitude_deg, s.longitude_deg, s.altitude_m)
+        )
+        assert _bits(batch.velocity_enu_mps[i]) == _bits(s.velocity_enu_mps)
+        assert _bits(batch.std[i]) == _bits(
+            (s.roll_std_deg, s.pitch_std_deg, s.yaw_std_deg, *s.position_std_m)
+        )
+
+
+# frame ids of one payload length ("a".."abcd" pad to the same size) and of others: both the
+# length grouping and the per-row fallback inside a group are exercised
+_FRAME_IDS = ["world", "a", "abc", "abcd", "", "map", "world", "odom-long-frame-id", "ab"]
+
+
+def _poses(n: int, seed: int) -> list[bytes]:
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(seed)
+    rots = Rotation.random(n, random_state=seed).as_matrix()
+    return [
+        lf.encode_pose_stamped(
+            int(rng.integers(0, 2**31 * 10**9)),
+            rots[i],
+            rng.normal(size=3) * 100,
+            _FRAME_IDS[i % len(_FRAME_IDS)],
+        )
+        for i in range(n)
+    ]
+
+
+def test_pose_batch_equals_per_message_decode_with_mixed_frame_ids():
+    payloads = _poses(57, seed=4)
+    assert len({len(p) for p in payloads}) >= 3
+    _assert_pose_batch_matches(payloads, lf.decode_pose_stamped_batch(payloads))
+    # one length group holding several frame ids: the rows decoder itself
+    length = len(payloads[1])
+    same = [p for p in payloads if len(p) == length]
+    assert len({lf.decode_pose_stamped(p).frame_id for p in same}) >= 3
+    rows = np.frombuffer(b"".join(same), dtype=np.uint8).reshape(len(same), length)
+    _assert_pose_batch_matches(same, lf.decode_pose_stamped_rows(rows))
+
+
+def test_ins_batch_equals_per_message_decode_with_mixed_frame_ids():
+    rng = np.random.default_rng(9)
+    payloads = []
+    for i in range(41):
+        v = rng.normal(size=15) * 50
+        sol = InsSolution(
+            device_time_ns=int(rng.integers(0, 2**31 * 10**9)),
+            roll_deg=v[0],
+            pitch_deg=v[1],
+            yaw_deg=v[2],
+            latitude_deg=v[3],
+            longitude_deg=v[4],
+            altitude_m=v[5],
+            velocity_enu_mps=(v[6], v[7], v[8]),
+            gps_ms_of_week=int(rng.integers(-1, 604_800_000)),
+            status=int(rng.integers(-(2**31), 2**31)),
+            roll_std_deg=v[9],
+            pitch_std_deg=v[10],
+            yaw_std_deg=v[11],
+            position_std_m=(v[12], v[13], v[14]),
+        )
+        payloads.append(lf.encode_ins_solution(sol, _FRAME_IDS[i % len(_FRAME_IDS)]))
+    assert len({len(p) for p in payloads}) >= 3
+    _assert_ins_batch_matches(payloads, lf.decode_ins_solution_batch(payloads))
+
+
+def test_empty_batches_have_the_column_shapes():
+    poses = lf.decode_pose_stamped_batch([])
+    assert poses.stamp_ns.shape == (0,) and poses.translation.shape == (0, 3)
+    assert poses.quaternion_xyzw.shape == (0, 4)
+    ins = lf.decode_ins_solution_batch([])
+    assert ins.values.shape == (0, 6) and ins.std.shape == (0, 6) and ins.status.dtype == np.int32
+
+
+def test_corrupted_message_in_the_middle_raises_the_per_message_error():
+    payloads = _poses(30, seed=1)
+    truncated = list(payloads)
+    truncated[12] = truncated[12][:-9]
+    with pytest.raises(lf.BatchDecodeError, match=r"message 12 of the batch: .*while reading pose") as exc:
+        lf.decode_pose_stamped_batch(truncated)
+    assert exc.value.index == 12 and isinstance(exc.value, lf.LogFormatError)
+    with pytest.raises(lf.LogFormatError, match="while reading pose"):
+        lf.decode_pose_stamped(truncated[12])
+    # same length as its neighbours, but a frame_id length that runs past the end
+    bad_len = list(payloads)
+    bad_len[7] = bad_len[7][:12] + (10_000).to_bytes(4, "little") + bad_len[7][16:]
+    with pytest.raises(lf.BatchDecodeError, match=r"message 7 of the batch: .*header\.frame_id"):
+        lf.decode_pose_stamped_batch(bad_len)
+    # not little-endian CDR, and two bad messages: the first one is named
+    two = list(payloads)
+    two[20] = b"\x00\x00" + two[20][2:]
+    two[25] = two[25][:30]
+    with pytest.raises(lf.BatchDecodeError, match=r"message 20 of the batch: .*not little-endian CDR"):
+        lf.decode_pose_stamped_batch(two)
+
+
+def test_corrupted_ins_solution_names_the_field():
+    sol = InsSolution(1_700_000_000_000_000_000, 1.0, 2.0, 3.0, 45.0, 7.0, 100.0)
+    payloads = [lf.encode_ins_solution(sol) for _ in range(10)]
+    payloads[4] = payloads[4][:60]
+    with pytest.raises(lf.BatchDecodeError, match=r"message 4 of the batch: .*attitude/position/velocity"):
+        lf.decode_ins_solution_batch(payloads)
+
+
+def test_layout_probe_disagreeing_with_the_decoder_falls_back_to_it(monkeypatch):
+    import dataclasses
+
+    def wrong_layout(first: bytes) -> tuple[int, np.dtype]:
+        end, dtype = lf._pose_layout(first)
+        fields = dict(dtype.fields or {})
+        names = list(fields)
+        offsets = [fields[n][1] for n in names]
+        offsets[names.index("pose")] -= 8  # one field off
+        return end, np.dtype(
+            {
+                "names": names,
+                "formats": [fields[n][0] for n in names],
+                "offsets": offsets,
+                "itemsize": dtype.itemsize,
+            }
+        )
+
+    monkeypatch.setattr(lf, "_POSE_CODEC", dataclasses.replace(lf._POSE_CODEC, layout=wrong_layout))
+    payloads = _poses(12, seed=2)
+    _assert_pose_batch_matches(payloads, lf.decode_pose_stamped_batch(payloads))
+
+
+any_float = st.floats(allow_nan=True, allow_infinity=True, width=64) | st.integers(0, 2**64 - 1).map(
+    lambda b: float(np.array([b], dtype=np.uint64).view(np.float64)[0])
+)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(
+        st.tuples(stamps, st.sampled_from(_FRAME_IDS), st.lists(any_float, min_size=15, max_size=15)),
+        min_size=1,
+        max_size=12,
+    )
+)
+def test_batch_round_trips_random_values_bit_for_bit(items):
+    ins_payloads, pose_payloads, expected = [], [], []
+    for t, frame_id, v in items:
+        sol = InsSolution(t, *v[:6], (v[6], v[7], v[8]), 5, 0, v[9], v[10], v[11], (v[12], v[13], v[14]))
+        ins_payloads.append(lf.encode_ins_solution(sol, frame_id))
+        w = CdrWriter()  # a PoseStamped of arbitrary float bits (no rotation matrix in between)
+        w.header(t, frame_id)
+        w.f64s(v[:7])
+        pose_payloads.append(w.done())
+        expected.append(v)
+    ins = lf.decode_ins_solution_batch(ins_payloads)
+    _assert_ins_batch_matches(ins_payloads, ins)
+    assert _bits(ins.values) == _bits([v[:6] for v in expected])
+    assert ins.device_time_ns.tolist() == [t for t, _, _ in items]
+    poses = lf.decode_pose_stamped_batch(pose_payloads)
+    _assert_pose_batch_matches(pose_payloads, poses)
+    assert poses.stamp_ns.tolist() == [t for t, _, _ in items]
+    assert _bits(poses.translation) == _bits([v[:3] for v in expected])
+    assert _bits(poses.quaternion_xyzw) == _bits([v[3:7] for v in expected])
