@@ -5,21 +5,31 @@ shared chunks. A generic MCAP read parses every record of every chunk it touches
 small INS topics costs as much as reading the whole file. The MCAP message indexes (one per
 channel per chunk, written by the recorder) give each message's offset inside the decompressed
 chunk: this reader decompresses the chunks that hold the wanted channels and cuts out just those
-messages. Files without a summary (or without indexes) go through :mod:`recorder.reading`.
+messages. :func:`iter_indexed` yields them one by one; :func:`iter_indexed_rows` hands them on as
+byte rows per chunk, topic and payload length, for decoding many at once. Files without a summary
+(or without indexes) go through :mod:`recorder.reading`.
 """
 
 from __future__ import annotations
 
+import io
+import os
 import struct
+from collections import deque
 from collections.abc import Iterable, Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
 from mcap.records import Chunk, ChunkIndex, MessageIndex
+from numpy.typing import NDArray
 
 _OP_MESSAGE = 0x05
+_OP_MESSAGE_INDEX = 0x07
 _HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
 _HEAD_AFTER_LENGTH = 2 + 4 + 8 + 8
 
@@ -66,6 +76,171 @@ def _iter(
                     )
                 start = offset + _HEAD.size
                 yield wanted[cid], log_time, bytes(data[start : offset + 9 + length])
+
+
+@dataclass(frozen=True, eq=False)
+class TopicRows:
+    """Payloads of one topic in one chunk that share a length: rows of an (N, L) uint8 array.
+
+    ``order`` is each row's rank among the topic's messages of the chunk (log-time order, as
+    :func:`iter_indexed` yields them), ``log_time_ns`` its MCAP log time.
+    """
+
+    topic: str
+    order: NDArray[np.int64]
+    log_time_ns: NDArray[np.int64]
+    rows: NDArray[np.uint8]
+
+
+@dataclass(frozen=True, eq=False)
+class ChunkRows:
+    """The wanted messages of one chunk, grouped per topic and payload length."""
+
+    counts: dict[str, int]
+    groups: list[TopicRows]
+
+
+_INDEX_HEAD = struct.Struct("<BQHI")  # MessageIndex: opcode, record length, channel id, records length
+_INDEX_ENTRY = np.dtype([("log_time", "<u8"), ("offset", "<u8")])
+_HEAD_DTYPE = np.dtype(
+    [
+        ("opcode", "u1"),
+        ("length", "<u8"),
+        ("channel", "<u2"),
+        ("sequence", "<u4"),
+        ("log", "<u8"),
+        ("pub", "<u8"),
+    ]
+)
+
+
+def iter_indexed_rows(
+    path: str | Path, topics: Iterable[str], *, threads: int | None = None
+) -> Iterator[ChunkRows] | None:
+    """The topics' payloads chunk by chunk as byte rows, for decoding many messages at once.
+
+    The same messages, order and checks as :func:`iter_indexed`, without a Python object per
+    message: message indexes and record headers are read with numpy, and chunks are decompressed
+    in ``threads`` background threads (default: up to 2 cores) a few chunks ahead, so memory stays
+    bounded. None when the file has no summary or no message indexes (or indexes that are not
+    right after their chunk).
+    """
+    p = Path(path)
+    try:
+        with p.open("rb") as f:
+            summary = SeekingReader(f).get_summary()
+    except (McapError, struct.error, ValueError, OSError, EOFError):
+        return None
+    if summary is None or not summary.chunk_indexes:
+        return None
+    wanted = {cid: ch.topic for cid, ch in summary.channels.items() if ch.topic in set(topics)}
+    if any(not ci.message_index_offsets and ci.message_index_length for ci in summary.chunk_indexes):
+        return None
+    if not all(_index_after_chunk(ci) for ci in summary.chunk_indexes):
+        return None
+    n_threads = max(1, min(2, os.cpu_count() or 1)) if threads is None else max(1, threads)
+    return _iter_rows(p, summary.chunk_indexes, wanted, n_threads)
+
+
+def _index_after_chunk(ci: ChunkIndex) -> bool:
+    """Whether the chunk's message indexes lie right after it, as the MCAP specification puts them
+    (then one read gets the chunk and its indexes)."""
+    end = ci.chunk_start_offset + ci.chunk_length
+    return all(end <= off < end + ci.message_index_length for off in ci.message_index_offsets.values())
+
+
+def _parse_index(blob: memoryview, at: int, cid: int, offset: int, path: Path) -> NDArray[np.void]:
+    """The (log time, offset) entries of the MessageIndex record at ``blob[at:]`` (file ``offset``)."""
+    if at < 0 or at + _INDEX_HEAD.size > len(blob):
+        raise McapError(f"{path}: message index of channel {cid} at offset {offset} is truncated")
+    opcode, _length, channel, n_bytes = _INDEX_HEAD.unpack_from(blob, at)
+    body = blob[at + _INDEX_HEAD.size : at + _INDEX_HEAD.size + n_bytes]
+    if (
+        opcode != _OP_MESSAGE_INDEX
+        or channel != cid
+        or len(body) != n_bytes
+        or n_bytes % _INDEX_ENTRY.itemsize
+    ):
+        raise McapError(f"{path}: message index of channel {cid} at offset {offset} is not one")
+    return np.frombuffer(body, dtype=_INDEX_ENTRY)
+
+
+def _iter_rows(
+    path: Path, chunk_indexes: list[ChunkIndex], wanted: dict[int, str], threads: int
+) -> Iterator[ChunkRows]:
+    """One file read per chunk (the chunk record and the message indexes after it) in this
+    thread; parsing, decompression and row gathering in the pool, in chunk order."""
+    pending: deque[Future[ChunkRows]] = deque()
+    with path.open("rb") as f, ThreadPoolExecutor(threads, thread_name_prefix="mcap-chunk") as pool:
+        for ci in chunk_indexes:
+            offsets = {cid: off for cid, off in ci.message_index_offsets.items() if cid in wanted}
+            if not offsets:
+                continue
+            start = ci.chunk_start_offset
+            region_end = start + ci.chunk_length + ci.message_index_length
+            f.seek(start)
+            blob = f.read(region_end - start)
+            pending.append(pool.submit(_load_rows, path, blob, ci, offsets, wanted))
+            if len(pending) > threads:
+                yield pending.popleft().result()
+        while pending:
+            yield pending.popleft().result()
+
+
+def _load_rows(
+    path: Path,
+    blob: bytes,
+    ci: ChunkIndex,
+    offsets: dict[int, int],
+    wanted: dict[int, str],
+) -> ChunkRows:
+    view = memoryview(blob)
+    if len(view) < ci.chunk_length:
+        raise McapError(f"{path}: chunk at offset {ci.chunk_start_offset} is truncated")
+    chunk = Chunk.read(ReadDataStream(io.BytesIO(view[1 + 8 : ci.chunk_length])))
+    base = ci.chunk_start_offset
+    indexes = {cid: _parse_index(view, off - base, cid, off, path) for cid, off in offsets.items()}
+    return _chunk_rows(path, _decompress(chunk, path), indexes, wanted)
+
+
+def _chunk_rows(
+    path: Path, raw: bytes, indexes: dict[int, NDArray[np.void]], wanted: dict[int, str]
+) -> ChunkRows:
+    data = np.frombuffer(raw, dtype=np.uint8)
+    counts: dict[str, int] = {}
+    groups: list[TopicRows] = []
+    for cid, index in indexes.items():
+        order = np.lexsort((index["offset"], index["log_time"]))  # as _iter: (log time, offset)
+        log_time = index["log_time"][order].astype(np.int64)
+        offset = index["offset"][order].astype(np.int64)
+        topic = wanted[cid]
+        counts[topic] = int(offset.size)
+        if offset.size == 0:
+            continue
+        bad = (offset < 0) | (offset + _HEAD.size > data.size)
+        if bad.any():
+            raise McapError(
+                f"{path}: message index of channel {cid} points at offset {int(offset[bad][0])} wrongly"
+            )
+        head = data[offset[:, None] + np.arange(_HEAD.size)].view(_HEAD_DTYPE)[:, 0]
+        bad = (head["opcode"] != _OP_MESSAGE) | (head["channel"] != cid)
+        length = head["length"].astype(np.int64) - _HEAD_AFTER_LENGTH
+        bad |= (length < 0) | (offset + _HEAD.size + length > data.size)
+        if bad.any():
+            raise McapError(
+                f"{path}: message index of channel {cid} points at offset {int(offset[bad][0])} wrongly"
+            )
+        start = offset + _HEAD.size
+        rank = np.arange(offset.size, dtype=np.int64)
+        if length[0] == length.max() == length.min():  # the usual case: one length for the topic
+            n = int(length[0])
+            groups.append(TopicRows(topic, rank, log_time, data[start[:, None] + np.arange(n)]))
+            continue
+        for n in np.unique(length).tolist():
+            sel = np.flatnonzero(length == n)
+            rows = data[start[sel, None] + np.arange(n)]
+            groups.append(TopicRows(topic, rank[sel], log_time[sel], rows))
+    return ChunkRows(counts, groups)
 
 
 def _decompress(chunk: Chunk, path: Path) -> bytes:

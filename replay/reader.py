@@ -12,11 +12,10 @@ plus velodyne-decoder's firing offset inside the scan.
 from __future__ import annotations
 
 import json
-from array import array
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple
+from typing import NamedTuple, TypeVar
 
 import numpy as np
 import velodyne_decoder as vd
@@ -29,7 +28,7 @@ from canopycorr.timeline import InsTimeline
 from recorder import logformat as lf
 from recorder.reading import DriveReadError, open_drive
 from recorder.records import InsSolution
-from replay.indexed import iter_indexed
+from replay.indexed import iter_indexed, iter_indexed_rows
 
 FloatArray = NDArray[np.float64]
 
@@ -390,56 +389,139 @@ def read_ins_and_truth(
 ) -> tuple[InsSamples, TruthTrack | None]:
     """The INS (as :func:`read_ins`) and the truth track (as :func:`read_truth`) in one pass.
 
-    Values go straight into flat arrays (48 bytes a sample, 56 a truth pose), not objects.
+    The payloads are gathered as byte rows and decoded many at once
+    (:func:`recorder.logformat.decode_ins_solution_rows`), bit-identical to decoding them one by
+    one; values go straight into flat arrays (48 bytes a sample, 56 a truth pose), not objects.
     """
     topics = [lf.TOPIC_INS_SOLUTION] + ([lf.TOPIC_TRUTH_POSE] if truth else [])
-    times: list[int] = []
-    values = array("d")
-    poses = _PoseBuffer()
-    for raw in iter_messages(path, topics, recover=recover):
-        try:
-            if raw.topic == lf.TOPIC_INS_SOLUTION:
-                values.extend(_attitude_position(lf.decode_ins_solution(raw.data)))
-                times.append(raw.log_time_ns)
-            else:
-                poses.add(lf.decode_pose_stamped(raw.data))
-        except lf.LogFormatError as exc:
-            raise ReplayInputError(f"{path}: {raw.topic} at log time {raw.log_time_ns} ns: {exc}") from exc
+    gathered = _gather(path, topics, recover)
+    ins = gathered[lf.TOPIC_INS_SOLUTION]
+    values = _decode_topic(path, ins, lf.decode_ins_solution_rows, lambda a: {"values": a.values})["values"]
+    track = _truth_track(path, gathered[lf.TOPIC_TRUTH_POSE]) if truth else None
+    times = ins.log_time_ns
     source = lf.TOPIC_INS_SOLUTION
-    if not times:
-        times, sols = _solutions_from_raw(path, recover)
-        for sol in sols:
-            values.extend(_attitude_position(sol))
+    if not times.size:
+        raw_times, sols = _solutions_from_raw(path, recover)
+        times = np.asarray(raw_times, dtype=np.int64)
+        values = np.array([_attitude_position(sol) for sol in sols], dtype=np.float64).reshape(-1, 6)
         source = lf.TOPIC_INS_RAW
-    if not times:
+    if not times.size:
         raise NoInsError(
             f"{path}: no INS data (neither {lf.TOPIC_INS_SOLUTION} nor {lf.TOPIC_INS_RAW}); "
             "the correction needs the vehicle's attitude"
         )
-    flat = np.frombuffer(values, dtype=np.float64).reshape(-1, 6).copy()
-    return InsSamples(np.asarray(times, dtype=np.int64), flat, source), poses.track()
+    return InsSamples(times, values, source), track
 
 
-class _PoseBuffer:
-    """Truth poses gathered as flat arrays: time, quaternion xyzw, translation."""
+@dataclass(frozen=True, eq=False)
+class _Gathered:
+    """One topic's payloads in read order: log times, and byte rows grouped by payload length
+    (``groups[L] = (positions in read order, rows (n, L))``)."""
 
-    def __init__(self) -> None:
-        self.t: list[int] = []
-        self.v = array("d")
+    topic: str
+    log_time_ns: NDArray[np.int64]
+    groups: dict[int, tuple[NDArray[np.int64], NDArray[np.uint8]]]
 
-    def add(self, pose: lf.PoseMsg) -> None:
-        self.t.append(pose.stamp_ns)
-        self.v.extend(pose.quaternion_xyzw)
-        self.v.extend(pose.translation)
 
-    def track(self) -> TruthTrack | None:
-        if not self.t:
-            return None
-        t = np.asarray(self.t, dtype=np.int64)
-        v = np.frombuffer(self.v, dtype=np.float64).reshape(-1, 7)
-        order = np.argsort(t, kind="stable")
-        rot = Rotation.from_quat(v[order, :4]).as_matrix()  # all at once, not one per message
-        return TruthTrack(t[order] / _NS, rot, v[order, 4:].copy())
+def _gather(path: str | Path, topics: list[str], recover: bool) -> dict[str, _Gathered]:
+    """Every payload of ``topics`` as byte rows: through the message indexes (no Python object per
+    message) when the file has them, else message by message through :func:`iter_messages`."""
+    chunks = None if recover else iter_indexed_rows(path, topics)
+    if chunks is None:
+        return _gather_messages(path, topics, recover)
+    base = dict.fromkeys(topics, 0)
+    parts: dict[str, dict[int, list[tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.uint8]]]]]
+    parts = {t: {} for t in topics}
+    for chunk in chunks:
+        for g in chunk.groups:
+            parts[g.topic].setdefault(g.rows.shape[1], []).append(
+                (base[g.topic] + g.order, g.log_time_ns, g.rows)
+            )
+        for topic, n in chunk.counts.items():
+            base[topic] += n
+    out = {}
+    for topic in topics:
+        times = np.zeros(base[topic], dtype=np.int64)
+        groups = {}
+        for length, pieces in parts[topic].items():
+            pos = np.concatenate([p for p, _, _ in pieces])
+            times[pos] = np.concatenate([t for _, t, _ in pieces])
+            groups[length] = (pos, np.concatenate([r for _, _, r in pieces]))
+        out[topic] = _Gathered(topic, times, groups)
+    return out
+
+
+def _gather_messages(path: str | Path, topics: list[str], recover: bool) -> dict[str, _Gathered]:
+    times: dict[str, list[int]] = {t: [] for t in topics}
+    payloads: dict[str, list[bytes]] = {t: [] for t in topics}
+    for raw in iter_messages(path, topics, recover=recover):
+        times[raw.topic].append(raw.log_time_ns)
+        payloads[raw.topic].append(raw.data)
+    out = {}
+    for topic in topics:
+        by_length: dict[int, list[int]] = {}
+        for i, data in enumerate(payloads[topic]):
+            by_length.setdefault(len(data), []).append(i)
+        groups = {}
+        for length, idx in by_length.items():
+            joined = b"".join(payloads[topic][i] for i in idx)
+            rows = np.frombuffer(joined, dtype=np.uint8).reshape(len(idx), length)
+            groups[length] = (np.asarray(idx, dtype=np.int64), rows)
+        out[topic] = _Gathered(topic, np.asarray(times[topic], dtype=np.int64), groups)
+    return out
+
+
+_Decoded = TypeVar("_Decoded")
+
+
+def _decode_topic(
+    path: str | Path,
+    gathered: _Gathered,
+    decode_rows: Callable[[NDArray[np.uint8]], _Decoded],
+    columns: Callable[[_Decoded], dict[str, np.ndarray]],
+) -> dict[str, np.ndarray]:
+    """The topic's columns in read order, each length group decoded at once.
+
+    A message that does not decode is a :class:`ReplayInputError` naming the topic and its log
+    time (the first such message in read order).
+    """
+    out: dict[str, np.ndarray] = {}
+    failure: tuple[int, int, lf.LogFormatError] | None = None
+    n = gathered.log_time_ns.size
+    for pos, rows in gathered.groups.values():
+        try:
+            cols = columns(decode_rows(rows))
+        except lf.BatchDecodeError as exc:
+            where = int(pos[exc.index])
+            if failure is None or where < failure[0]:
+                failure = (where, int(gathered.log_time_ns[where]), exc.error)
+            continue
+        for key, v in cols.items():
+            if key not in out:
+                out[key] = np.zeros((n, *v.shape[1:]), dtype=v.dtype)
+            out[key][pos] = v
+    if failure is not None:
+        _, t, err = failure
+        raise ReplayInputError(f"{path}: {gathered.topic} at log time {t} ns: {err}") from err
+    if not out:  # no messages: empty columns of the right shapes
+        cols = columns(decode_rows(np.zeros((0, 0), dtype=np.uint8)))
+        out = {key: v[:0] for key, v in cols.items()}
+    return out
+
+
+def _truth_track(path: str | Path, gathered: _Gathered) -> TruthTrack | None:
+    """The truth poses sorted by header stamp (stable), rotations computed all at once."""
+    if not gathered.log_time_ns.size:
+        return None
+    c = _decode_topic(
+        path,
+        gathered,
+        lf.decode_pose_stamped_rows,
+        lambda a: {"t": a.stamp_ns, "q": a.quaternion_xyzw, "p": a.translation},
+    )
+    order = np.argsort(c["t"], kind="stable")
+    rot = Rotation.from_quat(c["q"][order]).as_matrix()  # all at once, not one per message
+    return TruthTrack(c["t"][order] / _NS, rot, c["p"][order])
 
 
 #: Odometer deadband (m): INS positions are quantised to about 1 cm (Inertial Labs OPVT: 1e-7 deg,
@@ -478,10 +560,8 @@ def build_timeline(
 
 def read_truth(path: str | Path, *, recover: bool = False) -> TruthTrack | None:
     """True base_link poses from ``/truth/pose`` (simulated drives), or None when absent."""
-    poses = _PoseBuffer()
-    for m in iter_messages(path, [lf.TOPIC_TRUTH_POSE], recover=recover):
-        poses.add(lf.decode_pose_stamped(m.data))
-    return poses.track()
+    gathered = _gather(path, [lf.TOPIC_TRUTH_POSE], recover)
+    return _truth_track(path, gathered[lf.TOPIC_TRUTH_POSE])
 
 
 __all__ = [
