@@ -12,7 +12,6 @@ byte rows per chunk, topic and payload length, for decoding many at once. Files 
 
 from __future__ import annotations
 
-import io
 import os
 import struct
 from collections import deque
@@ -26,9 +25,11 @@ from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
 from mcap.records import Chunk, ChunkIndex, MessageIndex
+from numpy.lib.stride_tricks import as_strided
 from numpy.typing import NDArray
 
 _OP_MESSAGE = 0x05
+_OP_CHUNK = 0x06
 _OP_MESSAGE_INDEX = 0x07
 _HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
 _HEAD_AFTER_LENGTH = 2 + 4 + 8 + 8
@@ -100,6 +101,8 @@ class ChunkRows:
     groups: list[TopicRows]
 
 
+_CHUNK_HEAD = struct.Struct("<BQQQQII")  # opcode, length, start, end, uncompressed size, crc, name length
+_U64 = struct.Struct("<Q")
 _INDEX_HEAD = struct.Struct("<BQHI")  # MessageIndex: opcode, record length, channel id, records length
 _INDEX_ENTRY = np.dtype([("log_time", "<u8"), ("offset", "<u8")])
 _HEAD_DTYPE = np.dtype(
@@ -195,12 +198,28 @@ def _load_rows(
     wanted: dict[int, str],
 ) -> ChunkRows:
     view = memoryview(blob)
-    if len(view) < ci.chunk_length:
-        raise McapError(f"{path}: chunk at offset {ci.chunk_start_offset} is truncated")
-    chunk = Chunk.read(ReadDataStream(io.BytesIO(view[1 + 8 : ci.chunk_length])))
+    compression, records, size = _chunk_records(view, ci, path)
     base = ci.chunk_start_offset
     indexes = {cid: _parse_index(view, off - base, cid, off, path) for cid, off in offsets.items()}
-    return _chunk_rows(path, _decompress(chunk, path), indexes, wanted)
+    return _chunk_rows(path, _decompress_records(compression, records, size, path), indexes, wanted)
+
+
+def _chunk_records(view: memoryview, ci: ChunkIndex, path: Path) -> tuple[str, memoryview, int]:
+    """(compression, compressed records, uncompressed size) of the Chunk record at ``view[0:]``,
+    without copying the records (the fields as the MCAP specification lays them out)."""
+    try:
+        opcode, _length, _start, _end, size, _crc, n_name = _CHUNK_HEAD.unpack_from(view, 0)
+        compression = bytes(view[_CHUNK_HEAD.size : _CHUNK_HEAD.size + n_name]).decode()
+        at = _CHUNK_HEAD.size + n_name
+        (n_records,) = _U64.unpack_from(view, at)
+    except (struct.error, UnicodeDecodeError) as exc:
+        raise McapError(f"{path}: chunk at offset {ci.chunk_start_offset} is truncated ({exc})") from exc
+    records = view[at + 8 : at + 8 + n_records]
+    if opcode != _OP_CHUNK or len(records) != n_records or at + 8 + n_records > ci.chunk_length:
+        raise McapError(
+            f"{path}: no chunk record of {ci.chunk_length} bytes at offset {ci.chunk_start_offset}"
+        )
+    return compression, records, size
 
 
 def _chunk_rows(
@@ -222,7 +241,7 @@ def _chunk_rows(
             raise McapError(
                 f"{path}: message index of channel {cid} points at offset {int(offset[bad][0])} wrongly"
             )
-        head = data[offset[:, None] + np.arange(_HEAD.size)].view(_HEAD_DTYPE)[:, 0]
+        head = _rows_at(data, offset, _HEAD.size).view(_HEAD_DTYPE)[:, 0]
         bad = (head["opcode"] != _OP_MESSAGE) | (head["channel"] != cid)
         length = head["length"].astype(np.int64) - _HEAD_AFTER_LENGTH
         bad |= (length < 0) | (offset + _HEAD.size + length > data.size)
@@ -234,24 +253,35 @@ def _chunk_rows(
         rank = np.arange(offset.size, dtype=np.int64)
         if length[0] == length.max() == length.min():  # the usual case: one length for the topic
             n = int(length[0])
-            groups.append(TopicRows(topic, rank, log_time, data[start[:, None] + np.arange(n)]))
+            groups.append(TopicRows(topic, rank, log_time, _rows_at(data, start, n)))
             continue
         for n in np.unique(length).tolist():
             sel = np.flatnonzero(length == n)
-            rows = data[start[sel, None] + np.arange(n)]
+            rows = _rows_at(data, start[sel], n)
             groups.append(TopicRows(topic, rank[sel], log_time[sel], rows))
     return ChunkRows(counts, groups)
 
 
+def _rows_at(data: NDArray[np.uint8], starts: NDArray[np.int64], width: int) -> NDArray[np.uint8]:
+    """``data[s : s + width]`` for every start as rows of a new (N, width) array (callers have
+    checked the bounds): one row copy each through a strided window view, no index arrays."""
+    windows = as_strided(data, shape=(data.size - width + 1, width), strides=(1, 1), writeable=False)
+    return windows[starts]
+
+
 def _decompress(chunk: Chunk, path: Path) -> bytes:
-    if chunk.compression == "zstd":
+    return _decompress_records(chunk.compression, chunk.data, chunk.uncompressed_size, path)
+
+
+def _decompress_records(compression: str, data: bytes | memoryview, size: int, path: Path) -> bytes:
+    if compression == "zstd":
         import zstandard
 
-        return bytes(zstandard.decompress(chunk.data, chunk.uncompressed_size))
-    if chunk.compression == "lz4":
+        return bytes(zstandard.decompress(data, size))
+    if compression == "lz4":
         import lz4.frame
 
-        return bytes(lz4.frame.decompress(chunk.data))
-    if chunk.compression == "":
-        return bytes(chunk.data)
-    raise McapError(f"{path}: chunk compression {chunk.compression!r} is not supported")
+        return bytes(lz4.frame.decompress(data))
+    if compression == "":
+        return bytes(data)
+    raise McapError(f"{path}: chunk compression {compression!r} is not supported")

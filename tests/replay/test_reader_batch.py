@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.exceptions import McapError
 from mcap.writer import CompressionType, Writer
 from replay_fixtures import sim_drive
 from scipy.spatial.transform import Rotation
@@ -111,13 +112,13 @@ def test_indexed_rows_hold_the_messages_iter_indexed_yields(sim_cache: Path) -> 
 
 
 def _write(
-    path: Path, ins: list[bytes], poses: list[bytes], *, summary: bool = True
+    path: Path, ins: list[bytes], poses: list[bytes], *, compression: CompressionType = CompressionType.ZSTD
 ) -> list[tuple[str, int]]:
     """A small MCAP file of /ins/solution and /truth/pose payloads as given (several chunks, with
     message indexes); returns (topic, log time) of every message in order."""
     written = []
     with path.open("wb") as f:
-        w = Writer(f, chunk_size=2048, compression=CompressionType.ZSTD, use_summary_offsets=summary)
+        w = Writer(f, chunk_size=2048, compression=compression)
         w.start(profile=lf.PROFILE, library="test")
         ids = {}
         for topic, schema in (
@@ -157,10 +158,13 @@ def _pose_payloads(n: int) -> list[bytes]:
     ]
 
 
+@pytest.mark.parametrize("compression", [CompressionType.ZSTD, CompressionType.LZ4, CompressionType.NONE])
 @pytest.mark.parametrize("recover", [False, True], ids=["indexed", "recover"])
-def test_mixed_frame_ids_over_many_chunks_match(tmp_path: Path, recover: bool) -> None:
+def test_mixed_frame_ids_over_many_chunks_match(
+    tmp_path: Path, recover: bool, compression: CompressionType
+) -> None:
     path = tmp_path / "mixed.mcap"
-    _write(path, _ins_payloads(60), _pose_payloads(90))
+    _write(path, _ins_payloads(60), _pose_payloads(90), compression=compression)
     assert iter_indexed_rows(path, [lf.TOPIC_TRUTH_POSE]) is not None
     assert_same(path, recover=recover)
 
@@ -202,3 +206,21 @@ def test_no_ins_and_no_truth(tmp_path: Path) -> None:
     samples, track = read_ins_and_truth(path)
     assert track is None and len(samples) == 5 and samples.values.shape == (5, 6)
     assert read_truth(path) is None
+
+
+def test_index_pointing_at_no_message_is_refused_as_one_by_one(tmp_path: Path) -> None:
+    ins = _ins_payloads(30)
+    path = tmp_path / "bad-index.mcap"
+    _write(path, ins, _pose_payloads(30), compression=CompressionType.NONE)
+    raw = bytearray(path.read_bytes())
+    at = raw.index(ins[11]) - 31  # the Message record's opcode (payload after a 31-byte head)
+    assert raw[at] == 0x05
+    raw[at] = 0x01
+    path.write_bytes(bytes(raw))
+    one_by_one = iter_indexed(path, [lf.TOPIC_INS_SOLUTION])
+    assert one_by_one is not None
+    with pytest.raises(McapError, match="points at offset") as expected:
+        list(one_by_one)
+    with pytest.raises(McapError) as got:
+        read_ins_and_truth(path)
+    assert str(got.value) == str(expected.value)
