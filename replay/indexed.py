@@ -12,6 +12,7 @@ byte rows per chunk, topic and payload length, for decoding many at once. Files 
 
 from __future__ import annotations
 
+import mmap
 import os
 import struct
 from collections import deque
@@ -165,25 +166,27 @@ def _parse_index(blob: memoryview, at: int, cid: int, offset: int, path: Path) -
         or n_bytes % _INDEX_ENTRY.itemsize
     ):
         raise McapError(f"{path}: message index of channel {cid} at offset {offset} is not one")
-    return np.frombuffer(body, dtype=_INDEX_ENTRY)
+    return np.frombuffer(bytes(body), dtype=_INDEX_ENTRY)  # a copy: no view of the file kept
 
 
 def _iter_rows(
     path: Path, chunk_indexes: list[ChunkIndex], wanted: dict[int, str], threads: int
 ) -> Iterator[ChunkRows]:
-    """One file read per chunk (the chunk record and the message indexes after it) in this
-    thread; parsing, decompression and row gathering in the pool, in chunk order."""
+    """Chunks parsed, decompressed and cut into rows in the pool, handed on in chunk order.
+
+    The file is memory-mapped, so a chunk's bytes are read straight from the page cache by the
+    thread that decompresses them. The map is never closed explicitly: it goes when the last view
+    of it does (a view may outlive this generator in an exception's traceback).
+    """
+    with path.open("rb") as f:
+        mapped = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
     pending: deque[Future[ChunkRows]] = deque()
-    with path.open("rb") as f, ThreadPoolExecutor(threads, thread_name_prefix="mcap-chunk") as pool:
+    with ThreadPoolExecutor(threads, thread_name_prefix="mcap-chunk") as pool:
         for ci in chunk_indexes:
             offsets = {cid: off for cid, off in ci.message_index_offsets.items() if cid in wanted}
             if not offsets:
                 continue
-            start = ci.chunk_start_offset
-            region_end = start + ci.chunk_length + ci.message_index_length
-            f.seek(start)
-            blob = f.read(region_end - start)
-            pending.append(pool.submit(_load_rows, path, blob, ci, offsets, wanted))
+            pending.append(pool.submit(_load_rows, path, mapped, ci, offsets, wanted))
             if len(pending) > threads:
                 yield pending.popleft().result()
         while pending:
@@ -192,15 +195,17 @@ def _iter_rows(
 
 def _load_rows(
     path: Path,
-    blob: bytes,
+    mapped: mmap.mmap,
     ci: ChunkIndex,
     offsets: dict[int, int],
     wanted: dict[int, str],
 ) -> ChunkRows:
-    view = memoryview(blob)
+    start = ci.chunk_start_offset
+    view = memoryview(mapped)[start : start + ci.chunk_length + ci.message_index_length]
+    if len(view) < ci.chunk_length:
+        raise McapError(f"{path}: chunk at offset {start} runs past the end of the file")
     compression, records, size = _chunk_records(view, ci, path)
-    base = ci.chunk_start_offset
-    indexes = {cid: _parse_index(view, off - base, cid, off, path) for cid, off in offsets.items()}
+    indexes = {cid: _parse_index(view, off - start, cid, off, path) for cid, off in offsets.items()}
     return _chunk_rows(path, _decompress_records(compression, records, size, path), indexes, wanted)
 
 
