@@ -3,8 +3,8 @@
 The review layout (:mod:`blueprints.review`) and the replay's logging (``replay.rerun_log``) both
 build their paths from these names, so the layout cannot drift from the data.
 
-Entity tree of a replay recording (``{tree}`` = ``tree_007``, ``{d}`` = ``d2440`` i.e. the
-sensor-to-nozzle distance in millimetres, ``{model}`` = ``paper`` | ``so3`` | ``rigid``)::
+Entity tree of a replay recording (``{d}`` = ``d2440`` i.e. the sensor-to-nozzle distance in
+millimetres, ``{model}`` = ``paper`` | ``so3`` | ``rigid``)::
 
     /                                        ViewCoordinates RIGHT_HAND_Z_UP (static)
     /world                                   local ENU tangent plane (canopycorr.frames "world")
@@ -12,9 +12,8 @@ sensor-to-nozzle distance in millimetres, ``{model}`` = ``paper`` | ``so3`` | ``
     /world/vehicle/lidar                     Transform3D base_link_T_velodyne, the mount (static)
     /world/vehicle/lidar/scan                Points3D, one raw rotation per scan, velodyne frame
     /world/track                             LineStrips3D, the INS track (static, logged at the end)
-    /world/trees/{tree}                      Transform3D world_T_base_link at the tree's reference time
-    /world/trees/{tree}/scanned              Points3D, canopy points in base_link at sensing
-    /world/trees/{tree}/{model}/{d}          Points3D, the model's prediction in the nozzle frame
+    /world/trees/scanned                     Points3D, one row per tree: its canopy points at sensing
+    /world/trees/{model}/{d}                 Points3D, one row per tree: the model's prediction
     /tree/{d}/density_before/{model}         DepthImage, colour-mapped counts (x right, z up) before
     /tree/{d}/density_after/{model}          DepthImage, counts after correction, same grid
     /tree/{d}/boundary/{model}               LineStrips2D, scanned (green) and corrected (orange) hulls
@@ -23,6 +22,15 @@ sensor-to-nozzle distance in millimetres, ``{model}`` = ``paper`` | ``so3`` | ``
     /series/error/{model}/{d}                Scalars, error against the truth (simulated drives)
     /results                                 TextDocument (markdown): the results table (static)
 
+The tree entities hold one row per tree, logged at the tree's reference time, with the points
+already in world coordinates: the canopy points (base_link at sensing) and the prediction (nozzle
+frame at spraying) are both placed with world_T_base_link at the reference time, so prediction and
+scan overlay and a visible time range shows several trees in their places along the row. Every
+point carries its tree's id as ``class_ids`` (hovering a point names its tree; class ids are 16-bit,
+so tree ids go up to 65535). The paths are the
+same whatever the drive's length: each entity path costs the Rerun SDK memory for the whole
+recording, so paths per tree would grow with the drive.
+
 Timelines: ``clock`` (timestamp, the drive's shared host clock, ns-exact), ``scan`` (sequence,
 rotation index) and ``row_distance_mm`` (sequence, integer millimetres travelled along the INS
 track). Distance is a sequence rather than a duration: a duration timeline would be displayed in
@@ -30,6 +38,8 @@ seconds, and integer millimetres keep it exact and sortable.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 APP_ID = "canopycorr"
 
@@ -44,6 +54,7 @@ LIDAR = "/world/vehicle/lidar"
 LIDAR_SCAN = "/world/vehicle/lidar/scan"
 TRACK = "/world/track"
 TREES = "/world/trees"
+TREES_SCANNED = "/world/trees/scanned"
 TREE_2D = "/tree"
 SERIES = "/series"
 ATTITUDE = "/series/attitude"
@@ -59,21 +70,14 @@ def distance_key(distance_m: float) -> str:
     return f"d{round(distance_m * 1000):04d}"
 
 
-def tree_key(tree_id: int) -> str:
-    """Path segment for a tree: 7 -> ``tree_007``."""
-    return f"tree_{tree_id:03d}"
+def tree_corrected(model: str, distance_m: float) -> str:
+    """The entity of one model's predictions at one distance, one row per tree."""
+    return f"{TREES}/{model}/{distance_key(distance_m)}"
 
 
-def tree_root(tree_id: int) -> str:
-    return f"{TREES}/{tree_key(tree_id)}"
-
-
-def tree_scanned(tree_id: int) -> str:
-    return f"{tree_root(tree_id)}/scanned"
-
-
-def tree_corrected(tree_id: int, model: str, distance_m: float) -> str:
-    return f"{tree_root(tree_id)}/{model}/{distance_key(distance_m)}"
+def tree_entities(models: Sequence[str], distances_m: Sequence[float]) -> list[str]:
+    """Every tree point entity for these models and distances: the scan, then each prediction."""
+    return [TREES_SCANNED, *(tree_corrected(m, d) for m in models for d in distances_m)]
 
 
 def density_before(model: str, distance_m: float) -> str:

@@ -2,7 +2,9 @@
 
 ``build_blueprint()`` is the one definition; the replay embeds it as the recording's default
 blueprint and ``review.rbl`` beside this module is the same layout saved for ``rerun X.rrd
-review.rbl`` (regenerate it with ``python -m blueprints.review``).
+review.rbl`` (regenerate it with ``python -m blueprints.review``). The tree entities hold one row
+per tree, so both 3D views show them over a window behind the time cursor (the last 10 m of row,
+or 8 s on the clock): the trees just passed, each in its place along the row.
 """
 
 from __future__ import annotations
@@ -11,11 +13,17 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+import rerun as rr
 import rerun.blueprint as rrb
 
 from blueprints import paths
+from canopycorr.correction import MODEL_NAMES
 
 DEFAULT_DISTANCES_M = (2.44, 4.88, 7.32)
+#: The trees shown at once: those of the last 10 m of row, or of the last 8 s on the clock
+#: (10 m at the nominal 4.5 km/h), whichever timeline the time panel shows.
+TREES_WINDOW_MM = 10_000
+TREES_WINDOW_S = 8.0
 SHIPPED_BLUEPRINT = Path(__file__).with_name("review.rbl")
 
 
@@ -41,20 +49,45 @@ def _density_tab(distance_m: float) -> rrb.Horizontal:
     )
 
 
+def trees_window() -> list[rrb.VisibleTimeRange]:
+    """The time ranges of the tree entities: trees behind the cursor, up to the window, on both
+    the ``row_distance_mm`` and the ``clock`` timeline (each tree is one row of fixed entities)."""
+    return [
+        rrb.VisibleTimeRange(
+            paths.TIMELINE_ROW_DISTANCE,
+            start=rrb.TimeRangeBoundary.cursor_relative(seq=-TREES_WINDOW_MM),
+            end=rrb.TimeRangeBoundary.cursor_relative(seq=0),
+        ),
+        rrb.VisibleTimeRange(
+            paths.TIMELINE_CLOCK,
+            start=rrb.TimeRangeBoundary.cursor_relative(seconds=-TREES_WINDOW_S),
+            end=rrb.TimeRangeBoundary.cursor_relative(seconds=0.0),
+        ),
+    ]
+
+
 def build_blueprint(distances_m: Sequence[float] = DEFAULT_DISTANCES_M) -> rrb.Blueprint:
     """The review layout for the given sensor-to-nozzle distances (one density tab per distance)."""
     if not distances_m:
         raise ValueError("build_blueprint needs at least one sensor-to-nozzle distance")
+    window = trees_window()
+    # The row view shows the latest raw scan, and the trees over the same window as the trees
+    # view. An entity with overrides gets only the visualizers named there: Points3D is named.
     row_view = rrb.Spatial3DView(
         name="Row: raw scans vs corrected canopies",
         origin=paths.WORLD,
         contents="$origin/**",
         eye_controls=rrb.EyeControls3D(tracking_entity=paths.VEHICLE),
+        overrides={
+            path: [rr.Points3D.from_fields().visualizer(), rrb.VisibleTimeRanges(window)]
+            for path in paths.tree_entities(MODEL_NAMES, distances_m)
+        },
     )
     trees_view = rrb.Spatial3DView(
         name="Trees: scanned vs corrected",
         origin=paths.WORLD,
         contents=[f"+ {paths.TREES}/**", f"- {paths.LIDAR_SCAN}"],
+        time_ranges=window,
     )
     attitude_view = rrb.TimeSeriesView(name="Attitude (deg)", origin=paths.ATTITUDE, contents="$origin/**")
     offtarget_view = rrb.TimeSeriesView(

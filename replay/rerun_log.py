@@ -20,6 +20,7 @@ from scipy.spatial.transform import Rotation
 
 from blueprints import paths
 from blueprints.review import build_blueprint
+from canopycorr.correction import Pose
 from canopycorr.density import DensityMap
 from canopycorr.pipeline import TreeResult
 from canopycorr.timeline import InsTimeline
@@ -36,6 +37,8 @@ CORRECTED_COLOR = (255, 140, 0)
 RAW_RADIUS = 0.02
 TREE_RADIUS = 0.025
 TRACK_COLOR = (80, 80, 255)
+#: Tree ids go to the viewer as class ids, which are 16-bit.
+MAX_TREE_ID = 65535
 #: Raw points logged between two waits for the sink (about 5 s of a VLP-16 at 300k points/s).
 FLUSH_POINTS = 1_500_000
 
@@ -63,6 +66,19 @@ def open_recording(
 
 def _datetimes(t_s: NDArray[np.float64]) -> NDArray[np.datetime64]:
     return np.round(np.asarray(t_s, dtype=np.float64) * _NS).astype(np.int64).astype("datetime64[ns]")
+
+
+def world_points(points_body: NDArray[np.float64], pose: Pose) -> NDArray[np.float32]:
+    """Points given in base_link at ``pose`` moved into the world (``R p + t``), as float32."""
+    p = np.asarray(points_body, dtype=np.float64)
+    return (p @ pose.rotation.T + pose.translation).astype(np.float32)
+
+
+def tree_class_ids(tree_id: int, n_points: int) -> NDArray[np.uint16]:
+    """The tree id once per point, as Rerun class ids (16-bit, so tree ids up to 65535)."""
+    if not 0 <= tree_id <= MAX_TREE_ID:
+        raise ValueError(f"tree id {tree_id} does not fit a Rerun class id (0..{MAX_TREE_ID})")
+    return np.full(n_points, tree_id, dtype=np.uint16)
 
 
 def _density_image(m: DensityMap) -> NDArray[np.float32]:
@@ -156,21 +172,27 @@ class RerunLogger:
             raise TypeError("RerunLogger.tree needs the full tree results (with points)")
         first = results[0]
         self._set_time(first.t_ref_s, row_position_m)
-        tree_id = first.tree_id
         pose = timeline.pose_at(first.t_ref_s)
+        ids = tree_class_ids(first.tree_id, first.scanned_points.shape[0])
+        # One fixed entity per cloud kind, one row per tree, points in world coordinates: the
+        # number of entity paths (each costs the SDK memory for the whole recording) stays flat.
         rec.log(
-            paths.tree_root(tree_id),
-            rr.Transform3D(translation=pose.translation, mat3x3=pose.rotation),
-        )
-        rec.log(
-            paths.tree_scanned(tree_id),
-            rr.Points3D(first.scanned_points.astype(np.float32), colors=[SCANNED_COLOR], radii=TREE_RADIUS),
+            paths.TREES_SCANNED,
+            rr.Points3D(
+                world_points(first.scanned_points, pose),
+                colors=[SCANNED_COLOR],
+                radii=TREE_RADIUS,
+                class_ids=ids,
+            ),
         )
         for o, r in zip(outcomes, results, strict=True):
             rec.log(
-                paths.tree_corrected(tree_id, r.model, r.distance_m),
+                paths.tree_corrected(r.model, r.distance_m),
                 rr.Points3D(
-                    r.corrected_points.astype(np.float32), colors=[CORRECTED_COLOR], radii=TREE_RADIUS
+                    world_points(r.corrected_points, pose),
+                    colors=[CORRECTED_COLOR],
+                    radii=TREE_RADIUS,
+                    class_ids=tree_class_ids(first.tree_id, r.corrected_points.shape[0]),
                 ),
             )
             top = float(max(1, r.density_before.counts.max(), r.density_after.counts.max()))

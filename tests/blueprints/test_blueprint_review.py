@@ -4,11 +4,71 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pyarrow as pa
 import pytest
 import rerun.chunk as rc
 
 from blueprints import paths
-from blueprints.review import SHIPPED_BLUEPRINT, blueprint_views, build_blueprint, save_blueprint
+from blueprints.review import (
+    SHIPPED_BLUEPRINT,
+    TREES_WINDOW_MM,
+    TREES_WINDOW_S,
+    blueprint_views,
+    build_blueprint,
+    save_blueprint,
+)
+from canopycorr.correction import MODEL_NAMES
+
+Range = dict[str, tuple[str, int, str, int]]  # timeline -> (start kind, start, end kind, end)
+
+
+def _ranges(column: pa.Array) -> Range:
+    """The VisibleTimeRanges of one blueprint row, with each boundary's kind spelled out."""
+    items = column[0].values  # struct<timeline, range<start, end>> per timeline
+    out: Range = {}
+    for i in range(len(items)):
+        timeline = items.field("timeline")[i].as_py()
+        bounds = []
+        for side in ("start", "end"):
+            union = items.field("range").field(side)
+            code = union.type_codes[i].as_py()
+            kind = union.type.field(union.type.type_codes.index(code)).name
+            bounds += [kind, union[i].as_py()]
+        out[timeline] = (bounds[0], bounds[1], bounds[2], bounds[3])
+    return out
+
+
+def _time_ranges(rbl: Path) -> tuple[dict[str, Range], dict[str, dict[str, tuple[Range, set[str]]]]]:
+    """View-level time ranges by view name, and per view the entity overrides: (time ranges,
+    visualizers named there)."""
+    reader = rc.RrdReader(str(rbl))
+    names: dict[str, str] = {}
+    views: dict[str, Range] = {}
+    entity: dict[tuple[str, str], Range] = {}
+    visualizers: dict[tuple[str, str], set[str]] = {}
+    for store in reader.blueprints():
+        for chunk in reader.store(store=store).stream().to_chunks():
+            batch, parts = chunk.to_record_batch(), chunk.entity_path.split("/")
+            if len(parts) < 3 or parts[1] != "view":
+                continue
+            view, columns = parts[2], batch.schema.names
+            # /view/{id}/ViewContents/overrides{entity}/visualizers[/{visualizer id}]
+            override = chunk.entity_path.partition("/ViewContents/overrides")[2].partition("/visualizers")[0]
+            if "ViewBlueprint:display_name" in columns:
+                names[view] = batch.column("ViewBlueprint:display_name")[0].values[0].as_py()
+            if "VisibleTimeRanges:ranges" in columns:
+                ranges = _ranges(batch.column("VisibleTimeRanges:ranges"))
+                if override:
+                    entity[(view, override)] = ranges
+                else:
+                    views[view] = ranges
+            if "VisualizerInstruction:visualizer_type" in columns:
+                kind = batch.column("VisualizerInstruction:visualizer_type")[0].values[0].as_py()
+                visualizers.setdefault((view, override), set()).add(kind)
+    per_entity: dict[str, dict[str, tuple[Range, set[str]]]] = {}
+    for (view, path), ranges in entity.items():
+        per_entity.setdefault(names[view], {})[path] = (ranges, visualizers.get((view, path), set()))
+    return {names[v]: r for v, r in views.items()}, per_entity
 
 
 def test_saved_blueprint_is_tagged_with_the_app_id(tmp_path: Path) -> None:
@@ -43,10 +103,35 @@ def test_paths_reject_unknown_attitude_axis() -> None:
 def test_path_segments_are_exact() -> None:
     assert paths.distance_key(2.44) == "d2440"
     assert paths.distance_key(7.32) == "d7320"
-    assert paths.tree_corrected(7, "rigid", 4.88) == "/world/trees/tree_007/rigid/d4880"
+    assert paths.tree_corrected("rigid", 4.88) == "/world/trees/rigid/d4880"
+    assert paths.TREES_SCANNED == "/world/trees/scanned"
+    assert paths.tree_entities(("paper", "rigid"), (2.44,)) == [
+        "/world/trees/scanned",
+        "/world/trees/paper/d2440",
+        "/world/trees/rigid/d2440",
+    ]
     assert paths.density_before("paper", 2.44) == "/tree/d2440/density_before/paper"
 
 
 def test_build_blueprint_needs_a_distance() -> None:
     with pytest.raises(ValueError, match="distance"):
         build_blueprint(())
+
+
+@pytest.mark.parametrize("rbl", ["shipped", "fresh"])
+def test_trees_are_shown_over_the_last_metres(rbl: str, tmp_path: Path) -> None:
+    """The trees view (and the trees in the row view) show the trees behind the cursor."""
+    path = SHIPPED_BLUEPRINT if rbl == "shipped" else save_blueprint(tmp_path / "r.rbl", distances_m=(2.44,))
+    distances = (2.44, 4.88, 7.32) if rbl == "shipped" else (2.44,)
+    window = {
+        paths.TIMELINE_ROW_DISTANCE: ("CursorRelative", -TREES_WINDOW_MM, "CursorRelative", 0),
+        paths.TIMELINE_CLOCK: ("CursorRelative", round(-TREES_WINDOW_S * 1e9), "CursorRelative", 0),
+    }
+    assert TREES_WINDOW_MM >= 5_000  # several trees at once, not only the latest
+    views, per_entity = _time_ranges(path)
+    assert views == {"Trees: scanned vs corrected": window}
+    row = per_entity.pop("Row: raw scans vs corrected canopies")
+    assert per_entity == {}
+    assert set(row) == set(paths.tree_entities(MODEL_NAMES, distances))
+    assert all(r == (window, {"Points3D"}) for r in row.values())
+    assert paths.LIDAR_SCAN not in row  # the raw scan stays the latest one

@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+import pyarrow as pa
 import pyarrow.compute as pc
 import pytest
 import rerun.chunk as rc
 import velodyne_decoder as vd
+from numpy.typing import NDArray
 
 from recorder import logformat as lf
 from recorder.writer import DriveWriter
@@ -122,6 +126,44 @@ def rrd_entity_rows(rrd: Path, entity: str, *, static: bool = False) -> tuple[in
                 break
         timelines.update(n for n in rb.schema.names if ":" not in n and not n.startswith("rerun"))
     return rows, inst, timelines
+
+
+@dataclass(frozen=True)
+class PointsRow:
+    """One row of a Points3D entity read back from an .rrd."""
+
+    clock_ns: int
+    positions: NDArray[np.float32]  # (N, 3)
+    class_ids: NDArray[np.uint16]  # (N,), empty when the row has none
+
+
+def _recording(rrd: Path) -> Any:
+    reader = rc.RrdReader(str(rrd))
+    return reader.store(store=reader.recordings()[0])
+
+
+def rrd_entity_paths(rrd: Path) -> set[str]:
+    """Every entity path holding data (temporal or static) in the recording of an .rrd."""
+    return {ch.entity_path for ch in _recording(rrd).stream().to_chunks()}
+
+
+def rrd_points(rrd: Path, entity: str) -> list[PointsRow]:
+    """The temporal rows of a Points3D entity in an .rrd (positions, class ids), in clock order."""
+    rows: list[PointsRow] = []
+    for ch in _recording(rrd).stream().filter(content=entity).to_chunks():
+        if ch.entity_path != entity or ch.is_static:
+            continue
+        rb = ch.to_record_batch()
+        clock = rb.column("clock").cast(pa.int64()).to_numpy()
+        positions = rb.column("Points3D:positions")
+        ids = rb.column("Points3D:class_ids") if "Points3D:class_ids" in rb.schema.names else None
+        for i in range(rb.num_rows):
+            p = positions[i].values
+            xyz = np.empty((0, 3), np.float32) if p is None else p.flatten().to_numpy().reshape(-1, 3)
+            c = None if ids is None else ids[i].values
+            cls = np.empty(0, np.uint16) if c is None else c.to_numpy(zero_copy_only=False)
+            rows.append(PointsRow(int(clock[i]), xyz.astype(np.float32), cls.astype(np.uint16)))
+    return sorted(rows, key=lambda r: r.clock_ns)
 
 
 # --- simulated drives, shared by every test (and xdist worker) of one session ----------------------

@@ -8,10 +8,12 @@ import numpy as np
 import polars as pl
 import pytest
 from polars.testing import assert_frame_equal
-from replay_fixtures import rrd_entity_rows, sim_drive
+from replay_fixtures import rrd_entity_paths, rrd_entity_rows, rrd_points, sim_drive
 
 from blueprints import paths
 from blueprints.review import blueprint_views, build_blueprint
+from canopycorr.pipeline import TreeResult
+from canopycorr.timeline import InsTimeline
 from replay.engine import ReplayConfig, run_replay
 from replay.results import results_table, summarize
 from replay.run import replay_drive
@@ -38,24 +40,68 @@ def test_rigid_cuts_the_error_five_fold(site: str, sim_cache: Path) -> None:
         assert agg["mean_error_corrected_m"] * 2 <= agg["mean_error_uncorrected_m"], d
 
 
+def _expected_world(points: np.ndarray, timeline: InsTimeline, t_ref_s: float) -> np.ndarray:
+    """Points in base_link at the reference time moved into the world with that pose (float64)."""
+    pose = timeline.pose_at(t_ref_s)
+    return np.asarray(points, dtype=np.float64) @ pose.rotation.T + pose.translation
+
+
+def _assert_tree_rows(
+    rrd: Path, entity: str, clouds: dict[int, tuple[float, np.ndarray]], tl: InsTimeline
+) -> None:
+    """One row per tree on the entity: its time, its tree id on every point, its points in the world."""
+    rows = rrd_points(rrd, entity)
+    assert len(rows) == len(clouds), entity
+    assert sum(r.positions.shape[0] for r in rows) == sum(c.shape[0] for _, c in clouds.values())
+    seen = set()
+    for row in rows:
+        assert row.class_ids.size == row.positions.shape[0] > 0, entity
+        tree_id = int(row.class_ids[0])
+        assert np.all(row.class_ids == tree_id), entity
+        seen.add(tree_id)
+        t_ref, body = clouds[tree_id]
+        assert row.clock_ns == round(t_ref * 1e9)
+        want = _expected_world(body, tl, t_ref)
+        # float32 on the wire: within one float32 step of the exact world coordinates.
+        ulp = np.spacing(np.abs(want).astype(np.float32)).astype(np.float64)
+        assert np.all(np.abs(row.positions.astype(np.float64) - want) <= ulp), (entity, tree_id)
+    assert seen == set(clouds), entity
+
+
 @pytest.mark.slow
 def test_rrd_holds_every_stage(sim_cache: Path, tmp_path: Path) -> None:
     drive = sim_drive(sim_cache, "site3")
     rrd = tmp_path / "replay.rrd"
-    files = replay_drive(drive, ReplayConfig(models=("paper", "rigid"), workers=1), rrd=rrd, progress=False)
+    config = ReplayConfig(models=("paper", "rigid"), workers=1, keep_points=True)
+    files = replay_drive(drive, config, rrd=rrd, progress=False)
     stats, table = files.output.stats, files.table
     assert stats.simulated and stats.ins_source == "/ins/solution"
+    timeline = files.output.timeline
+    assert timeline is not None
 
     rows, instances, timelines = rrd_entity_rows(rrd, paths.LIDAR_SCAN)
     assert (rows, instances) == (stats.scans, stats.points)
     assert {paths.TIMELINE_CLOCK, paths.TIMELINE_SCAN, paths.TIMELINE_ROW_DISTANCE} <= timelines
 
-    for tree_id in table["tree_id"].unique().to_list():
-        sub = table.filter(pl.col("tree_id") == tree_id)
-        n_canopy = int(sub["n_points"][0])
-        assert rrd_entity_rows(rrd, paths.tree_scanned(tree_id))[:2] == (1, n_canopy)
-        for model, dist in sub.select(["model", "distance_m"]).iter_rows():
-            assert rrd_entity_rows(rrd, paths.tree_corrected(tree_id, model, dist))[:2] == (1, n_canopy)
+    # Trees: one fixed entity per cloud kind, one row per tree, points in world coordinates.
+    results = [o.result for o in files.output.outcomes]
+    assert all(isinstance(r, TreeResult) for r in results)
+    full = [r for r in results if isinstance(r, TreeResult)]
+    scanned = {r.tree_id: (r.t_ref_s, r.scanned_points) for r in full}
+    assert len(scanned) == stats.trees_processed >= 3
+    _assert_tree_rows(rrd, paths.TREES_SCANNED, scanned, timeline)
+    for model, dist in table.select(["model", "distance_m"]).unique().iter_rows():
+        mine = [r for r in full if r.model == model and r.distance_m == dist]
+        assert sum(r.n_points_canopy for r in mine) == sum(r.corrected_points.shape[0] for r in mine)
+        corrected = {r.tree_id: (r.t_ref_s, r.corrected_points) for r in mine}
+        _assert_tree_rows(rrd, paths.tree_corrected(model, dist), corrected, timeline)
+    counts = {
+        p: rrd_entity_rows(rrd, p)[:2] for p in paths.tree_entities(("paper", "rigid"), (2.44, 4.88, 7.32))
+    }
+    n_canopy = int(table.unique("tree_id")["n_points"].sum())
+    assert counts[paths.TREES_SCANNED] == (stats.trees_processed, n_canopy)
+    tree_paths = {p for p in rrd_entity_paths(rrd) if p.startswith(paths.TREES)}
+    assert tree_paths == {p for p, (n, _) in counts.items() if n}
 
     n_rows = table.filter(pl.col("model") == "rigid").filter(pl.col("distance_m") == 2.44).height
     off_rows, off_values, _ = rrd_entity_rows(rrd, paths.offtarget_series("rigid", 2.44))
@@ -70,6 +116,25 @@ def test_rrd_holds_every_stage(sim_cache: Path, tmp_path: Path) -> None:
     fresh = tmp_path / "fresh.rbl"
     build_blueprint().save(paths.APP_ID, fresh)
     assert blueprint_views(rrd) == blueprint_views(fresh)
+
+
+@pytest.mark.slow
+def test_entity_paths_do_not_grow_with_the_drive(sim_cache: Path, tmp_path: Path) -> None:
+    """A longer drive has more trees, but the very same entity paths (each costs SDK memory)."""
+    # One distance, reached by every tree of both drives (farther ones drop out near the end).
+    config = ReplayConfig(models=("rigid",), distances_m=(2.44,), workers=0)
+    found = {}
+    for seconds in (6.0, 10.0):
+        drive = sim_drive(sim_cache, "site3", seconds=seconds)
+        rrd = tmp_path / f"replay-{seconds:g}s.rrd"
+        files = replay_drive(drive, config, rrd=rrd, progress=False)
+        found[seconds] = (files.output.stats.trees_processed, rrd_entity_paths(rrd))
+    (short_trees, short_paths), (long_trees, long_paths) = found[6.0], found[10.0]
+    assert 0 < short_trees < long_trees
+    assert short_paths == long_paths
+    assert {p for p in long_paths if p.startswith(paths.TREES)} == set(
+        paths.tree_entities(("rigid",), (2.44,))
+    )
 
 
 @pytest.mark.slow
@@ -131,3 +196,13 @@ def test_time_range_limits_the_scans(sim_cache: Path) -> None:
     part = run_replay(drive, ReplayConfig(workers=0, window=TimeRange(2.0, 6.0))).stats.scans
     assert whole == 50  # 10 s at 300 RPM
     assert part == 20  # [2 s, 6 s) after the first rotation: 4 s at 5 rotations a second
+
+
+def test_tree_ids_past_the_class_id_range_fail_clearly() -> None:
+    from replay.rerun_log import MAX_TREE_ID, tree_class_ids
+
+    assert tree_class_ids(MAX_TREE_ID, 3).tolist() == [65535] * 3
+    with pytest.raises(ValueError, match="tree id 65536 does not fit a Rerun class id"):
+        tree_class_ids(MAX_TREE_ID + 1, 3)
+    with pytest.raises(ValueError, match="tree id -1"):
+        tree_class_ids(-1, 3)
