@@ -2,10 +2,10 @@
 
 ``python -m benchmarks.bench_core [--points N] [--repeats R]``. Target: at most 50 ms per frame on
 one core for crop, MSAC ground removal, three sensor-to-nozzle distances, density maps, boundaries
-and off-target. The baseline, measured in the same run, is the plain ``points @ R.T`` rotation of
-the same points; the breakdown times each step on its own. ``process_tree`` is timed twice: wall
-time, and the CPU time of the measuring thread (``time.thread_time``), which other processes on a
-shared machine do not inflate.
+(exact, on every canopy point) and off-target. The baseline, measured in the same run, is the
+plain ``points @ R.T`` rotation of the same points; the breakdown times each step on its own.
+``process_tree`` is timed twice: wall time, and the CPU time of the measuring thread
+(``time.thread_time``), which other processes on a shared machine do not inflate.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from canopycorr.correction import correct
 from canopycorr.density import DensityMap, density_map, shared_grid
 from canopycorr.frames import attitude_to_matrix, nozzle_lever_arm
 from canopycorr.ground import Roi, remove_ground
-from canopycorr.pipeline import PipelineConfig, TreeFrame, process_tree
+from canopycorr.pipeline import FAST_BOUNDARY_THIN_M, PipelineConfig, TreeFrame, process_tree
 from canopycorr.timeline import InsTimeline
 
 FloatArray = NDArray[np.float64]
@@ -162,13 +162,14 @@ def _run(n_points: int, repeats: int, pinned: bool) -> None:
         f"process_tree, 3 models x 3 distances:       {total_all:8.2f} ms  "
         f"= {total_all / baseline:,.0f}x baseline"
     )
-    full_ms = _median_ms(lambda: boundary_polygon(canopy[:, [0, 2]]), 3)
+    fast = FAST_BOUNDARY_THIN_M
+    thin_ms = _median_ms(lambda: boundary_polygon(canopy[:, [0, 2]], thin_cell_m=fast), r)
     exact = shapely.Polygon(boundary_polygon(canopy[:, [0, 2]]))
-    thinned = shapely.Polygon(poly_s)
+    thinned = shapely.Polygon(boundary_polygon(canopy[:, [0, 2]], thin_cell_m=fast))
     differs = exact.symmetric_difference(thinned).area / exact.area * 100
     print(
-        f"one boundary without thinning: {full_ms:.1f} ms; the thinned outline differs by "
-        f"{differs:.2f}% of its area (symmetric difference)"
+        f"one boundary with the opt-in {fast} m thinning: {thin_ms:.1f} ms; on this frame its outline "
+        f"differs by {differs:.2f}% of the area (symmetric difference; orchard trees: bench_boundary)"
     )
     print("breakdown (each step timed alone, median):")
     for name, ms in steps.items():

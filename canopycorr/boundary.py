@@ -22,10 +22,14 @@ Two adjacent triangles are connected at ``alpha >= max(r_i, r_j)``; on the minim
 of the triangle adjacency graph with those weights, the number of regions at alpha is
 ``#{r <= alpha} - #{MST edges <= alpha}``, evaluated for the whole spectrum at once.
 
-**Thinning.** Delaunay of ~15k points costs tens of ms. With ``thin_cell_m`` the points are first
-reduced to one per square cell of that size (the one farthest from the centroid, so the outline
-survives); the boundary then differs from the full one by about a cell width along its length
-(see the tests for the area tolerance).
+**Thinning (opt-in).** Delaunay costs about 2.4 us a point (11 ms for a 3,800-point canopy).
+With ``thin_cell_m`` the points are first reduced to one per square cell of that size (the one
+farthest from the centroid, so the outline survives), about 3.5x faster at 4 cm. It is not the
+same outline: a small cluster of returns becomes one isolated point, which moves the critical
+alpha and with it the whole spectrum. On dense clouds the change is small (within 2 % of the area,
+see the tests); on the simulated leaf-cluster canopies of a 30 s site3 drive it is 2.7 % of the
+area in the median and up to 17 %, and the off-target figure moves by 1.1 points in the median
+and up to 6.7 (``python -m benchmarks.bench_boundary``). The exact boundary is the default everywhere.
 """
 
 from __future__ import annotations

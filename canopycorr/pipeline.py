@@ -8,7 +8,8 @@ tree, the two boundaries and the off-target area.
 
 A density map's observed cells are those inside its own cloud's boundary (the scanned outline
 before, the corrected outline after; see :mod:`canopycorr.density`). Boundaries are computed on
-points thinned to ``boundary_thin_m`` cells (:mod:`canopycorr.boundary`; ``None`` = all points).
+every canopy point, as MATLAB's ``boundary()`` is; ``boundary_thin_m`` thins the points to cells of
+that size first, about 3x faster but not the same outline (:mod:`canopycorr.boundary`).
 """
 
 from __future__ import annotations
@@ -39,8 +40,9 @@ from canopycorr.timeline import STUDY_DISTANCES_M, STUDY_SPEED_MPS, TIME_AFTER_M
 
 FloatArray = NDArray[np.float64]
 
-#: Thinning cell for the boundaries (m): well below the 0.15 x 0.19 m density cells.
-BOUNDARY_THIN_M = 0.04
+#: The opt-in thinning cell for faster boundaries (m). Off by default: on leaf-cluster canopies it
+#: moves the critical alpha and with it the outline (:mod:`canopycorr.boundary`, "Thinning").
+FAST_BOUNDARY_THIN_M = 0.04
 
 
 class Timeline(Protocol):
@@ -73,7 +75,7 @@ class PipelineConfig:
     seed: int = 0
     cell_size: tuple[float, float] = CELL_SIZE_M
     shrink: float = DEFAULT_SHRINK
-    boundary_thin_m: float | None = BOUNDARY_THIN_M
+    boundary_thin_m: float | None = None
     distance_method: str = "track"
     speed_mps: float = STUDY_SPEED_MPS
     nozzles: tuple[Transform, ...] | None = None

@@ -81,6 +81,7 @@ def config_to_json(config: ReplayConfig) -> dict[str, Any]:
         "lidar_model": config.lidar_model,
         "distance_method": config.distance_method,
         "seed": config.seed,
+        "boundary_thin_m": config.boundary_thin_m,
     }
 
 
@@ -94,6 +95,7 @@ def config_from_json(d: dict[str, Any], *, workers: int = 1) -> ReplayConfig:
             lidar_model=d.get("lidar_model"),
             distance_method=d.get("distance_method", "track"),
             seed=int(d.get("seed", 0)),
+            boundary_thin_m=None if d.get("boundary_thin_m") is None else float(d["boundary_thin_m"]),
             workers=workers,
         )
     except (KeyError, TypeError, ValueError) as exc:
@@ -185,17 +187,21 @@ def check_drive(
     """Replay ``drive`` headless and compare with (or with ``update``, rewrite) the golden file.
 
     ``drive_info`` (with ``update``) records how the drive was made, e.g. the simulator's site and
-    seed, so the golden file says what it is the golden of.
+    seed, so the golden file says what it is the golden of; without it, an updated golden file
+    keeps the record it had.
     """
     gpath = Path(golden_path)
     if update:
+        previous = load_golden(gpath) if gpath.exists() else None
         cfg = config
         if cfg is None:
             cfg = (
-                config_from_json(load_golden(gpath)["replay"], workers=workers)
-                if gpath.exists()
+                config_from_json(previous["replay"], workers=workers)
+                if previous is not None
                 else ReplayConfig(workers=workers)
             )
+        if drive_info is None and previous is not None:
+            drive_info = previous.get("drive") or None
     else:
         golden = load_golden(gpath)
         cfg = config_from_json(golden["replay"], workers=workers)

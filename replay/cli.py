@@ -59,7 +59,19 @@ def _add_replay_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--recover", action="store_true", help="read a file that lost its summary")
     p.add_argument("--deskew", action="store_true", help="move every point to the reference time")
     p.add_argument("--lidar-model", default=None, help="override the sensor model (e.g. VLP16)")
-    p.add_argument("--workers", type=int, default=None, help="tree worker processes (default: cores - 1)")
+    p.add_argument(
+        "--boundary-thin",
+        type=float,
+        default=None,
+        metavar="M",
+        help="thin the points to M-metre cells before each boundary: faster, not MATLAB's outline",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="tree worker processes (default: one per core; 0: all in this process)",
+    )
 
 
 def _config(args: argparse.Namespace) -> Any:
@@ -73,6 +85,7 @@ def _config(args: argparse.Namespace) -> Any:
         recover=args.recover,
         deskew=args.deskew,
         lidar_model=args.lidar_model,
+        boundary_thin_m=args.boundary_thin,
         workers=default_workers() if args.workers is None else args.workers,
     )
 

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 import shapely
 
-from canopycorr.boundary import offtarget
+from canopycorr.boundary import boundary_polygon, offtarget
 from canopycorr.correction import correct_points
 from canopycorr.errors import ConfigError, EmptyCloudError, InvalidPointsError, OutOfCoverageError
 from canopycorr.frames import nozzle_lever_arm
 from canopycorr.ground import Roi
-from canopycorr.pipeline import PipelineConfig, TreeFrame, deskew, process_tree
+from canopycorr.pipeline import FAST_BOUNDARY_THIN_M, PipelineConfig, TreeFrame, deskew, process_tree
 from canopycorr.timeline import InsTimeline
 
 ROI = Roi(x=(-1.0, 1.0), y=(-3.75, -1.25), z=(-2.0, 2.0))
@@ -216,3 +216,16 @@ def test_results_survive_a_pickle_round_trip(results: list) -> None:
     np.testing.assert_array_equal(back.corrected_points, results[4].corrected_points)
     np.testing.assert_array_equal(back.density_after.counts, results[4].density_after.counts)
     assert back.density_after.grid == results[4].density_after.grid
+
+
+def test_boundaries_are_exact_unless_thinning_is_asked_for(results: list) -> None:
+    # The default is MATLAB's boundary() on every canopy point; thinning is an explicit option.
+    first = results[0]
+    np.testing.assert_array_equal(first.polygon_scanned, boundary_polygon(first.scanned_points[:, [0, 2]]))
+    for r in results:
+        np.testing.assert_array_equal(r.polygon_corrected, boundary_polygon(r.corrected_points[:, [0, 2]]))
+    config = PipelineConfig(roi=ROI, boundary_thin_m=FAST_BOUNDARY_THIN_M)
+    thinned = process_tree(TreeFrame(7, 1.5, _frame_points()), _timeline(), config)[0]
+    expected = boundary_polygon(thinned.scanned_points[:, [0, 2]], thin_cell_m=FAST_BOUNDARY_THIN_M)
+    np.testing.assert_array_equal(thinned.polygon_scanned, expected)
+    assert thinned.area_scanned_m2 != first.area_scanned_m2

@@ -103,3 +103,29 @@ def test_broken_golden_names_the_problem(tmp_path: Path) -> None:
         load_golden(bad)
     with pytest.raises(GoldenFileError, match="no such golden file"):
         load_golden(tmp_path / "missing.json")
+
+
+@pytest.mark.slow
+def test_update_keeps_the_drive_record_and_the_settings(sim_cache: Path, tmp_path: Path) -> None:
+    shipped = load_golden(GOLDEN / "sim_site3.json")
+    copy = tmp_path / "sim_site3.json"
+    copy.write_text(json.dumps(shipped))
+    result = check_drive(sim_drive(sim_cache, "site3"), copy, update=True, workers=0)
+    assert result.updated
+    rewritten = load_golden(copy)
+    assert rewritten["drive"] == shipped["drive"]  # how the drive was made is not lost
+    assert rewritten["replay"] == shipped["replay"]
+    assert rewritten["rows"] == shipped["rows"]
+
+
+def test_boundary_thinning_is_a_stored_replay_setting() -> None:
+    from replay.check import config_from_json, config_to_json
+    from replay.engine import ReplayConfig
+
+    thinned = ReplayConfig(boundary_thin_m=0.04)
+    assert config_to_json(thinned)["boundary_thin_m"] == 0.04
+    assert config_from_json(config_to_json(thinned)).boundary_thin_m == 0.04
+    exact = config_to_json(ReplayConfig())
+    assert exact["boundary_thin_m"] is None
+    del exact["boundary_thin_m"]  # golden files written before the setting existed
+    assert config_from_json(exact).boundary_thin_m is None

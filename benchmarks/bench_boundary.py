@@ -1,0 +1,75 @@
+"""Boundaries on simulated orchard trees: exact (MATLAB ``boundary()`` on every point) vs thinned.
+
+``python -m benchmarks.bench_boundary [--seconds 30] [--site site3]``. Simulates a short drive
+(cached outside the repository, as bench_replay does), replays it with exact boundaries, then
+recomputes every boundary with the opt-in thinning (``--boundary-thin``) and prints the time of
+one boundary both ways (the exact one is the baseline) and what thinning changes: the outline
+(symmetric difference, % of the exact area) and the off-target figure (percentage points).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+import shapely
+
+from benchmarks.bench_replay import ensure_drive
+from canopycorr.boundary import boundary_polygon, offtarget
+from canopycorr.pipeline import FAST_BOUNDARY_THIN_M, TreeResult
+from replay.engine import ReplayConfig, run_replay
+
+
+def _ms(fn: object, *args: object, **kw: object) -> float:
+    t0 = time.perf_counter()
+    fn(*args, **kw)  # type: ignore[operator]
+    return (time.perf_counter() - t0) * 1e3
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=30.0)
+    parser.add_argument("--site", default="site3")
+    parser.add_argument("--cell", type=float, default=FAST_BOUNDARY_THIN_M, help="thinning cell (m)")
+    args = parser.parse_args(argv)
+
+    drive = ensure_drive(args.site, args.seconds / 60.0)
+    out = run_replay(drive, ReplayConfig(workers=0, keep_points=True))
+    results = [o.result for o in out.outcomes if isinstance(o.result, TreeResult)]
+    exact_ms: list[float] = []
+    thin_ms: list[float] = []
+    outline: list[float] = []
+    offtarget_pp: list[float] = []
+    n_points: list[int] = []
+    for r in results:
+        xz_s, xz_c = r.scanned_points[:, [0, 2]], r.corrected_points[:, [0, 2]]
+        exact_ms.append(_ms(boundary_polygon, xz_c))
+        thin_ms.append(_ms(boundary_polygon, xz_c, thin_cell_m=args.cell))
+        n_points.append(xz_c.shape[0])
+        thin_s = boundary_polygon(xz_s, thin_cell_m=args.cell)
+        thin_c = boundary_polygon(xz_c, thin_cell_m=args.cell)
+        exact_c = shapely.Polygon(r.polygon_corrected)
+        outline.append(exact_c.symmetric_difference(shapely.Polygon(thin_c)).area / exact_c.area * 100)
+        offtarget_pp.append(abs(offtarget(thin_s, thin_c).offtarget_pct - r.offtarget_pct))
+    if not results:
+        print("no trees in the drive")
+        return
+    e, t = statistics.median(exact_ms), statistics.median(thin_ms)
+    print(
+        f"{len(results)} corrected canopies (tree x distance) of {len({r.tree_id for r in results})} trees, "
+        f"{statistics.median(n_points):.0f} points (median), on a {args.seconds:g} s {args.site} drive"
+    )
+    print(f"exact boundary (baseline):        {e:7.2f} ms median")
+    print(f"thinned to {args.cell:g} m cells:          {t:7.2f} ms median = {e / t:.1f}x faster")
+    o, p = np.asarray(outline), np.asarray(offtarget_pp)
+    print(
+        f"thinning moves the outline by {np.median(o):.1f}% of its area (median; mean {o.mean():.1f}%, "
+        f"max {o.max():.1f}%) and the off-target figure by {np.median(p):.2f} points "
+        f"(median; mean {p.mean():.2f}, max {p.max():.2f})"
+    )
+
+
+if __name__ == "__main__":
+    main()
