@@ -75,7 +75,9 @@ def _cpu_s() -> float:
     return t.user + t.system
 
 
-def full_replay(drive: Path, *, decode_in_worker: bool = False) -> dict[str, float]:
+def full_replay(
+    drive: Path, *, decode_in_worker: bool = False, boundary_thin_m: float | None = None
+) -> dict[str, float]:
     """Everything: decode, trees, correction, density, off-target, .rrd with all points."""
     from replay.engine import ReplayConfig, default_workers, run_replay
     from replay.rerun_log import RerunLogger, open_recording
@@ -84,7 +86,9 @@ def full_replay(drive: Path, *, decode_in_worker: bool = False) -> dict[str, flo
         rrd = Path(tmp) / "bench.rrd"
         t0, c0 = time.perf_counter(), _cpu_s()
         logger = RerunLogger(open_recording(rrd=rrd))
-        config = ReplayConfig(workers=default_workers(), decode_in_worker=decode_in_worker)
+        config = ReplayConfig(
+            workers=default_workers(), decode_in_worker=decode_in_worker, boundary_thin_m=boundary_thin_m
+        )
         out = run_replay(drive, config, logger)
         logger.close()
         seconds = time.perf_counter() - t0
@@ -104,9 +108,11 @@ def full_replay(drive: Path, *, decode_in_worker: bool = False) -> dict[str, flo
     }
 
 
-def _run_pass(kind: str, drive: Path) -> dict[str, float]:
+def _run_pass(kind: str, drive: Path, boundary_thin_m: float | None = None) -> dict[str, float]:
     """One pass in a fresh process; returns its timings and peak memory."""
     cmd = [sys.executable, "-m", "benchmarks.bench_replay", "--pass", kind, "--drive", str(drive)]
+    if boundary_thin_m is not None:
+        cmd += ["--boundary-thin", str(boundary_thin_m)]
     done = subprocess.run(cmd, check=True, capture_output=True, text=True)
     return dict(json.loads(done.stdout.strip().splitlines()[-1]))
 
@@ -123,20 +129,13 @@ def _drive_seconds(drive: Path) -> float:
     return 0.0 if first is None or last is None else (last - first) / 1e9
 
 
-def _held_per_minute(drive: Path, minutes: float) -> tuple[float, float]:
-    """MB a minute of drive of the two records held whole: the INS timeline and the truth poses."""
+def _held_per_minute(drive: Path, minutes: float) -> float:
+    """MB a minute of drive of the one record held whole: the INS timeline."""
     import pickle
 
     from replay.reader import build_timeline, read_ins
-    from replay.tree_worker import truth_poses
 
-    ins = len(pickle.dumps(build_timeline(read_ins(drive))))
-    truth = truth_poses(drive)
-    held = 0 if truth is None else sum(a.nbytes for a in (truth.t_s, truth.rotation, truth.translation))
-    held += (
-        0 if truth is None else 2 * truth.t_s.nbytes + 4 * truth.t_s.nbytes
-    )  # arc length, slerp quaternions
-    return ins / 1e6 / minutes, held / 1e6 / minutes
+    return len(pickle.dumps(build_timeline(read_ins(drive)))) / 1e6 / minutes
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -145,6 +144,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--short-minutes", type=float, default=2.0, help="length of the memory-check drive")
     parser.add_argument("--site", default="site3")
     parser.add_argument("--variant", action="store_true", help="also time decoding in a second process")
+    parser.add_argument(
+        "--boundary-thin",
+        type=float,
+        default=None,
+        metavar="M",
+        help="also time the full replay with boundaries thinned to M-metre cells (not MATLAB's outline)",
+    )
     parser.add_argument("--pass", dest="kind", choices=("decode", "full", "full2"), help=argparse.SUPPRESS)
     parser.add_argument("--drive", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
@@ -153,7 +159,9 @@ def main(argv: list[str] | None = None) -> None:
         if args.kind == "decode":
             result = decode_only(args.drive)
         else:
-            result = full_replay(args.drive, decode_in_worker=args.kind == "full2")
+            result = full_replay(
+                args.drive, decode_in_worker=args.kind == "full2", boundary_thin_m=args.boundary_thin
+            )
         own, kids = _peak_mb()
         result |= {"peak_mb": own, "worker_peak_mb": max(kids, result.get("tree_worker_peak_mb", 0.0))}
         print(json.dumps(result))
@@ -178,17 +186,26 @@ def main(argv: list[str] | None = None) -> None:
     print(
         f"full replay: {full['seconds']:.1f} s, {full['trees']:.0f} trees, {full['rows']:.0f} result rows, "
         f".rrd {full['rrd_mb']:.0f} MB, peak {full['peak_mb']:.0f} MB "
-        f"(+ tree worker {full['worker_peak_mb']:.0f} MB)"
+        f"(+ largest tree worker {full['worker_peak_mb']:.0f} MB)"
     )
     print(f"ratio full / decode-only: {ratio:.2f}x (target <= 1.5x)")
     print(
-        f"CPU work: full {full['cpu_s']:.1f} s (main {full['main_cpu_s']:.1f} s + tree process "
+        f"CPU work: full {full['cpu_s']:.1f} s (main {full['main_cpu_s']:.1f} s + tree workers "
         f"{full['worker_cpu_s']:.1f} s) vs decode-only {base['cpu_s']:.1f} s "
-        f"= {full['cpu_s'] / base['cpu_s']:.2f}x; on two free cores the wall-clock floor is about "
-        f"{max(full['main_cpu_s'], full['worker_cpu_s'], full['cpu_s'] / 2) / base['cpu_s']:.2f}x "
-        "(the busier process against decode-only; the machine's other load shows in the wall times)"
+        f"= {full['cpu_s'] / base['cpu_s']:.2f}x; on {os.cpu_count()} free cores the wall-clock floor is "
+        f"about {max(full['main_cpu_s'], full['cpu_s'] / (os.cpu_count() or 1)) / base['cpu_s']:.2f}x "
+        "(the main process or the work shared out, against decode-only; other load shows in wall times)"
     )
     print(f"real-time factor: {span / full['seconds']:.1f}x (target >= 20x)", flush=True)
+    if args.boundary_thin is not None:
+        thin = _run_pass("full", long_drive, args.boundary_thin)
+        print(
+            f"variant, boundaries thinned to {args.boundary_thin:g} m cells: {thin['seconds']:.1f} s, "
+            f"ratio {thin['seconds'] / base['seconds']:.2f}x, CPU {thin['cpu_s']:.1f} s (main "
+            f"{thin['main_cpu_s']:.1f} s + tree workers {thin['worker_cpu_s']:.1f} s), "
+            f"{span / thin['seconds']:.1f}x real time",
+            flush=True,
+        )
     if args.variant:
         alt = _run_pass("full2", long_drive)
         print(
@@ -197,17 +214,16 @@ def main(argv: list[str] | None = None) -> None:
             flush=True,
         )
     short = _run_pass("full", short_drive)
-    ins_mb, truth_mb = _held_per_minute(short_drive, args.short_minutes)
+    ins_mb = _held_per_minute(short_drive, args.short_minutes)
     print(
         f"memory vs length: {args.short_minutes:g}-minute drive peak {short['peak_mb']:.0f} MB "
         f"(+ worker {short['worker_peak_mb']:.0f} MB) vs {args.minutes:g}-minute {full['peak_mb']:.0f} MB "
         f"(+ worker {full['worker_peak_mb']:.0f} MB): ratio {full['peak_mb'] / short['peak_mb']:.2f}"
     )
     print(
-        f"held whole for the drive: the INS timeline, {ins_mb:.2f} MB a minute (main process), and on "
-        f"simulated drives the truth poses, {truth_mb:.2f} MB a minute (tree process); everything else "
-        "is bounded (band scans of a few metres, 64 queued band cuts, the Rerun sink waited on every "
-        "1.5 M points)"
+        f"held whole for the drive: the INS timeline, {ins_mb:.2f} MB a minute (main process and each "
+        "tree worker); everything else is bounded (band scans of a few metres, a few queued tree jobs, "
+        "the truth read 20 s at a time, the Rerun sink waited on every 1.5 M points)"
     )
 
 

@@ -6,8 +6,9 @@ their x) feed an incremental tree finder: once the vehicle is a few tree spacing
 the tree is final, its reference scan (the buffered scan centred nearest on it) becomes a
 ``TreeFrame``, :func:`canopycorr.pipeline.process_tree` runs on it and, on simulated drives, every
 prediction is scored against the truth. Only a few metres of band points are buffered, so memory
-does not grow with the drive's length. With ``workers > 0`` everything after the band cut runs in
-one second process (:mod:`replay.tree_worker`), overlapping the reading and decoding here.
+does not grow with the drive's length. With ``workers > 0`` the per-tree work runs in that many
+worker processes (:mod:`replay.tree_worker`), overlapping the reading and decoding here; the
+truth track is read a block at a time where the trees are (:mod:`replay.truth_window`).
 """
 
 from __future__ import annotations
@@ -41,8 +42,7 @@ from replay.reader import (
     is_decoder_model,
     iter_scans,
     read_drive_info,
-    read_ins_and_truth,
-    read_truth,
+    read_ins,
     window_ns,
 )
 from replay.truth import (
@@ -52,6 +52,7 @@ from replay.truth import (
     true_nozzle_points_at,
     true_world_points,
 )
+from replay.truth_window import TruthWindow, has_truth
 
 FloatArray = NDArray[np.float64]
 DEFAULT_SPACING_M = 1.22
@@ -74,6 +75,7 @@ class ReplayConfig:
     canopy_min_z: float = -1.0
     distance_method: str = "track"
     seed: int = 0
+    boundary_thin_m: float | None = None
     workers: int = 1
     decode_in_worker: bool = False
     keep_points: bool = False
@@ -87,6 +89,9 @@ class ReplayConfig:
             raise ReplayInputError(f"--distances must be positive metres, got {self.distances_m}")
         if self.workers < 0:
             raise ReplayInputError(f"workers must be >= 0, got {self.workers}")
+        thin = self.boundary_thin_m
+        if thin is not None and not (thin > 0 and math.isfinite(thin)):
+            raise ReplayInputError(f"--boundary-thin must be a positive cell size in metres, got {thin}")
 
 
 @dataclass(frozen=True)
@@ -210,6 +215,18 @@ def run_tree(
             continue
         out.append(TreeOutcome(r, mean_error(r.scanned_points, true), mean_error(r.corrected_points, true)))
     return out
+
+
+def score_tree(
+    job: TreeJob, timeline: InsTimeline, truth: TruthWindow | None, config: PipelineConfig
+) -> list[TreeOutcome] | str:
+    """:func:`run_tree` with the truth poses the tree needs taken from a truth window (or none)."""
+    poses = None
+    if truth is not None:
+        times = job.times_s
+        t_first = min(float(times.min()), job.frame.t_ref_s) if times.size else job.frame.t_ref_s
+        poses = truth.around(t_first, job.frame.t_ref_s, max(config.distances_m))
+    return run_tree(job, timeline, poses, config)
 
 
 def _canopy_rows(frame: TreeFrame, result: TreeResult, config: PipelineConfig) -> NDArray[np.intp]:
@@ -366,6 +383,7 @@ def pipeline_config(config: ReplayConfig) -> PipelineConfig:
         models=tuple(config.models),
         distance_method=config.distance_method,
         seed=config.seed,
+        boundary_thin_m=config.boundary_thin_m,
         deskew=False,
     )
 
@@ -451,8 +469,8 @@ def run_replay(
 ) -> ReplayOutput:
     """Replay a drive: every tree through the pipeline (and the truth), every stage to ``sink``.
 
-    With ``workers > 0`` this process only reads, decodes, logs and cuts the bands; the tree
-    stages run in a second process (:mod:`replay.tree_worker`), which gets the truth track too.
+    This process reads, decodes, logs, cuts the bands and finds the trees; with ``workers > 0``
+    the trees go to that many worker processes (:mod:`replay.tree_worker`), else they run here.
     """
     path = Path(path)
     info = read_drive_info(path, recover=config.recover)
@@ -461,19 +479,13 @@ def run_replay(
         _warm_up_workers()
     timeline: InsTimeline | None = None
     ins_source = "none"
-    truth_track = None
     try:
-        samples, truth_track = read_ins_and_truth(path, recover=config.recover)  # one pass for both
+        samples = read_ins(path, recover=config.recover)
         ins_source = samples.source
         timeline = build_timeline(samples)
     except NoInsError:
-        truth_track = read_truth(path, recover=config.recover)  # a LiDAR-only capture: no trees
-    truth = (
-        TruthPoses(truth_track.t_s, truth_track.rotation, truth_track.translation)
-        if in_process and truth_track is not None and truth_track.t_s.size >= 2
-        else None
-    )
-    simulated = truth is not None or (truth_track is not None and truth_track.t_s.size >= 2)
+        pass  # a LiDAR-only capture: decoded and logged, no trees
+    simulated = has_truth(path, recover=config.recover)
     start_ns, end_ns = window_ns(path, config.window, recover=config.recover)
     pconf = pipeline_config(config)
     spacing = _spacing(info, config)
@@ -481,14 +493,16 @@ def run_replay(
     if sink is not None:
         sink.begin(info, timeline, config)
 
-    trees = None
-    if not in_process and timeline is not None:
+    pool = None
+    truth = None
+    if timeline is not None and not in_process:
         from replay.decode_worker import context
-        from replay.tree_worker import TreeProcess, TreeSetup
+        from replay.tree_worker import TreePool, TreeSetup
 
-        setup = TreeSetup(timeline, pconf, config, info.mount, spacing)
-        trees = TreeProcess(setup, truth_track, context())
-    del truth_track  # TruthPoses (here or in the tree process) holds what is needed
+        setup = TreeSetup(timeline, pconf, path, config.recover, simulated)
+        pool = TreePool(setup, config.workers, context())
+    elif simulated:
+        truth = TruthWindow(path, recover=config.recover)
     outcomes: list[TreeOutcome] = []
     skipped: list[str] = []
     processed = 0
@@ -504,14 +518,15 @@ def run_replay(
         # Once logged, points, maps and polygons are dropped so memory does not grow with the drive.
         outcomes.extend(res if config.keep_points else [_light(o) for o in res])
 
-    def run_here(jobs: Iterable[TreeJob]) -> None:
+    def dispatch(jobs: Iterable[TreeJob]) -> None:
+        assert timeline is not None
         for job in jobs:
-            assert timeline is not None
-            handle(job.row_position_m, run_tree(job, timeline, truth, pconf))
+            if pool is not None:
+                pool.send(job)
+            else:
+                handle(job.row_position_m, score_tree(job, timeline, truth, pconf))
 
     n_scans = n_points = 0
-    found = 0
-    tree_skips: list[str] = []
     worker_peak = worker_cpu = 0.0
     try:
         for scan in _scans(path, config, start_ns, end_ns, info.lidar_model):
@@ -521,38 +536,32 @@ def run_replay(
                 sink.scan(scan, math.nan if timeline is None else _scan_distance(timeline, scan))
             if timeline is not None:
                 cut = band_cut(scan, info.mount, config)
-                if trees is not None:
-                    if cut is not None:
-                        trees.send(cut)
-                    for position, res in trees.ready():
+                band = None if cut is None else band_from_cut(cut, info.mount, timeline, config)
+                if band is not None:
+                    dispatch(tracker.add(*band))
+                if pool is not None:
+                    for position, res in pool.ready():
                         handle(position, res)
-                elif cut is not None:
-                    band = band_from_cut(cut, info.mount, timeline, config)
-                    if band is not None:
-                        run_here(tracker.add(*band))
             if progress is not None:
                 progress(n_scans, scan.points.shape[0])
-        if trees is not None:
-            for position, res in trees.finish():
+        if timeline is not None:
+            dispatch(tracker.finish())
+        if pool is not None:
+            for position, res in pool.finish():
                 handle(position, res)
-            assert trees.report is not None
-            found, tree_skips = trees.report.trees_found, list(trees.report.skipped)
-            worker_peak, worker_cpu = trees.report.peak_mb, trees.report.cpu_s
-        else:
-            run_here(tracker.finish())
-            found, tree_skips = tracker.found, tracker.skipped
+            worker_peak, worker_cpu = pool.peak_mb, pool.cpu_s
     finally:
-        if trees is not None:
-            trees.close()
+        if pool is not None:
+            pool.close()
     outcomes.sort(key=lambda o: (o.result.tree_id, o.result.model, o.result.distance_m))
     if sink is not None:
         sink.end(outcomes)
     stats = ReplayStats(
         scans=n_scans,
         points=n_points,
-        trees_found=found,
+        trees_found=tracker.found,
         trees_processed=processed,
-        skipped=tuple(tree_skips + skipped),
+        skipped=tuple(tracker.skipped + skipped),
         ins_source=ins_source,
         simulated=simulated,
         worker_peak_mb=worker_peak,
@@ -587,8 +596,9 @@ def _warm_up_workers() -> None:
 
 
 def default_workers() -> int:
-    """One tree worker beside the main process on a 2-core machine; more on bigger ones."""
-    return max(1, (os.cpu_count() or 2) - 1)
+    """One tree worker per core: the per-tree work is most of a replay's, and the main process
+    (reading, decoding, logging) shares the cores with them."""
+    return max(1, os.cpu_count() or 2)
 
 
 __all__ = [
@@ -603,4 +613,5 @@ __all__ = [
     "pipeline_config",
     "run_replay",
     "run_tree",
+    "score_tree",
 ]

@@ -12,7 +12,6 @@ byte rows per chunk, topic and payload length, for decoding many at once. Files 
 
 from __future__ import annotations
 
-import mmap
 import os
 import struct
 from collections import deque
@@ -174,34 +173,36 @@ def _iter_rows(
 ) -> Iterator[ChunkRows]:
     """Chunks parsed, decompressed and cut into rows in the pool, handed on in chunk order.
 
-    The file is memory-mapped, so a chunk's bytes are read straight from the page cache by the
-    thread that decompresses them. The map is never closed explicitly: it goes when the last view
-    of it does (a view may outlive this generator in an exception's traceback).
+    Each thread reads its chunk with one positional read (``os.pread``), so the threads share one
+    file descriptor and only the chunks in flight are in memory; a memory map of the whole file
+    would count every page it touched as this process's memory, growing with the file.
     """
-    with path.open("rb") as f:
-        mapped = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
     pending: deque[Future[ChunkRows]] = deque()
-    with ThreadPoolExecutor(threads, thread_name_prefix="mcap-chunk") as pool:
-        for ci in chunk_indexes:
-            offsets = {cid: off for cid, off in ci.message_index_offsets.items() if cid in wanted}
-            if not offsets:
-                continue
-            pending.append(pool.submit(_load_rows, path, mapped, ci, offsets, wanted))
-            if len(pending) > threads:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        with ThreadPoolExecutor(threads, thread_name_prefix="mcap-chunk") as pool:
+            for ci in chunk_indexes:
+                offsets = {cid: off for cid, off in ci.message_index_offsets.items() if cid in wanted}
+                if not offsets:
+                    continue
+                pending.append(pool.submit(_load_rows, path, fd, ci, offsets, wanted))
+                if len(pending) > threads:
+                    yield pending.popleft().result()
+            while pending:
                 yield pending.popleft().result()
-        while pending:
-            yield pending.popleft().result()
+    finally:
+        os.close(fd)  # after the pool has finished every read in flight
 
 
 def _load_rows(
     path: Path,
-    mapped: mmap.mmap,
+    fd: int,
     ci: ChunkIndex,
     offsets: dict[int, int],
     wanted: dict[int, str],
 ) -> ChunkRows:
     start = ci.chunk_start_offset
-    view = memoryview(mapped)[start : start + ci.chunk_length + ci.message_index_length]
+    view = memoryview(os.pread(fd, ci.chunk_length + ci.message_index_length, start))
     if len(view) < ci.chunk_length:
         raise McapError(f"{path}: chunk at offset {start} runs past the end of the file")
     compression, records, size = _chunk_records(view, ci, path)

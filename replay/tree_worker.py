@@ -1,12 +1,16 @@
-"""The tree stages of a replay in a second process: band scans in, tree outcomes out.
+"""The per-tree stages of a replay in worker processes: tree jobs in, tree outcomes out.
 
-The main process reads, decodes and logs every rotation and cuts out the target-row band (a
-fifth of the points); everything after that (base_link, times, along-row coordinates, tree
-finding, the per-tree pipeline and, on simulated drives, the scoring against the truth track,
-the first thing sent) runs here, on the other core. Band cuts travel through a bounded queue, so
-a slow tree process holds the reader back instead of queueing the drive in memory; outcomes come
-back with their row position for logging. Any failure here comes back as one line and is raised
-in the main process.
+The main process reads, decodes and logs every rotation, cuts out the target-row band and finds
+the trees; each tree then becomes a :class:`~replay.engine.TreeJob` (its reference scan's points)
+and goes to a pool of worker processes, which run the pipeline (crop, ground, correction,
+density, boundaries, off-target) and, on simulated drives, score it against the truth track,
+which each worker reads for itself a block at a time (:mod:`replay.truth_window`). The per-tree
+work is most of a replay's, so with ``workers`` processes beside the main one every core is busy.
+
+Jobs travel through one bounded queue (a slow pool holds the reader back instead of queueing
+the drive in memory); outcomes come back with their row position, in whatever order the workers
+finish them, and are logged as they come. Any failure in a worker comes back as one line and is
+raised in the main process.
 """
 
 from __future__ import annotations
@@ -20,107 +24,84 @@ from multiprocessing.context import BaseContext
 from pathlib import Path
 from typing import Any
 
-from canopycorr.frames import Transform
 from canopycorr.pipeline import PipelineConfig
 from canopycorr.timeline import InsTimeline
-from replay.engine import BandCut, ReplayConfig, TreeJob, TreeOutcome, TreeTracker, band_from_cut, run_tree
-from replay.reader import TruthTrack, read_truth
-from replay.truth import TruthPoses
+from replay.engine import TreeJob, TreeOutcome, score_tree
+from replay.truth_window import TruthWindow
 
-#: Band cuts queued for the tree process (about 100 kB each) before the reader waits: enough for
-#: the reader to keep going while the tree process starts (about 0.2 s of scans; ~7 MB),
-#: bounded whatever the drive's length.
-MAX_CUTS_QUEUED = 64
+#: Tree jobs queued per worker (about 0.3 MB each) before the main process waits.
+JOBS_QUEUED_PER_WORKER = 4
 _POLL_S = 0.5
 
 
 class TreeProcessError(RuntimeError):
-    """The tree process failed; the message is its one-line reason."""
+    """A tree worker failed; the message is its one-line reason."""
 
 
 @dataclass(frozen=True)
-class TreeProcessReport:
-    """What the tree process reports once the last band is done."""
+class TreeWorkerReport:
+    """What each worker reports once the last job is done."""
 
-    trees_found: int
-    skipped: tuple[str, ...]
-    simulated: bool
+    jobs: int
     peak_mb: float
     cpu_s: float
+    truth_passes: int
 
 
 @dataclass(frozen=True)
 class TreeSetup:
-    """Everything the tree process needs besides the band cuts."""
+    """Everything a worker needs besides the jobs: the INS, the pipeline, where the truth is."""
 
     timeline: InsTimeline
     pipeline: PipelineConfig
-    replay: ReplayConfig
-    mount: Transform
-    spacing_m: float
-
-
-def truth_poses(path: str | Path, *, recover: bool = False) -> TruthPoses | None:
-    """The drive's truth track ready for interpolation, or None (not simulated, or too short)."""
-    track = read_truth(path, recover=recover)
-    if track is None or track.t_s.size < 2:
-        return None
-    return TruthPoses(track.t_s, track.rotation, track.translation)
+    drive: Path
+    recover: bool
+    simulated: bool
 
 
 def _serve(setup: TreeSetup, inbox: Any, outbox: Any) -> None:
     try:
-        track: TruthTrack | None = inbox.get()  # the first message: the truth track (or None)
-        truth = (
-            None
-            if track is None or track.t_s.size < 2
-            else TruthPoses(track.t_s, track.rotation, track.translation)
-        )
-        tracker = TreeTracker(setup.spacing_m, setup.replay.lookahead_spacings)
-
-        def run(jobs: list[TreeJob]) -> None:
-            for job in jobs:
-                # Only the row position goes back with the outcomes, not the job's points.
-                outbox.put(
-                    ("tree", (job.row_position_m, run_tree(job, setup.timeline, truth, setup.pipeline)))
-                )
-
-        while (cut := inbox.get()) is not None:
-            band = band_from_cut(cut, setup.mount, setup.timeline, setup.replay)
-            if band is not None:
-                run(tracker.add(*band))
-        run(tracker.finish())
+        truth = TruthWindow(setup.drive, recover=setup.recover) if setup.simulated else None
+        jobs = 0
+        while (job := inbox.get()) is not None:
+            # Only the row position goes back with the outcomes, not the job's points.
+            outbox.put(("tree", (job.row_position_m, score_tree(job, setup.timeline, truth, setup.pipeline))))
+            jobs += 1
         use = resource.getrusage(resource.RUSAGE_SELF)
-        report = TreeProcessReport(
-            tracker.found,
-            tuple(tracker.skipped),
-            truth is not None,
-            use.ru_maxrss / 1024,
-            use.ru_utime + use.ru_stime,
+        passes = 0 if truth is None else truth.passes
+        outbox.put(
+            ("done", TreeWorkerReport(jobs, use.ru_maxrss / 1024, use.ru_utime + use.ru_stime, passes))
         )
-        outbox.put(("done", report))
     except BaseException as exc:  # everything goes back as one line; the main process raises it
         outbox.put(("error", f"{type(exc).__name__}: {exc}"))
 
 
-class TreeProcess:
-    """Client side: start the process, feed it band cuts, collect outcomes as they come."""
+class TreePool:
+    """Client side: start the workers, feed them tree jobs, collect outcomes as they come."""
 
-    def __init__(self, setup: TreeSetup, truth: TruthTrack | None, ctx: BaseContext) -> None:
-        self._inbox = ctx.Queue(maxsize=MAX_CUTS_QUEUED)
-        self._inbox.put(truth)  # through the queue, so this process lets go of it once sent
+    def __init__(self, setup: TreeSetup, workers: int, ctx: BaseContext) -> None:
+        if workers < 1:
+            raise ValueError(f"a tree pool needs at least one worker, got {workers}")
+        self._inbox = ctx.Queue(maxsize=JOBS_QUEUED_PER_WORKER * workers)
         self._outbox = ctx.Queue()
-        self._proc = ctx.Process(target=_serve, args=(setup, self._inbox, self._outbox), daemon=True)  # type: ignore[attr-defined]
+        self._procs = [
+            ctx.Process(target=_serve, args=(setup, self._inbox, self._outbox), daemon=True)  # type: ignore[attr-defined]
+            for _ in range(workers)
+        ]
         # Started from a thread: the fork server may still be importing, and the reader need not wait.
-        self._starter = threading.Thread(target=self._proc.start, name="tree-process-start", daemon=True)
+        self._starter = threading.Thread(target=self._start, name="tree-pool-start", daemon=True)
         self._starter.start()
-        self.report: TreeProcessReport | None = None
+        self.reports: list[TreeWorkerReport] = []
 
-    def send(self, cut: BandCut | None) -> None:
-        """Queue a band cut (None: no more), waiting while the queue is full."""
+    def _start(self) -> None:
+        for proc in self._procs:
+            proc.start()
+
+    def send(self, job: TreeJob | None) -> None:
+        """Queue a tree job (None: one worker's end), waiting while the queue is full."""
         while True:
             try:
-                self._inbox.put(cut, timeout=_POLL_S)
+                self._inbox.put(job, timeout=_POLL_S)
                 return
             except queue.Full:
                 self._check_alive()
@@ -137,9 +118,10 @@ class TreeProcess:
                 yield out
 
     def finish(self) -> Iterator[tuple[float, list[TreeOutcome] | str]]:
-        """Signal the end, then every remaining outcome until the process reports."""
-        self.send(None)
-        while self.report is None:
+        """Signal the end to every worker, then every remaining outcome until all have reported."""
+        for _ in self._procs:
+            self.send(None)
+        while len(self.reports) < len(self._procs):
             try:
                 item = self._outbox.get(timeout=_POLL_S)
             except queue.Empty:
@@ -148,29 +130,47 @@ class TreeProcess:
             out = self._take(item)
             if out is not None:
                 yield out
-        self._proc.join()
+        for proc in self._procs:
+            proc.join()
 
     def close(self) -> None:
         self._starter.join()
-        if self._proc.is_alive():
-            self._proc.terminate()
-        self._proc.join()
+        for proc in self._procs:
+            if proc.pid is None:  # never started (the start itself failed)
+                continue
+            if proc.is_alive():
+                proc.terminate()
+            proc.join()
+
+    @property
+    def peak_mb(self) -> float:
+        """The largest worker's peak memory (MB)."""
+        return max((r.peak_mb for r in self.reports), default=0.0)
+
+    @property
+    def cpu_s(self) -> float:
+        """CPU seconds of all workers together."""
+        return sum(r.cpu_s for r in self.reports)
 
     def _take(self, item: tuple[str, Any]) -> tuple[float, list[TreeOutcome] | str] | None:
         kind, payload = item
         if kind == "tree":
             return payload
         if kind == "done":
-            self.report = payload
+            self.reports.append(payload)
             return None
-        raise TreeProcessError(f"tree process: {payload}")
+        raise TreeProcessError(f"tree worker: {payload}")
 
     def _check_alive(self) -> None:
         self._starter.join()
-        if not self._proc.is_alive():
+        for proc in self._procs:
+            if proc.pid is None:
+                raise TreeProcessError("a tree worker could not be started")
+            if proc.is_alive() or proc.exitcode == 0:
+                continue
             try:  # its last word, if it left one
                 item = self._outbox.get_nowait()
             except queue.Empty:
-                item = ("error", f"exited with code {self._proc.exitcode}")
+                item = ("error", f"exited with code {proc.exitcode}")
             self._take(item)
-            raise TreeProcessError(f"tree process exited with code {self._proc.exitcode}")
+            raise TreeProcessError(f"tree worker exited with code {proc.exitcode}")
