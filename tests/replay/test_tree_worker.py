@@ -1,0 +1,67 @@
+"""The tree worker pool: the same results as in one process, and a worker's failure raised in the
+main process as one line."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from replay_fixtures import sim_drive
+
+from canopycorr.ground import Roi
+from canopycorr.pipeline import PipelineConfig, TreeFrame
+from canopycorr.timeline import InsTimeline
+from replay.decode_worker import context
+from replay.engine import ReplayConfig, TreeJob, run_replay
+from replay.results import results_table
+from replay.tree_worker import TreePool, TreeProcessError, TreeSetup
+
+
+@pytest.mark.slow
+def test_a_pool_of_two_gives_the_results_of_one_process(sim_cache: Path) -> None:
+    drive = sim_drive(sim_cache, "site2")
+    alone = run_replay(drive, ReplayConfig(models=("paper", "rigid"), workers=0))
+    pooled = run_replay(drive, ReplayConfig(models=("paper", "rigid"), workers=2))
+    assert pooled.stats.trees_processed == alone.stats.trees_processed >= 3
+    assert pooled.stats.skipped == alone.stats.skipped
+    assert pooled.stats.worker_cpu_s > 0 and pooled.stats.worker_peak_mb > 0
+    a, b = results_table(alone.outcomes), results_table(pooled.outcomes)
+    assert a.columns == b.columns and a.height == b.height
+    assert a.equals(b)  # the same trees, the same figures to the bit, whichever worker ran them
+
+
+def _job() -> TreeJob:
+    rng = np.random.default_rng(0)
+    pts = np.c_[rng.uniform(-0.5, 0.5, 500), rng.uniform(-3.0, -2.0, 500), rng.uniform(-1.0, 1.5, 500)]
+    times = np.full(500, 1.0)
+    return TreeJob(TreeFrame(0, 1.0, pts, times), pts, times, 3.0)
+
+
+def _timeline() -> InsTimeline:
+    t = np.arange(0.0, 20.0, 0.02)
+    pos = np.c_[1.25 * t, np.zeros_like(t), np.zeros_like(t)]
+    zero = np.zeros_like(t)
+    return InsTimeline(t, zero, zero, zero + 90.0, pos)
+
+
+def test_a_failing_worker_is_raised_as_one_line(tmp_path: Path) -> None:
+    missing = tmp_path / "gone.mcap"  # the truth track is read from here: it is not there
+    setup = TreeSetup(
+        _timeline(), PipelineConfig(roi=Roi((-5, 5), (-3.75, -1.75), (-2.5, 2.5))), missing, False, True
+    )
+    pool = TreePool(setup, 2, context())
+    try:
+        pool.send(_job())
+        with pytest.raises(TreeProcessError, match=r"^tree worker: .*gone\.mcap"):
+            list(pool.finish())
+    finally:
+        pool.close()
+
+
+def test_a_pool_needs_a_worker() -> None:
+    setup = TreeSetup(
+        _timeline(), PipelineConfig(roi=Roi((-5, 5), (-3, -2), (-2, 2))), Path("x"), False, False
+    )
+    with pytest.raises(ValueError, match="at least one worker"):
+        TreePool(setup, 0, context())
