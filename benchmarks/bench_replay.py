@@ -25,9 +25,12 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 CACHE_ENV = "XDG_CACHE_HOME"
 SEED = 11
+#: The main process notes its resident memory every this many rotations (1 minute at 300 RPM).
+RSS_EVERY_SCANS = 300
 
 
 def cache_dir() -> Path:
@@ -77,10 +80,17 @@ def _cpu_s() -> float:
 
 def full_replay(
     drive: Path, *, decode_in_worker: bool = False, boundary_thin_m: float | None = None
-) -> dict[str, float]:
+) -> dict[str, Any]:
     """Everything: decode, trees, correction, density, off-target, .rrd with all points."""
     from replay.engine import ReplayConfig, default_workers, run_replay
+    from replay.memory import rss_mb
     from replay.rerun_log import RerunLogger, open_recording
+
+    main_rss: list[float] = []
+
+    def sample(n_scans: int, _points: int) -> None:
+        if n_scans % RSS_EVERY_SCANS == 0 and (now := rss_mb()) is not None:
+            main_rss.append(now)
 
     with tempfile.TemporaryDirectory(prefix="canopycorr-bench-") as tmp:
         rrd = Path(tmp) / "bench.rrd"
@@ -89,7 +99,7 @@ def full_replay(
         config = ReplayConfig(
             workers=default_workers(), decode_in_worker=decode_in_worker, boundary_thin_m=boundary_thin_m
         )
-        out = run_replay(drive, config, logger)
+        out = run_replay(drive, config, logger, progress=sample)
         logger.close()
         seconds = time.perf_counter() - t0
         cpu = _cpu_s() - c0
@@ -105,10 +115,12 @@ def full_replay(
         "cpu_s": cpu + out.stats.worker_cpu_s,
         "main_cpu_s": cpu,
         "worker_cpu_s": out.stats.worker_cpu_s,
+        "main_rss_mb": main_rss,
+        "worker_rss_mb": list(out.stats.worker_rss_mb),
     }
 
 
-def _run_pass(kind: str, drive: Path, boundary_thin_m: float | None = None) -> dict[str, float]:
+def _run_pass(kind: str, drive: Path, boundary_thin_m: float | None = None) -> dict[str, Any]:
     """One pass in a fresh process; returns its timings and peak memory."""
     cmd = [sys.executable, "-m", "benchmarks.bench_replay", "--pass", kind, "--drive", str(drive)]
     if boundary_thin_m is not None:
@@ -136,6 +148,15 @@ def _held_per_minute(drive: Path, minutes: float) -> float:
     from replay.reader import build_timeline, read_ins
 
     return len(pickle.dumps(build_timeline(read_ins(drive)))) / 1e6 / minutes
+
+
+def _mb_list(values: list[float]) -> str:
+    return " ".join(f"{v:.0f}" for v in values) + " MB" if values else "(not available)"
+
+
+def _half_growth(values: list[float]) -> float:
+    """How much the last sample is above the middle one (MB): growth over the second half."""
+    return values[-1] - values[len(values) // 2] if len(values) >= 2 else 0.0
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -220,10 +241,17 @@ def main(argv: list[str] | None = None) -> None:
         f"(+ worker {short['worker_peak_mb']:.0f} MB) vs {args.minutes:g}-minute {full['peak_mb']:.0f} MB "
         f"(+ worker {full['worker_peak_mb']:.0f} MB): ratio {full['peak_mb'] / short['peak_mb']:.2f}"
     )
+    print(f"resident memory along the {args.minutes:g}-minute drive:")
+    print(f"  main process, every minute of drive: {_mb_list(full['main_rss_mb'])}")
+    print(f"  busiest tree worker, every 25 trees: {_mb_list(full['worker_rss_mb'])}")
+    print(
+        f"  second half vs first half: main {_half_growth(full['main_rss_mb']):+.1f} MB, "
+        f"worker {_half_growth(full['worker_rss_mb']):+.1f} MB (warm-up first, then flat)"
+    )
     print(
         f"held whole for the drive: the INS timeline, {ins_mb:.2f} MB a minute (main process and each "
         "tree worker); everything else is bounded (band scans of a few metres, a few queued tree jobs, "
-        "the truth read 20 s at a time, the Rerun sink waited on every 1.5 M points)"
+        "the truth read lazily around the trees, the Rerun sink waited on every 1.5 M points)"
     )
 
 

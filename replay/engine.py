@@ -153,6 +153,7 @@ class ReplayStats:
     simulated: bool
     worker_peak_mb: float = 0.0
     worker_cpu_s: float = 0.0
+    worker_rss_mb: tuple[float, ...] = ()  # the busiest worker's resident memory every few trees
 
 
 @dataclass(frozen=True, eq=False)
@@ -350,7 +351,11 @@ class TreeTracker:
         tree_id = self._next_id
         self._next_id += 1
         frame = TreeFrame(tree_id, best.t_ref_s, best.points[sel], best.times_s[sel])
-        return TreeJob(frame, best.raw[sel], best.times_s[sel], center)
+        times = frame.point_times_s
+        assert times is not None
+        # Not deskewed, the frame's points are the raw ones: the same array, sent to a worker once.
+        raw = frame.points_body if best.points is best.raw else best.raw[sel]
+        return TreeJob(frame, raw, times, center)
 
 
 # ----------------------------------------------------------------------------------------- engine
@@ -528,6 +533,7 @@ def run_replay(
 
     n_scans = n_points = 0
     worker_peak = worker_cpu = 0.0
+    worker_rss: tuple[float, ...] = ()
     try:
         for scan in _scans(path, config, start_ns, end_ns, info.lidar_model):
             n_scans += 1
@@ -550,6 +556,7 @@ def run_replay(
             for position, res in pool.finish():
                 handle(position, res)
             worker_peak, worker_cpu = pool.peak_mb, pool.cpu_s
+            worker_rss = max(pool.reports, key=lambda r: r.jobs).rss_mb if pool.reports else ()
     finally:
         if pool is not None:
             pool.close()
@@ -566,6 +573,7 @@ def run_replay(
         simulated=simulated,
         worker_peak_mb=worker_peak,
         worker_cpu_s=worker_cpu,
+        worker_rss_mb=worker_rss,
     )
     return ReplayOutput(outcomes, stats, info, timeline)
 

@@ -27,10 +27,13 @@ from typing import Any
 from canopycorr.pipeline import PipelineConfig
 from canopycorr.timeline import InsTimeline
 from replay.engine import TreeJob, TreeOutcome, score_tree
+from replay.memory import rss_mb
 from replay.truth_window import TruthWindow
 
 #: Tree jobs queued per worker (about 0.3 MB each) before the main process waits.
 JOBS_QUEUED_PER_WORKER = 4
+#: A worker notes its resident memory every this many trees (the report shows it stays flat).
+RSS_EVERY_JOBS = 25
 _POLL_S = 0.5
 
 
@@ -46,6 +49,7 @@ class TreeWorkerReport:
     peak_mb: float
     cpu_s: float
     truth_passes: int
+    rss_mb: tuple[float, ...]  # resident memory after every RSS_EVERY_JOBS trees
 
 
 @dataclass(frozen=True)
@@ -63,15 +67,17 @@ def _serve(setup: TreeSetup, inbox: Any, outbox: Any) -> None:
     try:
         truth = TruthWindow(setup.drive, recover=setup.recover) if setup.simulated else None
         jobs = 0
+        samples: list[float] = []
         while (job := inbox.get()) is not None:
             # Only the row position goes back with the outcomes, not the job's points.
             outbox.put(("tree", (job.row_position_m, score_tree(job, setup.timeline, truth, setup.pipeline))))
             jobs += 1
+            if jobs % RSS_EVERY_JOBS == 0 and (now := rss_mb()) is not None:
+                samples.append(now)
         use = resource.getrusage(resource.RUSAGE_SELF)
         passes = 0 if truth is None else truth.passes
-        outbox.put(
-            ("done", TreeWorkerReport(jobs, use.ru_maxrss / 1024, use.ru_utime + use.ru_stime, passes))
-        )
+        cpu = use.ru_utime + use.ru_stime
+        outbox.put(("done", TreeWorkerReport(jobs, use.ru_maxrss / 1024, cpu, passes, tuple(samples))))
     except BaseException as exc:  # everything goes back as one line; the main process raises it
         outbox.put(("error", f"{type(exc).__name__}: {exc}"))
 

@@ -29,8 +29,10 @@ _NS = 1_000_000_000
 BATCH = 1000
 #: Seconds kept before the earliest point of the current tree.
 KEEP_BEFORE_S = 1.0
-#: Metres of true track read beyond the farthest nozzle pass.
+#: Metres of true track needed beyond the farthest nozzle pass.
 AHEAD_MARGIN_M = 0.5
+#: Metres read ahead once more is needed, so the interpolator is rebuilt every few trees, not for each.
+READ_AHEAD_M = 10.0
 
 
 def iter_truth(path: str | Path, *, recover: bool = False) -> Iterator[lf.PoseArrays]:
@@ -117,8 +119,9 @@ class TruthWindow:
         if self._source is None or t_first_s < self._dropped_to:
             self._restart()
         drop_before = t_first_s - KEEP_BEFORE_S
-        while not self._at_end and not self._covers(t_ref_s, ahead_m + AHEAD_MARGIN_M):
-            self._read_batch(drop_before)
+        if not self._covers(t_ref_s, ahead_m + AHEAD_MARGIN_M):
+            while not self._at_end and not self._covers(t_ref_s, ahead_m + AHEAD_MARGIN_M + READ_AHEAD_M):
+                self._read_batch(drop_before)
         if self._poses is None and self._t.size >= 2:
             self._poses = TruthPoses(self._t, self._rot, self._pos)
         return self._poses
