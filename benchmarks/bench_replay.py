@@ -79,7 +79,11 @@ def _cpu_s() -> float:
 
 
 def full_replay(
-    drive: Path, *, decode_in_worker: bool = False, boundary_thin_m: float | None = None
+    drive: Path,
+    *,
+    decode_in_worker: bool = False,
+    boundary_thin_m: float | None = None,
+    workers: int | None = None,
 ) -> dict[str, Any]:
     """Everything: decode, trees, correction, density, off-target, .rrd with all points."""
     from replay.engine import ReplayConfig, default_workers, run_replay
@@ -97,7 +101,9 @@ def full_replay(
         t0, c0 = time.perf_counter(), _cpu_s()
         logger = RerunLogger(open_recording(rrd=rrd))
         config = ReplayConfig(
-            workers=default_workers(), decode_in_worker=decode_in_worker, boundary_thin_m=boundary_thin_m
+            workers=default_workers() if workers is None else workers,
+            decode_in_worker=decode_in_worker,
+            boundary_thin_m=boundary_thin_m,
         )
         out = run_replay(drive, config, logger, progress=sample)
         logger.close()
@@ -120,9 +126,13 @@ def full_replay(
     }
 
 
-def _run_pass(kind: str, drive: Path, boundary_thin_m: float | None = None) -> dict[str, Any]:
+def _run_pass(
+    kind: str, drive: Path, boundary_thin_m: float | None = None, workers: int | None = None
+) -> dict[str, Any]:
     """One pass in a fresh process; returns its timings and peak memory."""
     cmd = [sys.executable, "-m", "benchmarks.bench_replay", "--pass", kind, "--drive", str(drive)]
+    if workers is not None:
+        cmd += ["--workers", str(workers)]
     if boundary_thin_m is not None:
         cmd += ["--boundary-thin", str(boundary_thin_m)]
     done = subprocess.run(cmd, check=True, capture_output=True, text=True)
@@ -172,6 +182,7 @@ def main(argv: list[str] | None = None) -> None:
         metavar="M",
         help="also time the full replay with boundaries thinned to M-metre cells (not MATLAB's outline)",
     )
+    parser.add_argument("--workers", type=int, default=None, help="tree workers (default: one per core)")
     parser.add_argument("--pass", dest="kind", choices=("decode", "full", "full2"), help=argparse.SUPPRESS)
     parser.add_argument("--drive", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
@@ -181,7 +192,10 @@ def main(argv: list[str] | None = None) -> None:
             result = decode_only(args.drive)
         else:
             result = full_replay(
-                args.drive, decode_in_worker=args.kind == "full2", boundary_thin_m=args.boundary_thin
+                args.drive,
+                decode_in_worker=args.kind == "full2",
+                boundary_thin_m=args.boundary_thin,
+                workers=args.workers,
             )
         own, kids = _peak_mb()
         result |= {"peak_mb": own, "worker_peak_mb": max(kids, result.get("tree_worker_peak_mb", 0.0))}
@@ -202,7 +216,7 @@ def main(argv: list[str] | None = None) -> None:
         f"peak {base['peak_mb']:.0f} MB",
         flush=True,
     )
-    full = _run_pass("full", long_drive)
+    full = _run_pass("full", long_drive, workers=args.workers)
     ratio = full["seconds"] / base["seconds"]
     print(
         f"full replay: {full['seconds']:.1f} s, {full['trees']:.0f} trees, {full['rows']:.0f} result rows, "
@@ -219,7 +233,7 @@ def main(argv: list[str] | None = None) -> None:
     )
     print(f"real-time factor: {span / full['seconds']:.1f}x (target >= 20x)", flush=True)
     if args.boundary_thin is not None:
-        thin = _run_pass("full", long_drive, args.boundary_thin)
+        thin = _run_pass("full", long_drive, args.boundary_thin, args.workers)
         print(
             f"variant, boundaries thinned to {args.boundary_thin:g} m cells: {thin['seconds']:.1f} s, "
             f"ratio {thin['seconds'] / base['seconds']:.2f}x, CPU {thin['cpu_s']:.1f} s (main "
@@ -234,7 +248,7 @@ def main(argv: list[str] | None = None) -> None:
             f"ratio {alt['seconds'] / base['seconds']:.2f}x, peak {alt['peak_mb']:.0f} MB",
             flush=True,
         )
-    short = _run_pass("full", short_drive)
+    short = _run_pass("full", short_drive, workers=args.workers)
     ins_mb = _held_per_minute(short_drive, args.short_minutes)
     print(
         f"memory vs length: {args.short_minutes:g}-minute drive peak {short['peak_mb']:.0f} MB "
