@@ -144,7 +144,8 @@ def _run(n_points: int, repeats: int, pinned: bool) -> None:
     }
     print(
         f"tree frame: {pts.shape[0]} points, {cropped.shape[0]} in ROI, {fit.n_inliers} ground, "
-        f"{canopy.shape[0]} canopy; grid {grid.shape}; boundary thinning {thin} m; "
+        f"{canopy.shape[0]} canopy; grid {grid.shape}; boundaries "
+        f"{'exact' if thin is None else f'thinned to {thin} m'}; "
         f"{len(config.distances_m)} distances, model(s) {', '.join(config.models)}; "
         f"{'pinned to one CPU' if pinned else 'not pinned (no sched_setaffinity)'}"
     )
