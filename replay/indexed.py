@@ -38,9 +38,20 @@ _HEAD_AFTER_LENGTH = 2 + 4 + 8 + 8
 def iter_indexed(path: str | Path, topics: Iterable[str]) -> Iterator[tuple[str, int, bytes]] | None:
     """(topic, log_time_ns, data) of the topics' messages, chunk by chunk (each chunk in log-time
     order); None when the file has no summary or no message indexes (use the generic reader)."""
-    p = Path(path)
+    found = _indexed_summary(path, topics)
+    if found is None:
+        return None
+    chunk_indexes, wanted = found
+    return _iter(Path(path), chunk_indexes, wanted)
+
+
+def _indexed_summary(
+    path: str | Path, topics: Iterable[str]
+) -> tuple[list[ChunkIndex], dict[int, str]] | None:
+    """The chunk indexes and the wanted channels (id -> topic) of a file with message indexes;
+    None when it has no summary, no chunk indexes or chunks without their message indexes."""
     try:
-        with p.open("rb") as f:
+        with Path(path).open("rb") as f:
             summary = SeekingReader(f).get_summary()
     except (McapError, struct.error, ValueError, OSError, EOFError):
         return None
@@ -49,7 +60,7 @@ def iter_indexed(path: str | Path, topics: Iterable[str]) -> Iterator[tuple[str,
     wanted = {cid: ch.topic for cid, ch in summary.channels.items() if ch.topic in set(topics)}
     if any(not ci.message_index_offsets and ci.message_index_length for ci in summary.chunk_indexes):
         return None
-    return _iter(p, summary.chunk_indexes, wanted)
+    return summary.chunk_indexes, wanted
 
 
 def _iter(
@@ -128,21 +139,14 @@ def iter_indexed_rows(
     bounded. None when the file has no summary or no message indexes (or indexes that are not
     right after their chunk).
     """
-    p = Path(path)
-    try:
-        with p.open("rb") as f:
-            summary = SeekingReader(f).get_summary()
-    except (McapError, struct.error, ValueError, OSError, EOFError):
+    found = _indexed_summary(path, topics)
+    if found is None:
         return None
-    if summary is None or not summary.chunk_indexes:
-        return None
-    wanted = {cid: ch.topic for cid, ch in summary.channels.items() if ch.topic in set(topics)}
-    if any(not ci.message_index_offsets and ci.message_index_length for ci in summary.chunk_indexes):
-        return None
-    if not all(_index_after_chunk(ci) for ci in summary.chunk_indexes):
+    chunk_indexes, wanted = found
+    if not all(_index_after_chunk(ci) for ci in chunk_indexes):
         return None
     n_threads = max(1, min(2, os.cpu_count() or 1)) if threads is None else max(1, threads)
-    return _iter_rows(p, summary.chunk_indexes, wanted, n_threads)
+    return _iter_rows(Path(path), chunk_indexes, wanted, n_threads)
 
 
 def _index_after_chunk(ci: ChunkIndex) -> bool:
