@@ -397,8 +397,8 @@ def pipeline_config(config: ReplayConfig) -> PipelineConfig:
 class BandCut:
     """The target-row band of one scan as measured: velodyne-frame points and time offsets.
 
-    This is all the tree stages need of a scan, about a fifth of its points, so it is what the
-    main process hands to the tree process (a few hundred kB a second).
+    This is all the tree finding needs of a scan, about a fifth of its points; the rest of the
+    scan is only logged.
     """
 
     index: int
