@@ -115,6 +115,8 @@ def full_replay(
         "scans": out.stats.scans,
         "points": out.stats.points,
         "trees": out.stats.trees_processed,
+        "trees_in_main": out.stats.trees_in_main,
+        "workers": config.workers,
         "rows": len(out.outcomes),
         "rrd_mb": size / 1e6,
         "tree_worker_peak_mb": out.stats.worker_peak_mb,
@@ -219,7 +221,9 @@ def main(argv: list[str] | None = None) -> None:
     full = _run_pass("full", long_drive, workers=args.workers)
     ratio = full["seconds"] / base["seconds"]
     print(
-        f"full replay: {full['seconds']:.1f} s, {full['trees']:.0f} trees, {full['rows']:.0f} result rows, "
+        f"full replay: {full['seconds']:.1f} s, {full['trees']:.0f} trees ({full['trees_in_main']:.0f} "
+        f"run by the main process, the rest by {full['workers']:.0f} tree worker(s)), "
+        f"{full['rows']:.0f} result rows, "
         f".rrd {full['rrd_mb']:.0f} MB, peak {full['peak_mb']:.0f} MB "
         f"(+ largest tree worker {full['worker_peak_mb']:.0f} MB)"
     )

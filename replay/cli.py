@@ -70,7 +70,8 @@ def _add_replay_options(p: argparse.ArgumentParser) -> None:
         "--workers",
         type=int,
         default=None,
-        help="tree worker processes (default: one per core; 0: all in this process)",
+        help="tree worker processes (default: cores - 1; the main process runs trees too when they "
+        "are busy; 0: all in this process)",
     )
 
 

@@ -7,8 +7,9 @@ the tree is final, its reference scan (the buffered scan centred nearest on it) 
 ``TreeFrame``, :func:`canopycorr.pipeline.process_tree` runs on it and, on simulated drives, every
 prediction is scored against the truth. Only a few metres of band points are buffered, so memory
 does not grow with the drive's length. With ``workers > 0`` the per-tree work runs in that many
-worker processes (:mod:`replay.tree_worker`), overlapping the reading and decoding here; the
-truth track is read a block at a time where the trees are (:mod:`replay.truth_window`).
+worker processes (:mod:`replay.tree_worker`), overlapping the reading and decoding here, and here
+whenever their queue is full; the truth track is read lazily where the trees are
+(:mod:`replay.truth_window`).
 """
 
 from __future__ import annotations
@@ -154,6 +155,7 @@ class ReplayStats:
     worker_peak_mb: float = 0.0
     worker_cpu_s: float = 0.0
     worker_rss_mb: tuple[float, ...] = ()  # the busiest worker's resident memory every few trees
+    trees_in_main: int = 0  # trees run by the main process itself (the pool's queue was full)
 
 
 @dataclass(frozen=True, eq=False)
@@ -475,7 +477,8 @@ def run_replay(
     """Replay a drive: every tree through the pipeline (and the truth), every stage to ``sink``.
 
     This process reads, decodes, logs, cuts the bands and finds the trees; with ``workers > 0``
-    the trees go to that many worker processes (:mod:`replay.tree_worker`), else they run here.
+    the trees go to that many worker processes (:mod:`replay.tree_worker`), and run here while
+    their queue is full; with 0 they all run here.
     """
     path = Path(path)
     info = read_drive_info(path, recover=config.recover)
@@ -506,8 +509,8 @@ def run_replay(
 
         setup = TreeSetup(timeline, pconf, path, config.recover, simulated)
         pool = TreePool(setup, config.workers, context())
-    elif simulated:
-        truth = TruthWindow(path, recover=config.recover)
+    if simulated:
+        truth = TruthWindow(path, recover=config.recover)  # read only for the trees run here
     outcomes: list[TreeOutcome] = []
     skipped: list[str] = []
     processed = 0
@@ -523,14 +526,19 @@ def run_replay(
         # Once logged, points, maps and polygons are dropped so memory does not grow with the drive.
         outcomes.extend(res if config.keep_points else [_light(o) for o in res])
 
-    def dispatch(jobs: Iterable[TreeJob]) -> None:
+    def run_here(job: TreeJob) -> None:
         assert timeline is not None
-        for job in jobs:
-            if pool is not None:
-                pool.send(job)
-            else:
-                handle(job.row_position_m, score_tree(job, timeline, truth, pconf))
+        handle(job.row_position_m, score_tree(job, timeline, truth, pconf))
+        ran_here.append(job.frame.tree_id)
 
+    def dispatch(jobs: Iterable[TreeJob]) -> None:
+        """To the pool; while its queue is full this process runs the tree itself, so no core
+        waits and no more processes than cores compete."""
+        for job in jobs:
+            if pool is None or not pool.offer(job):
+                run_here(job)
+
+    ran_here: list[int] = []
     n_scans = n_points = 0
     worker_peak = worker_cpu = 0.0
     worker_rss: tuple[float, ...] = ()
@@ -553,6 +561,9 @@ def run_replay(
         if timeline is not None:
             dispatch(tracker.finish())
         if pool is not None:
+            while (job := pool.take_back()) is not None:  # the last trees: this process helps too
+                run_here(job)
+        if pool is not None:
             for position, res in pool.finish():
                 handle(position, res)
             worker_peak, worker_cpu = pool.peak_mb, pool.cpu_s
@@ -574,6 +585,7 @@ def run_replay(
         worker_peak_mb=worker_peak,
         worker_cpu_s=worker_cpu,
         worker_rss_mb=worker_rss,
+        trees_in_main=len(ran_here) if pool is not None else 0,
     )
     return ReplayOutput(outcomes, stats, info, timeline)
 
@@ -604,9 +616,10 @@ def _warm_up_workers() -> None:
 
 
 def default_workers() -> int:
-    """One tree worker per core: the per-tree work is most of a replay's, and the main process
-    (reading, decoding, logging) shares the cores with them."""
-    return max(1, os.cpu_count() or 2)
+    """One tree worker per core beside the main process's: the main process reads, decodes and
+    logs, and runs trees itself whenever the workers' queue is full, so every core is busy with
+    no more processes than cores."""
+    return max(1, (os.cpu_count() or 2) - 1)
 
 
 __all__ = [

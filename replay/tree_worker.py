@@ -4,8 +4,9 @@ The main process reads, decodes and logs every rotation, cuts out the target-row
 the trees; each tree then becomes a :class:`~replay.engine.TreeJob` (its reference scan's points)
 and goes to a pool of worker processes, which run the pipeline (crop, ground, correction,
 density, boundaries, off-target) and, on simulated drives, score it against the truth track,
-which each worker reads for itself a block at a time (:mod:`replay.truth_window`). The per-tree
-work is most of a replay's, so with ``workers`` processes beside the main one every core is busy.
+which each worker reads for itself around its trees (:mod:`replay.truth_window`). The per-tree
+work is most of a replay's: with one worker per core beside the main process's, and the main
+process running a tree itself whenever the queue is full, every core is busy.
 
 Jobs travel through one bounded queue (a slow pool holds the reader back instead of queueing
 the drive in memory); outcomes come back with their row position, in whatever order the workers
@@ -30,8 +31,9 @@ from replay.engine import TreeJob, TreeOutcome, score_tree
 from replay.memory import rss_mb
 from replay.truth_window import TruthWindow
 
-#: Tree jobs queued per worker (about 0.3 MB each) before the main process waits.
-JOBS_QUEUED_PER_WORKER = 4
+#: Tree jobs queued per worker (about 0.3 MB each) before the main process runs one itself: enough
+#: that a worker never waits while the main process is busy decoding or running a tree.
+JOBS_QUEUED_PER_WORKER = 8
 #: A worker notes its resident memory every this many trees (the report shows it stays flat).
 RSS_EVERY_JOBS = 25
 _POLL_S = 0.5
@@ -102,6 +104,23 @@ class TreePool:
     def _start(self) -> None:
         for proc in self._procs:
             proc.start()
+
+    def offer(self, job: TreeJob) -> bool:
+        """Queue a tree job if there is room now; whether it was."""
+        try:
+            self._inbox.put_nowait(job)
+        except queue.Full:
+            self._check_alive()
+            return False
+        return True
+
+    def take_back(self) -> TreeJob | None:
+        """A queued job no worker has taken yet (for the main process to run), or None."""
+        try:
+            job: TreeJob | None = self._inbox.get_nowait()
+        except queue.Empty:
+            return None
+        return job
 
     def send(self, job: TreeJob | None) -> None:
         """Queue a tree job (None: one worker's end), waiting while the queue is full."""
