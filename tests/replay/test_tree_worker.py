@@ -31,6 +31,20 @@ def test_a_pool_of_two_gives_the_results_of_one_process(sim_cache: Path) -> None
     assert a.equals(b)  # the same trees, the same figures to the bit, whichever worker ran them
 
 
+@pytest.mark.slow
+def test_the_main_process_runs_trees_when_the_queue_is_full(
+    sim_cache: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import replay.tree_worker as tree_worker
+
+    drive = sim_drive(sim_cache, "site3")
+    alone = run_replay(drive, ReplayConfig(workers=0))
+    monkeypatch.setattr(tree_worker, "JOBS_QUEUED_PER_WORKER", 1)  # a queue of one: it is often full
+    shared = run_replay(drive, ReplayConfig(workers=1))
+    assert 0 < shared.stats.trees_in_main <= shared.stats.trees_processed == alone.stats.trees_processed
+    assert results_table(shared.outcomes).equals(results_table(alone.outcomes))
+
+
 def _job() -> TreeJob:
     rng = np.random.default_rng(0)
     pts = np.c_[rng.uniform(-0.5, 0.5, 500), rng.uniform(-3.0, -2.0, 500), rng.uniform(-1.0, 1.5, 500)]
