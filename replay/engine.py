@@ -528,8 +528,10 @@ def run_replay(
 
     def run_here(job: TreeJob) -> None:
         assert timeline is not None
-        handle(job.row_position_m, score_tree(job, timeline, truth, pconf))
-        ran_here.append(job.frame.tree_id)
+        res = score_tree(job, timeline, truth, pconf)
+        handle(job.row_position_m, res)
+        if not isinstance(res, str):  # a processed tree, not a skipped one
+            ran_here.append(job.frame.tree_id)
 
     def dispatch(jobs: Iterable[TreeJob]) -> None:
         """To the pool; while its queue is full this process runs the tree itself, so no core
