@@ -39,6 +39,7 @@ from replay.reader import (
     ReplayInputError,
     Scan,
     TimeRange,
+    TruthTrack,
     build_timeline,
     is_decoder_model,
     iter_scans,
@@ -135,12 +136,19 @@ class TreeOutcome:
 
 @dataclass(frozen=True, eq=False)
 class TreeJob:
-    """A tree ready for the pipeline: the frame, the raw (not deskewed) body points and times."""
+    """A tree ready for the pipeline: the frame, the raw (not deskewed) body points and times,
+    and on simulated drives the stretch of the truth track it is scored against."""
 
     frame: TreeFrame
     raw_body: FloatArray
     times_s: FloatArray
     row_position_m: float
+    truth: TruthTrack | None = None
+
+    def t_first_s(self) -> float:
+        """The earliest time the tree needs: its first point's, or its reference time."""
+        t_ref = self.frame.t_ref_s
+        return min(float(self.times_s.min()), t_ref) if self.times_s.size else t_ref
 
 
 @dataclass(frozen=True)
@@ -220,15 +228,18 @@ def run_tree(
     return out
 
 
-def score_tree(
-    job: TreeJob, timeline: InsTimeline, truth: TruthWindow | None, config: PipelineConfig
-) -> list[TreeOutcome] | str:
-    """:func:`run_tree` with the truth poses the tree needs taken from a truth window (or none)."""
-    poses = None
-    if truth is not None:
-        times = job.times_s
-        t_first = min(float(times.min()), job.frame.t_ref_s) if times.size else job.frame.t_ref_s
-        poses = truth.around(t_first, job.frame.t_ref_s, max(config.distances_m))
+def with_truth(job: TreeJob, truth: TruthWindow | None, config: PipelineConfig) -> TreeJob:
+    """The job carrying its stretch of the truth track (unchanged without a truth window)."""
+    if truth is None:
+        return job
+    span = truth.span(job.t_first_s(), job.frame.t_ref_s, max(config.distances_m))
+    return replace(job, truth=span)
+
+
+def score_tree(job: TreeJob, timeline: InsTimeline, config: PipelineConfig) -> list[TreeOutcome] | str:
+    """:func:`run_tree` against the stretch of truth the job carries (none: not scored)."""
+    span = job.truth
+    poses = None if span is None else TruthPoses(span.t_s, span.rotation, span.translation)
     return run_tree(job, timeline, poses, config)
 
 
@@ -507,10 +518,9 @@ def run_replay(
         from replay.decode_worker import context
         from replay.tree_worker import TreePool, TreeSetup
 
-        setup = TreeSetup(timeline, pconf, path, config.recover, simulated)
-        pool = TreePool(setup, config.workers, context())
+        pool = TreePool(TreeSetup(timeline, pconf), config.workers, context())
     if simulated:
-        truth = TruthWindow(path, recover=config.recover)  # read only for the trees run here
+        truth = TruthWindow(path, recover=config.recover)  # read once, here, for every tree
     outcomes: list[TreeOutcome] = []
     skipped: list[str] = []
     processed = 0
@@ -528,7 +538,7 @@ def run_replay(
 
     def run_here(job: TreeJob) -> None:
         assert timeline is not None
-        res = score_tree(job, timeline, truth, pconf)
+        res = score_tree(job, timeline, pconf)
         handle(job.row_position_m, res)
         if not isinstance(res, str):  # a processed tree, not a skipped one
             ran_here.append(job.frame.tree_id)
@@ -537,6 +547,7 @@ def run_replay(
         """To the pool; while its queue is full this process runs the tree itself, so no core
         waits and no more processes than cores compete."""
         for job in jobs:
+            job = with_truth(job, truth, pconf)
             if pool is None or not pool.offer(job):
                 run_here(job)
 
@@ -637,4 +648,5 @@ __all__ = [
     "run_replay",
     "run_tree",
     "score_tree",
+    "with_truth",
 ]

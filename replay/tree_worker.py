@@ -22,14 +22,12 @@ import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
 from multiprocessing.context import BaseContext
-from pathlib import Path
 from typing import Any
 
 from canopycorr.pipeline import PipelineConfig
 from canopycorr.timeline import InsTimeline
 from replay.engine import TreeJob, TreeOutcome, score_tree
 from replay.memory import rss_mb
-from replay.truth_window import TruthWindow
 
 #: Tree jobs queued per worker (about 0.3 MB each) before the main process runs one itself: enough
 #: that a worker never waits while the main process is busy decoding or running a tree.
@@ -50,36 +48,30 @@ class TreeWorkerReport:
     jobs: int
     peak_mb: float
     cpu_s: float
-    truth_passes: int
     rss_mb: tuple[float, ...]  # resident memory after every RSS_EVERY_JOBS trees
 
 
 @dataclass(frozen=True)
 class TreeSetup:
-    """Everything a worker needs besides the jobs: the INS, the pipeline, where the truth is."""
+    """Everything a worker needs besides the jobs (which carry their stretch of truth)."""
 
     timeline: InsTimeline
     pipeline: PipelineConfig
-    drive: Path
-    recover: bool
-    simulated: bool
 
 
 def _serve(setup: TreeSetup, inbox: Any, outbox: Any) -> None:
     try:
-        truth = TruthWindow(setup.drive, recover=setup.recover) if setup.simulated else None
         jobs = 0
         samples: list[float] = []
         while (job := inbox.get()) is not None:
             # Only the row position goes back with the outcomes, not the job's points.
-            outbox.put(("tree", (job.row_position_m, score_tree(job, setup.timeline, truth, setup.pipeline))))
+            outbox.put(("tree", (job.row_position_m, score_tree(job, setup.timeline, setup.pipeline))))
             jobs += 1
             if jobs % RSS_EVERY_JOBS == 0 and (now := rss_mb()) is not None:
                 samples.append(now)
         use = resource.getrusage(resource.RUSAGE_SELF)
-        passes = 0 if truth is None else truth.passes
         cpu = use.ru_utime + use.ru_stime
-        outbox.put(("done", TreeWorkerReport(jobs, use.ru_maxrss / 1024, cpu, passes, tuple(samples))))
+        outbox.put(("done", TreeWorkerReport(jobs, use.ru_maxrss / 1024, cpu, tuple(samples))))
     except BaseException as exc:  # everything goes back as one line; the main process raises it
         outbox.put(("error", f"{type(exc).__name__}: {exc}"))
 

@@ -19,7 +19,7 @@ from scipy.spatial.transform import Rotation
 
 from recorder import logformat as lf
 from replay.indexed import iter_indexed_rows
-from replay.reader import ReplayInputError, iter_messages
+from replay.reader import ReplayInputError, TruthTrack, iter_messages
 from replay.truth import TruthPoses
 
 FloatArray = NDArray[np.float64]
@@ -29,6 +29,8 @@ _NS = 1_000_000_000
 BATCH = 1000
 #: Seconds kept before the earliest point of the current tree.
 KEEP_BEFORE_S = 1.0
+#: Seconds of truth a tree's span starts before its earliest point.
+SPAN_BEFORE_S = 0.05
 #: Metres of true track needed beyond the farthest nozzle pass.
 AHEAD_MARGIN_M = 0.5
 #: Metres read ahead once more is needed, so the interpolator is rebuilt every few trees, not for each.
@@ -125,6 +127,25 @@ class TruthWindow:
         if self._poses is None and self._t.size >= 2:
             self._poses = TruthPoses(self._t, self._rot, self._pos)
         return self._poses
+
+    def span(self, t_first_s: float, t_ref_s: float, ahead_m: float) -> TruthTrack | None:
+        """The poses one tree needs, as a record of its own (a copy): from just before
+        ``t_first_s`` until the track is ``ahead_m`` (plus a margin) past its ``t_ref_s``
+        position, or to the end of the drive; None with fewer than two poses.
+
+        It depends only on the tree and the file, not on the window's state, so a tree scores the
+        same in any process.
+        """
+        self.around(t_first_s, t_ref_s, ahead_m)
+        t, pos = self._t, self._pos
+        lo = max(int(np.searchsorted(t, t_first_s - SPAN_BEFORE_S, side="right")) - 1, 0)
+        i = max(int(np.searchsorted(t, t_ref_s)) - 1, 0)
+        run = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pos[i:], axis=0), axis=1))])
+        past = np.flatnonzero(run > ahead_m + AHEAD_MARGIN_M)
+        hi = i + int(past[0]) + 1 if past.size else t.size
+        if hi - lo < 2:
+            return None
+        return TruthTrack(t[lo:hi].copy(), self._rot[lo:hi].copy(), pos[lo:hi].copy())
 
     def _covers(self, t_ref_s: float, ahead_m: float) -> bool:
         t = self._t

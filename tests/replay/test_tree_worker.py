@@ -3,6 +3,7 @@ main process as one line."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,7 @@ from canopycorr.pipeline import PipelineConfig, TreeFrame
 from canopycorr.timeline import InsTimeline
 from replay.decode_worker import context
 from replay.engine import ReplayConfig, TreeJob, run_replay
+from replay.reader import TruthTrack
 from replay.results import results_table
 from replay.tree_worker import TreePool, TreeProcessError, TreeSetup
 
@@ -45,6 +47,9 @@ def test_the_main_process_runs_trees_when_the_queue_is_full(
     assert results_table(shared.outcomes).equals(results_table(alone.outcomes))
 
 
+ROI = Roi((-5.0, 5.0), (-3.75, -1.75), (-2.5, 2.5))
+
+
 def _job() -> TreeJob:
     rng = np.random.default_rng(0)
     pts = np.c_[rng.uniform(-0.5, 0.5, 500), rng.uniform(-3.0, -2.0, 500), rng.uniform(-1.0, 1.5, 500)]
@@ -59,23 +64,19 @@ def _timeline() -> InsTimeline:
     return InsTimeline(t, zero, zero, zero + 90.0, pos)
 
 
-def test_a_failing_worker_is_raised_as_one_line(tmp_path: Path) -> None:
-    missing = tmp_path / "gone.mcap"  # the truth track is read from here: it is not there
-    setup = TreeSetup(
-        _timeline(), PipelineConfig(roi=Roi((-5, 5), (-3.75, -1.75), (-2.5, 2.5))), missing, False, True
-    )
-    pool = TreePool(setup, 2, context())
+def test_a_failing_worker_is_raised_as_one_line() -> None:
+    # A stretch of truth with a repeated time cannot be interpolated: the worker fails on it.
+    bad = TruthTrack(np.array([1.0, 1.0]), np.stack([np.eye(3)] * 2), np.zeros((2, 3)))
+    job = replace(_job(), truth=bad)
+    pool = TreePool(TreeSetup(_timeline(), PipelineConfig(roi=ROI)), 2, context())
     try:
-        pool.send(_job())
-        with pytest.raises(TreeProcessError, match=r"^tree worker: .*gone\.mcap"):
+        pool.send(job)
+        with pytest.raises(TreeProcessError, match=r"^tree worker: ValueError: truth poses need"):
             list(pool.finish())
     finally:
         pool.close()
 
 
 def test_a_pool_needs_a_worker() -> None:
-    setup = TreeSetup(
-        _timeline(), PipelineConfig(roi=Roi((-5, 5), (-3, -2), (-2, 2))), Path("x"), False, False
-    )
     with pytest.raises(ValueError, match="at least one worker"):
-        TreePool(setup, 0, context())
+        TreePool(TreeSetup(_timeline(), PipelineConfig(roi=ROI)), 0, context())

@@ -13,7 +13,7 @@ from test_reader_batch import _pose_payloads, _write
 from recorder import logformat as lf
 from replay.reader import ReplayInputError, read_truth
 from replay.truth import TruthPoses
-from replay.truth_window import TruthWindow, has_truth, iter_truth
+from replay.truth_window import AHEAD_MARGIN_M, SPAN_BEFORE_S, TruthWindow, has_truth, iter_truth
 
 
 @pytest.fixture(scope="module")
@@ -106,3 +106,28 @@ def test_a_bad_truth_message_is_named(tmp_path: Path, recover: bool) -> None:
     t_bad = [t for topic, t in written if topic == lf.TOPIC_TRUTH_POSE][17]
     with pytest.raises(ReplayInputError, match=f"/truth/pose at log time {t_bad} ns: .*while reading pose"):
         TruthWindow(path, recover=recover).around(-1.0, 0.0, 1e9)
+
+
+def test_a_tree_span_depends_on_the_tree_only(drive: Path) -> None:
+    t = read_truth(drive)
+    assert t is not None
+    t_ref = float(t.t_s[0]) + 4.0
+    fresh = TruthWindow(drive).span(t_ref - 0.1, t_ref, 2.0)
+    walked = TruthWindow(drive)
+    for earlier in np.arange(float(t.t_s[0]) + 0.5, t_ref, 0.5):
+        walked.around(earlier - 0.1, earlier, 2.0)
+    again = walked.span(t_ref - 0.1, t_ref, 2.0)
+    assert fresh is not None and again is not None
+    for a, b in (
+        (fresh.t_s, again.t_s),
+        (fresh.rotation, again.rotation),
+        (fresh.translation, again.translation),
+    ):
+        np.testing.assert_array_equal(a, b)
+    # It starts just before the first point and ends once the track is 2 m (+ margin) past t_ref.
+    assert fresh.t_s[0] <= t_ref - 0.1 < fresh.t_s[1] + SPAN_BEFORE_S
+    poses = TruthPoses(fresh.t_s, fresh.rotation, fresh.translation)
+    assert poses.time_after(t_ref, 2.0) < fresh.t_s[-1]
+    steps = np.linalg.norm(np.diff(fresh.translation, axis=0), axis=1)
+    i = int(np.searchsorted(fresh.t_s, t_ref)) - 1
+    assert steps[i:].sum() > 2.0 + AHEAD_MARGIN_M >= steps[i:-1].sum()
