@@ -40,7 +40,6 @@ class TruthPoses:
             raise ValueError("truth poses need at least 2 strictly increasing times")
         step = np.linalg.norm(np.diff(self.translation, axis=0), axis=1)
         object.__setattr__(self, "_s", np.concatenate([[0.0], np.cumsum(step)]))
-        object.__setattr__(self, "_slerp", Slerp(t, Rotation.from_matrix(self.rotation)))
 
     def _check(self, t: FloatArray) -> None:
         if t.size and (t.min() < self.t_s[0] or t.max() > self.t_s[-1]):
@@ -60,9 +59,22 @@ class TruthPoses:
             t0 = float(q.min())
             keys, inverse = np.unique(np.rint((q - t0) / step_s).astype(np.int64), return_inverse=True)
             nodes = np.clip(t0 + keys * step_s, self.t_s[0], self.t_s[-1])
-        rot = self._slerp(nodes).as_matrix()  # type: ignore[attr-defined]
+        rot = self._slerp_at(nodes)
         pos = np.stack([np.interp(nodes, self.t_s, self.translation[:, j]) for j in range(3)], -1)
         return rot[inverse], pos[inverse]
+
+    def _slerp_at(self, nodes: FloatArray) -> FloatArray:
+        """Rotation matrices at sorted times inside the track, by scipy's Slerp over only the
+        keyframes around them: each time takes the same pair of keyframes, the same fraction and
+        so the same value, to the bit, as a Slerp over the whole track, at a cost that does not
+        grow with the track's length."""
+        t = self.t_s
+        seg = np.searchsorted(t, nodes) - 1
+        seg[nodes == t[0]] = 0
+        seg = np.clip(seg, 0, t.size - 2)
+        keys = np.unique(np.concatenate([seg, seg + 1]))
+        slerp = Slerp(t[keys], Rotation.from_matrix(self.rotation[keys]))
+        return np.asarray(slerp(nodes).as_matrix(), dtype=np.float64)
 
     def time_after(self, t0: float, d: float) -> float:
         """When the true track has advanced ``d`` metres past its position at ``t0``."""
