@@ -269,7 +269,7 @@ def main(argv: list[str] | None = None) -> None:
     print(
         f"held whole for the drive: the INS timeline, {ins_mb:.2f} MB a minute (main process and each "
         "tree worker); everything else is bounded (band scans of a few metres, a few queued tree jobs, "
-        "the truth read lazily around the trees, the Rerun sink waited on every 1.5 M points)"
+        "a few seconds of truth per tree, the Rerun sink waited on every 1.5 M points)"
     )
 
 

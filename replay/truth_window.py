@@ -5,7 +5,8 @@ farthest nozzle passes it: a few seconds. Holding the whole ``/truth/pose`` trac
 1.8 MB a minute) would make a replay's memory grow with the drive's length, so the window reads
 the track in time order as the trees advance, only as far as the current tree needs, and lets go
 of what lies behind it. Trees come in time order; one that lies before the window starts the
-pass again from the beginning of the file.
+pass again from the beginning of the file. :meth:`TruthWindow.span` cuts out one tree's stretch as
+a record of its own, which the tree's job carries to whichever process scores it.
 """
 
 from __future__ import annotations
