@@ -119,15 +119,19 @@ class TruthWindow:
         Covers as much of that as the file holds (the end of the drive may cut it short); None when
         the file holds fewer than two poses there.
         """
+        self._advance(t_first_s, t_ref_s, ahead_m)
+        if self._poses is None and self._t.size >= 2:
+            self._poses = TruthPoses(self._t, self._rot, self._pos)
+        return self._poses
+
+    def _advance(self, t_first_s: float, t_ref_s: float, ahead_m: float) -> None:
+        """Read on (or start again) until the window holds what a tree at ``t_ref_s`` needs."""
         if self._source is None or t_first_s < self._dropped_to:
             self._restart()
         drop_before = t_first_s - KEEP_BEFORE_S
         if not self._covers(t_ref_s, ahead_m + AHEAD_MARGIN_M):
             while not self._at_end and not self._covers(t_ref_s, ahead_m + AHEAD_MARGIN_M + READ_AHEAD_M):
                 self._read_batch(drop_before)
-        if self._poses is None and self._t.size >= 2:
-            self._poses = TruthPoses(self._t, self._rot, self._pos)
-        return self._poses
 
     def span(self, t_first_s: float, t_ref_s: float, ahead_m: float) -> TruthTrack | None:
         """The poses one tree needs, as a record of its own (a copy): from just before
@@ -137,7 +141,7 @@ class TruthWindow:
         It depends only on the tree and the file, not on the window's state, so a tree scores the
         same in any process.
         """
-        self.around(t_first_s, t_ref_s, ahead_m)
+        self._advance(t_first_s, t_ref_s, ahead_m)
         t, pos = self._t, self._pos
         lo = max(int(np.searchsorted(t, t_first_s - SPAN_BEFORE_S, side="right")) - 1, 0)
         i = max(int(np.searchsorted(t, t_ref_s)) - 1, 0)
