@@ -380,24 +380,14 @@ def _attitude_position(sol: InsSolution) -> tuple[float, ...]:
 
 
 def read_ins(path: str | Path, *, recover: bool = False) -> InsSamples:
-    """The INS samples, from ``/ins/solution`` or else re-decoded from ``/ins/raw``."""
-    return read_ins_and_truth(path, recover=recover, truth=False)[0]
-
-
-def read_ins_and_truth(
-    path: str | Path, *, recover: bool = False, truth: bool = True
-) -> tuple[InsSamples, TruthTrack | None]:
-    """The INS (as :func:`read_ins`) and the truth track (as :func:`read_truth`) in one pass.
+    """The INS samples, from ``/ins/solution`` or else re-decoded from ``/ins/raw``.
 
     The payloads are gathered as byte rows and decoded many at once
     (:func:`recorder.logformat.decode_ins_solution_rows`), bit-identical to decoding them one by
-    one; values go straight into flat arrays (48 bytes a sample, 56 a truth pose), not objects.
+    one; values go straight into flat arrays (48 bytes a sample), not objects.
     """
-    topics = [lf.TOPIC_INS_SOLUTION] + ([lf.TOPIC_TRUTH_POSE] if truth else [])
-    gathered = _gather(path, topics, recover)
-    ins = gathered[lf.TOPIC_INS_SOLUTION]
+    ins = _gather(path, [lf.TOPIC_INS_SOLUTION], recover)[lf.TOPIC_INS_SOLUTION]
     values = _decode_topic(path, ins, lf.decode_ins_solution_rows, lambda a: {"values": a.values})["values"]
-    track = _truth_track(path, gathered[lf.TOPIC_TRUTH_POSE]) if truth else None
     times = ins.log_time_ns
     source = lf.TOPIC_INS_SOLUTION
     if not times.size:
@@ -410,7 +400,7 @@ def read_ins_and_truth(
             f"{path}: no INS data (neither {lf.TOPIC_INS_SOLUTION} nor {lf.TOPIC_INS_RAW}); "
             "the correction needs the vehicle's attitude"
         )
-    return InsSamples(times, values, source), track
+    return InsSamples(times, values, source)
 
 
 @dataclass(frozen=True, eq=False)
@@ -509,21 +499,6 @@ def _decode_topic(
     return out
 
 
-def _truth_track(path: str | Path, gathered: _Gathered) -> TruthTrack | None:
-    """The truth poses sorted by header stamp (stable), rotations computed all at once."""
-    if not gathered.log_time_ns.size:
-        return None
-    c = _decode_topic(
-        path,
-        gathered,
-        lf.decode_pose_stamped_rows,
-        lambda a: {"t": a.stamp_ns, "q": a.quaternion_xyzw, "p": a.translation},
-    )
-    order = np.argsort(c["t"], kind="stable")
-    rot = Rotation.from_quat(c["q"][order]).as_matrix()  # all at once, not one per message
-    return TruthTrack(c["t"][order] / _NS, rot, c["p"][order])
-
-
 #: Odometer deadband (m): INS positions are quantised to about 1 cm (Inertial Labs OPVT: 1e-7 deg,
 #: 1 cm altitude), which at 50 Hz and 4.5 km/h (2.5 cm steps) inflates the raw 3D arc length by
 #: about 3 %; counting only moves of 20 cm or more brings it within about 0.3 % of the true track.
@@ -558,10 +533,70 @@ def build_timeline(
         raise ReplayInputError(f"INS timeline: {exc}") from exc
 
 
+#: Truth poses decoded at a time when the file has no message indexes (5 s at 200 Hz).
+TRUTH_BATCH = 1000
+
+
+def iter_truth(path: str | Path, *, recover: bool = False) -> Iterator[lf.PoseArrays]:
+    """The truth poses (``/truth/pose``) in file order, a batch at a time: a chunk's worth through
+    the message indexes (decoded as byte rows), else ``TRUTH_BATCH`` messages read one by one.
+
+    A message that does not decode is a :class:`ReplayInputError` naming the topic and its log
+    time.
+    """
+    chunks = None if recover else iter_indexed_rows(path, [lf.TOPIC_TRUTH_POSE])
+    if chunks is None:
+        yield from _iter_truth_messages(path, recover)
+        return
+    for chunk in chunks:
+        parts = [(g, _decode_poses(path, g.log_time_ns.tolist(), g.rows)) for g in chunk.groups]
+        if not parts:
+            continue
+        order = np.argsort(np.concatenate([g.order for g, _ in parts]), kind="stable")
+        yield lf.PoseArrays(
+            np.concatenate([a.stamp_ns for _, a in parts])[order],
+            np.concatenate([a.translation for _, a in parts])[order],
+            np.concatenate([a.quaternion_xyzw for _, a in parts])[order],
+        )
+
+
+def _iter_truth_messages(path: str | Path, recover: bool) -> Iterator[lf.PoseArrays]:
+    payloads: list[bytes] = []
+    times: list[int] = []
+    for m in iter_messages(path, [lf.TOPIC_TRUTH_POSE], recover=recover):
+        payloads.append(m.data)
+        times.append(m.log_time_ns)
+        if len(payloads) >= TRUTH_BATCH:
+            yield _decode_poses(path, times, payloads)
+            payloads, times = [], []
+    if payloads:
+        yield _decode_poses(path, times, payloads)
+
+
+def _decode_poses(
+    path: str | Path, log_times: list[int], rows: NDArray[np.uint8] | list[bytes]
+) -> lf.PoseArrays:
+    """Equal-length byte rows or any payloads, decoded at once; a bad one named by its log time."""
+    try:
+        if isinstance(rows, list):
+            return lf.decode_pose_stamped_batch(rows)
+        return lf.decode_pose_stamped_rows(rows)
+    except lf.BatchDecodeError as exc:
+        t = log_times[exc.index]
+        raise ReplayInputError(f"{path}: {lf.TOPIC_TRUTH_POSE} at log time {t} ns: {exc.error}") from exc
+
+
 def read_truth(path: str | Path, *, recover: bool = False) -> TruthTrack | None:
-    """True base_link poses from ``/truth/pose`` (simulated drives), or None when absent."""
-    gathered = _gather(path, [lf.TOPIC_TRUTH_POSE], recover)
-    return _truth_track(path, gathered[lf.TOPIC_TRUTH_POSE])
+    """True base_link poses from ``/truth/pose`` (simulated drives), sorted by header stamp
+    (stable), or None when absent."""
+    batches = list(iter_truth(path, recover=recover))
+    if not batches:
+        return None
+    t = np.concatenate([b.stamp_ns for b in batches])
+    order = np.argsort(t, kind="stable")
+    q = np.concatenate([b.quaternion_xyzw for b in batches])[order]
+    rot = Rotation.from_quat(q).as_matrix()  # all at once, not one per message
+    return TruthTrack(t[order] / _NS, rot, np.concatenate([b.translation for b in batches])[order])
 
 
 __all__ = [
@@ -576,6 +611,7 @@ __all__ = [
     "build_timeline",
     "choose_model",
     "iter_scans",
+    "iter_truth",
     "read_drive_info",
     "read_ins",
     "read_truth",

@@ -19,72 +19,17 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from recorder import logformat as lf
-from replay.indexed import iter_indexed_rows
-from replay.reader import ReplayInputError, TruthTrack, iter_messages
-from replay.truth import TruthPoses
+from replay.reader import TruthTrack, iter_messages, iter_truth
 
 FloatArray = NDArray[np.float64]
 _NS = 1_000_000_000
 
-#: Poses decoded at a time when the file has no message indexes (5 s at 200 Hz).
-BATCH = 1000
 #: Seconds kept before the earliest point of the current tree.
 KEEP_BEFORE_S = 1.0
 #: Seconds of truth a tree's span starts before its earliest point.
 SPAN_BEFORE_S = 0.05
 #: Metres of true track needed beyond the farthest nozzle pass.
 AHEAD_MARGIN_M = 0.5
-#: Metres read ahead once more is needed, so the interpolator is rebuilt every few trees, not for each.
-READ_AHEAD_M = 10.0
-
-
-def iter_truth(path: str | Path, *, recover: bool = False) -> Iterator[lf.PoseArrays]:
-    """The truth poses in file order, a batch at a time: a chunk's worth through the message
-    indexes (decoded as byte rows), else ``BATCH`` messages read one by one."""
-    chunks = None if recover else iter_indexed_rows(path, [lf.TOPIC_TRUTH_POSE])
-    if chunks is None:
-        yield from _iter_truth_messages(path, recover)
-        return
-    for chunk in chunks:
-        parts = [(g, _decode(path, g.rows, g.log_time_ns)) for g in chunk.groups]
-        if not parts:
-            continue
-        order = np.argsort(np.concatenate([g.order for g, _ in parts]), kind="stable")
-        yield lf.PoseArrays(
-            np.concatenate([a.stamp_ns for _, a in parts])[order],
-            np.concatenate([a.translation for _, a in parts])[order],
-            np.concatenate([a.quaternion_xyzw for _, a in parts])[order],
-        )
-
-
-def _iter_truth_messages(path: str | Path, recover: bool) -> Iterator[lf.PoseArrays]:
-    payloads: list[bytes] = []
-    times: list[int] = []
-    for m in iter_messages(path, [lf.TOPIC_TRUTH_POSE], recover=recover):
-        payloads.append(m.data)
-        times.append(m.log_time_ns)
-        if len(payloads) >= BATCH:
-            yield _decode_payloads(path, payloads, times)
-            payloads, times = [], []
-    if payloads:
-        yield _decode_payloads(path, payloads, times)
-
-
-def _decode(path: str | Path, rows: NDArray[np.uint8], log_time_ns: NDArray[np.int64]) -> lf.PoseArrays:
-    try:
-        return lf.decode_pose_stamped_rows(rows)
-    except lf.BatchDecodeError as exc:
-        t = int(log_time_ns[exc.index])
-        raise ReplayInputError(f"{path}: {lf.TOPIC_TRUTH_POSE} at log time {t} ns: {exc.error}") from exc
-
-
-def _decode_payloads(path: str | Path, payloads: list[bytes], times: list[int]) -> lf.PoseArrays:
-    try:
-        return lf.decode_pose_stamped_batch(payloads)
-    except lf.BatchDecodeError as exc:
-        raise ReplayInputError(
-            f"{path}: {lf.TOPIC_TRUTH_POSE} at log time {times[exc.index]} ns: {exc.error}"
-        ) from exc
 
 
 def has_truth(path: str | Path, *, recover: bool = False) -> bool:
@@ -93,7 +38,7 @@ def has_truth(path: str | Path, *, recover: bool = False) -> bool:
 
 
 class TruthWindow:
-    """A sliding window over the drive's truth poses; :meth:`around` gives one tree's span."""
+    """A sliding window over the drive's truth poses; :meth:`span` cuts out one tree's stretch."""
 
     def __init__(self, path: str | Path, *, recover: bool = False) -> None:
         self._path = Path(path)
@@ -104,7 +49,6 @@ class TruthWindow:
         self._t = np.zeros(0)
         self._rot = np.zeros((0, 3, 3))
         self._pos = np.zeros((0, 3))
-        self._poses: TruthPoses | None = None
         self._dropped_to = -np.inf  # poses before this time have been let go of
         self.passes = 0
 
@@ -113,25 +57,13 @@ class TruthWindow:
         """First and last time held, or None when empty."""
         return None if self._t.size == 0 else (float(self._t[0]), float(self._t[-1]))
 
-    def around(self, t_first_s: float, t_ref_s: float, ahead_m: float) -> TruthPoses | None:
-        """Truth from ``t_first_s`` until the track is ``ahead_m`` past its ``t_ref_s`` position.
-
-        Covers as much of that as the file holds (the end of the drive may cut it short); None when
-        the file holds fewer than two poses there.
-        """
-        self._advance(t_first_s, t_ref_s, ahead_m)
-        if self._poses is None and self._t.size >= 2:
-            self._poses = TruthPoses(self._t, self._rot, self._pos)
-        return self._poses
-
     def _advance(self, t_first_s: float, t_ref_s: float, ahead_m: float) -> None:
-        """Read on (or start again) until the window holds what a tree at ``t_ref_s`` needs."""
+        """Read on (or start again) until the window holds what a tree at ``t_ref_s`` needs, or
+        the file ends."""
         if self._source is None or t_first_s < self._dropped_to:
             self._restart()
-        drop_before = t_first_s - KEEP_BEFORE_S
-        if not self._covers(t_ref_s, ahead_m + AHEAD_MARGIN_M):
-            while not self._at_end and not self._covers(t_ref_s, ahead_m + AHEAD_MARGIN_M + READ_AHEAD_M):
-                self._read_batch(drop_before)
+        while not self._at_end and not self._covers(t_ref_s, ahead_m + AHEAD_MARGIN_M):
+            self._read_batch(t_first_s - KEEP_BEFORE_S)
 
     def span(self, t_first_s: float, t_ref_s: float, ahead_m: float) -> TruthTrack | None:
         """The poses one tree needs, as a record of its own (a copy): from just before
@@ -161,41 +93,32 @@ class TruthWindow:
 
     def _restart(self) -> None:
         self._source = iter_truth(self._path, recover=self._recover)
-        self._at_end, self._last_ns, self._poses, self._dropped_to = False, -1, None, -np.inf
+        self._at_end, self._last_ns, self._dropped_to = False, -1, -np.inf
         self._t, self._rot, self._pos = np.zeros(0), np.zeros((0, 3, 3)), np.zeros((0, 3))
         self.passes += 1
 
     def _read_batch(self, drop_before_s: float) -> None:
+        """The next batch of poses onto the window; what lies before ``drop_before_s`` goes."""
         assert self._source is not None
-        batch = next(self._source, None)
         keep = self._t >= drop_before_s
         if not keep.all():
             self._dropped_to = max(self._dropped_to, drop_before_s)
+        batch = next(self._source, None)
         if batch is None:
             self._at_end = True
-            if not keep.all():
-                self._t, self._rot, self._pos = self._t[keep], self._rot[keep], self._pos[keep]
-                self._poses = None
-            return
+            batch = lf.PoseArrays(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 4)))
         # Sorted within the batch; stamps at or before the last one kept are left out (repeats, or
         # out of order across batches): the track keeps strictly increasing times.
         by_time = np.argsort(batch.stamp_ns, kind="stable")
-        batch = lf.PoseArrays(
-            batch.stamp_ns[by_time], batch.translation[by_time], batch.quaternion_xyzw[by_time]
-        )
-        stamps = batch.stamp_ns
-        fresh = np.zeros(stamps.size, dtype=bool)
-        if stamps.size:
-            running = np.maximum.accumulate(np.concatenate([[self._last_ns], stamps]))
-            fresh = stamps > running[:-1]
-            self._last_ns = int(running[-1])
-        t = stamps[fresh] / _NS
+        stamps = batch.stamp_ns[by_time]
+        running = np.maximum.accumulate(np.concatenate([[self._last_ns], stamps]))
+        fresh = by_time[stamps > running[:-1]]
+        self._last_ns = int(running[-1])
         rot = (
             Rotation.from_quat(batch.quaternion_xyzw[fresh]).as_matrix()
-            if fresh.any()
+            if fresh.size
             else np.zeros((0, 3, 3))
         )
-        self._t = np.concatenate([self._t[keep], t])
+        self._t = np.concatenate([self._t[keep], batch.stamp_ns[fresh] / _NS])
         self._rot = np.concatenate([self._rot[keep], rot])
         self._pos = np.concatenate([self._pos[keep], batch.translation[fresh]])
-        self._poses = None

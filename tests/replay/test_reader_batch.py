@@ -20,7 +20,6 @@ from replay.reader import (
     ReplayInputError,
     iter_messages,
     read_ins,
-    read_ins_and_truth,
     read_truth,
 )
 
@@ -60,7 +59,7 @@ def per_message(
 
 def assert_same(path: Path, *, recover: bool) -> None:
     ins_t, ins_v, truth_t, truth_r, truth_p = per_message(path, recover=recover)
-    samples, track = read_ins_and_truth(path, recover=recover)
+    samples, track = read_ins(path, recover=recover), read_truth(path, recover=recover)
     assert samples.source == lf.TOPIC_INS_SOLUTION
     assert samples.t_ns.dtype == np.int64 and np.array_equal(samples.t_ns, ins_t)
     assert samples.values.tobytes() == ins_v.tobytes()
@@ -74,13 +73,9 @@ def assert_same(path: Path, *, recover: bool) -> None:
 def test_simulated_drive_reads_bit_for_bit_as_message_by_message(sim_cache: Path, recover: bool) -> None:
     drive = sim_drive(sim_cache, "site2")
     assert_same(drive, recover=recover)
-    samples, track = read_ins_and_truth(drive, recover=recover)
+    samples, track = read_ins(drive, recover=recover), read_truth(drive, recover=recover)
     assert track is not None
     assert len(samples) == 501 and track.t_s.size == 2001  # 10 s at 50 Hz and 200 Hz, both ends
-    alone = read_truth(drive, recover=recover)
-    assert alone is not None and alone.rotation.tobytes() == track.rotation.tobytes()
-    ins = read_ins(drive, recover=recover)
-    assert ins.values.tobytes() == samples.values.tobytes()
 
 
 def test_indexed_rows_hold_the_messages_iter_indexed_yields(sim_cache: Path) -> None:
@@ -186,25 +181,24 @@ def test_corrupted_message_in_the_middle_names_topic_log_time_and_field(
     written = _write(path, ins, poses)
     t_bad = [t for tp, t in written if tp == topic][bad]
     with pytest.raises(ReplayInputError) as exc:
-        read_ins_and_truth(path, recover=recover)
+        (read_ins if topic == lf.TOPIC_INS_SOLUTION else read_truth)(path, recover=recover)
     message = str(exc.value)
     assert message.startswith(f"{path}: {topic} at log time {t_bad} ns: ")
     assert f"while reading {field}" in message
     assert "of the batch" not in message  # the per-message decoder's own words
     if topic == lf.TOPIC_TRUTH_POSE:
-        with pytest.raises(ReplayInputError, match=f"at log time {t_bad} ns: .*while reading pose"):
-            read_truth(path, recover=recover)
+        read_ins(path, recover=recover)  # the INS beside a bad truth message reads as ever
 
 
 def test_no_ins_and_no_truth(tmp_path: Path) -> None:
     path = tmp_path / "truth-only.mcap"
     _write(path, [], _pose_payloads(5))
     with pytest.raises(NoInsError, match="no INS data"):
-        read_ins_and_truth(path)
+        read_ins(path)
     path = tmp_path / "ins-only.mcap"
     _write(path, _ins_payloads(5), [])
-    samples, track = read_ins_and_truth(path)
-    assert track is None and len(samples) == 5 and samples.values.shape == (5, 6)
+    samples = read_ins(path)
+    assert len(samples) == 5 and samples.values.shape == (5, 6)
     assert read_truth(path) is None
 
 
@@ -222,5 +216,5 @@ def test_index_pointing_at_no_message_is_refused_as_one_by_one(tmp_path: Path) -
     with pytest.raises(McapError, match="points at offset") as expected:
         list(one_by_one)
     with pytest.raises(McapError) as got:
-        read_ins_and_truth(path)
+        read_ins(path)
     assert str(got.value) == str(expected.value)

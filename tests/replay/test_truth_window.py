@@ -16,6 +16,11 @@ from replay.truth import TruthPoses
 from replay.truth_window import AHEAD_MARGIN_M, SPAN_BEFORE_S, TruthWindow, has_truth, iter_truth
 
 
+def _poses(window: TruthWindow, t_first: float, t_ref: float, ahead: float) -> TruthPoses | None:
+    span = window.span(t_first, t_ref, ahead)
+    return None if span is None else TruthPoses(span.t_s, span.rotation, span.translation)
+
+
 @pytest.fixture(scope="module")
 def drive(sim_cache: Path) -> Path:
     return sim_drive(sim_cache, "site3")
@@ -41,7 +46,7 @@ def test_window_poses_equal_the_whole_track_and_stay_short(drive: Path) -> None:
     t0, t1 = float(whole_track.t_s[0]), float(whole_track.t_s[-1])
     longest = 0.0
     for t_ref in np.arange(t0 + 0.5, t1 - 4.0, 0.37):
-        poses = window.around(t_ref - 0.1, t_ref, 2.0)
+        poses = _poses(window, t_ref - 0.1, t_ref, 2.0)
         assert poses is not None
         span = window.span_s
         assert span is not None and span[0] <= t_ref - 0.1 and poses.time_after(t_ref, 2.0) <= span[1]
@@ -61,10 +66,10 @@ def test_an_earlier_tree_starts_the_pass_again(drive: Path) -> None:
     assert t is not None
     window = TruthWindow(drive)
     t_mid = float(t.t_s[0]) + 7.0
-    assert window.around(t_mid, t_mid, 1.0) is not None
+    assert window.span(t_mid, t_mid, 1.0) is not None
     assert window.passes == 1
     early = float(t.t_s[0]) + 1.0
-    poses = window.around(early, early, 1.0)
+    poses = window.span(early, early, 1.0)
     assert window.passes == 2
     assert poses is not None and poses.t_s[0] <= early
 
@@ -73,7 +78,7 @@ def test_the_end_of_the_drive_cuts_the_window_short(drive: Path) -> None:
     t = read_truth(drive)
     assert t is not None
     last = float(t.t_s[-1])
-    poses = TruthWindow(drive).around(last - 1.0, last - 1.0, 50.0)  # 50 m: past the end
+    poses = TruthWindow(drive).span(last - 1.0, last - 1.0, 50.0)  # 50 m: past the end
     assert poses is not None and poses.t_s[-1] == last
 
 
@@ -81,7 +86,7 @@ def test_a_drive_without_truth(tmp_path: Path) -> None:
     path = tmp_path / "no-truth.mcap"
     _write(path, [], [])
     assert not has_truth(path)
-    assert TruthWindow(path).around(0.0, 0.0, 1.0) is None
+    assert TruthWindow(path).span(0.0, 0.0, 1.0) is None
 
 
 def test_out_of_order_stamps_within_a_batch_are_sorted(tmp_path: Path) -> None:
@@ -92,7 +97,7 @@ def test_out_of_order_stamps_within_a_batch_are_sorted(tmp_path: Path) -> None:
     # Each batch sorted; a stamp not after every earlier one is left out.
     stream = np.concatenate([np.sort(b.stamp_ns) for b in batches])
     expected = stream[stream > np.maximum.accumulate(np.concatenate([[-1], stream]))[:-1]]
-    poses = TruthWindow(path).around(-1.0, 0.0, 1e9)
+    poses = TruthWindow(path).span(-1.0, 0.0, 1e9)
     assert poses is not None
     np.testing.assert_array_equal(poses.t_s, expected / 1e9)
 
@@ -105,7 +110,7 @@ def test_a_bad_truth_message_is_named(tmp_path: Path, recover: bool) -> None:
     written = _write(path, [], poses)
     t_bad = [t for topic, t in written if topic == lf.TOPIC_TRUTH_POSE][17]
     with pytest.raises(ReplayInputError, match=f"/truth/pose at log time {t_bad} ns: .*while reading pose"):
-        TruthWindow(path, recover=recover).around(-1.0, 0.0, 1e9)
+        TruthWindow(path, recover=recover).span(-1.0, 0.0, 1e9)
 
 
 def test_a_tree_span_depends_on_the_tree_only(drive: Path) -> None:
@@ -115,7 +120,7 @@ def test_a_tree_span_depends_on_the_tree_only(drive: Path) -> None:
     fresh = TruthWindow(drive).span(t_ref - 0.1, t_ref, 2.0)
     walked = TruthWindow(drive)
     for earlier in np.arange(float(t.t_s[0]) + 0.5, t_ref, 0.5):
-        walked.around(earlier - 0.1, earlier, 2.0)
+        walked.span(earlier - 0.1, earlier, 2.0)
     again = walked.span(t_ref - 0.1, t_ref, 2.0)
     assert fresh is not None and again is not None
     for a, b in (
