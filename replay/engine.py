@@ -524,6 +524,7 @@ def run_replay(
     outcomes: list[TreeOutcome] = []
     skipped: list[str] = []
     processed = 0
+    in_main = 0  # trees this process ran itself while the pool's queue was full
 
     def handle(row_position_m: float, res: list[TreeOutcome] | str) -> None:
         nonlocal processed
@@ -537,11 +538,11 @@ def run_replay(
         outcomes.extend(res if config.keep_points else [_light(o) for o in res])
 
     def run_here(job: TreeJob) -> None:
+        nonlocal in_main
         assert timeline is not None
         res = score_tree(job, timeline, pconf)
         handle(job.row_position_m, res)
-        if not isinstance(res, str):  # a processed tree, not a skipped one
-            ran_here.append(job.frame.tree_id)
+        in_main += not isinstance(res, str)  # a processed tree, not a skipped one
 
     def dispatch(jobs: Iterable[TreeJob]) -> None:
         """To the pool; while its queue is full this process runs the tree itself, so no core
@@ -551,7 +552,6 @@ def run_replay(
             if pool is None or not pool.offer(job):
                 run_here(job)
 
-    ran_here: list[int] = []
     n_scans = n_points = 0
     worker_peak = worker_cpu = 0.0
     worker_rss: tuple[float, ...] = ()
@@ -576,7 +576,6 @@ def run_replay(
         if pool is not None:
             while (job := pool.take_back()) is not None:  # the last trees: this process helps too
                 run_here(job)
-        if pool is not None:
             for position, res in pool.finish():
                 handle(position, res)
             worker_peak, worker_cpu = pool.peak_mb, pool.cpu_s
@@ -598,7 +597,7 @@ def run_replay(
         worker_peak_mb=worker_peak,
         worker_cpu_s=worker_cpu,
         worker_rss_mb=worker_rss,
-        trees_in_main=len(ran_here) if pool is not None else 0,
+        trees_in_main=in_main if pool is not None else 0,
     )
     return ReplayOutput(outcomes, stats, info, timeline)
 
