@@ -20,7 +20,6 @@ from scipy.spatial.transform import Rotation
 
 from blueprints import paths
 from blueprints.review import build_blueprint
-from canopycorr.correction import Pose
 from canopycorr.density import DensityMap
 from canopycorr.pipeline import TreeResult
 from canopycorr.timeline import InsTimeline
@@ -66,12 +65,6 @@ def open_recording(
 
 def _datetimes(t_s: NDArray[np.float64]) -> NDArray[np.datetime64]:
     return np.round(np.asarray(t_s, dtype=np.float64) * _NS).astype(np.int64).astype("datetime64[ns]")
-
-
-def world_points(points_body: NDArray[np.float64], pose: Pose) -> NDArray[np.float32]:
-    """Points given in base_link at ``pose`` moved into the world (``R p + t``), as float32."""
-    p = np.asarray(points_body, dtype=np.float64)
-    return (p @ pose.rotation.T + pose.translation).astype(np.float32)
 
 
 def tree_class_ids(tree_id: int, n_points: int) -> NDArray[np.uint16]:
@@ -172,14 +165,14 @@ class RerunLogger:
             raise TypeError("RerunLogger.tree needs the full tree results (with points)")
         first = results[0]
         self._set_time(first.t_ref_s, row_position_m)
-        pose = timeline.pose_at(first.t_ref_s)
+        world_T_body = timeline.pose_at(first.t_ref_s).world_T_body
         ids = tree_class_ids(first.tree_id, first.scanned_points.shape[0])
         # One fixed entity per cloud kind, one row per tree, points in world coordinates: the
         # number of entity paths (each costs the SDK memory for the whole recording) stays flat.
         rec.log(
             paths.TREES_SCANNED,
             rr.Points3D(
-                world_points(first.scanned_points, pose),
+                world_T_body.apply(first.scanned_points).astype(np.float32),
                 colors=[SCANNED_COLOR],
                 radii=TREE_RADIUS,
                 class_ids=ids,
@@ -189,10 +182,10 @@ class RerunLogger:
             rec.log(
                 paths.tree_corrected(r.model, r.distance_m),
                 rr.Points3D(
-                    world_points(r.corrected_points, pose),
+                    world_T_body.apply(r.corrected_points).astype(np.float32),
                     colors=[CORRECTED_COLOR],
                     radii=TREE_RADIUS,
-                    class_ids=tree_class_ids(first.tree_id, r.corrected_points.shape[0]),
+                    class_ids=ids,  # a prediction holds the scan's points, moved
                 ),
             )
             top = float(max(1, r.density_before.counts.max(), r.density_after.counts.max()))
