@@ -12,6 +12,8 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from collections.abc import Callable
+from typing import TypeVar
 
 import numpy as np
 import shapely
@@ -21,11 +23,14 @@ from canopycorr.boundary import boundary_polygon, offtarget
 from canopycorr.pipeline import FAST_BOUNDARY_THIN_M, TreeResult
 from replay.engine import ReplayConfig, run_replay
 
+T = TypeVar("T")
 
-def _ms(fn: object, *args: object, **kw: object) -> float:
+
+def _timed(fn: Callable[..., T], *args: object, **kw: object) -> tuple[float, T]:
+    """(milliseconds, result) of one call."""
     t0 = time.perf_counter()
-    fn(*args, **kw)  # type: ignore[operator]
-    return (time.perf_counter() - t0) * 1e3
+    out = fn(*args, **kw)
+    return (time.perf_counter() - t0) * 1e3, out
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -43,13 +48,16 @@ def main(argv: list[str] | None = None) -> None:
     outline: list[float] = []
     offtarget_pp: list[float] = []
     n_points: list[int] = []
+    thin_scanned: dict[int, np.ndarray] = {}  # one scanned canopy per tree, shared by its distances
     for r in results:
-        xz_s, xz_c = r.scanned_points[:, [0, 2]], r.corrected_points[:, [0, 2]]
-        exact_ms.append(_ms(boundary_polygon, xz_c))
-        thin_ms.append(_ms(boundary_polygon, xz_c, thin_cell_m=args.cell))
+        xz_c = r.corrected_points[:, [0, 2]]
+        exact_ms.append(_timed(boundary_polygon, xz_c)[0])
+        ms, thin_c = _timed(boundary_polygon, xz_c, thin_cell_m=args.cell)
+        thin_ms.append(ms)
         n_points.append(xz_c.shape[0])
-        thin_s = boundary_polygon(xz_s, thin_cell_m=args.cell)
-        thin_c = boundary_polygon(xz_c, thin_cell_m=args.cell)
+        if r.tree_id not in thin_scanned:
+            thin_scanned[r.tree_id] = boundary_polygon(r.scanned_points[:, [0, 2]], thin_cell_m=args.cell)
+        thin_s = thin_scanned[r.tree_id]
         exact_c = shapely.Polygon(r.polygon_corrected)
         outline.append(exact_c.symmetric_difference(shapely.Polygon(thin_c)).area / exact_c.area * 100)
         offtarget_pp.append(abs(offtarget(thin_s, thin_c).offtarget_pct - r.offtarget_pct))

@@ -142,15 +142,11 @@ def _run_pass(
 
 
 def _drive_seconds(drive: Path) -> float:
-    from recorder import logformat as lf
-    from recorder.reading import open_drive
+    """Seconds from the first to the last rotation."""
+    from replay.reader import lidar_time_bounds
 
-    with open_drive(drive) as d:
-        first = last = None
-        for m in d.messages([lf.TOPIC_VELODYNE_PACKETS]):
-            first = m.log_time_ns if first is None else first
-            last = m.log_time_ns
-    return 0.0 if first is None or last is None else (last - first) / 1e9
+    first, last = lidar_time_bounds(drive)
+    return (last - first) / 1e9
 
 
 def _held_per_minute(drive: Path, minutes: float) -> float:
