@@ -12,7 +12,7 @@ plus velodyne-decoder's firing offset inside the scan.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple, TypeVar
@@ -549,7 +549,7 @@ def iter_truth(path: str | Path, *, recover: bool = False) -> Iterator[lf.PoseAr
         yield from _iter_truth_messages(path, recover)
         return
     for chunk in chunks:
-        parts = [(g, _decode_poses(path, g.log_time_ns.tolist(), g.rows)) for g in chunk.groups]
+        parts = [(g, _decode_poses(path, g.log_time_ns, g.rows)) for g in chunk.groups]
         if not parts:
             continue
         order = np.argsort(np.concatenate([g.order for g, _ in parts]), kind="stable")
@@ -574,7 +574,7 @@ def _iter_truth_messages(path: str | Path, recover: bool) -> Iterator[lf.PoseArr
 
 
 def _decode_poses(
-    path: str | Path, log_times: list[int], rows: NDArray[np.uint8] | list[bytes]
+    path: str | Path, log_times: Sequence[int] | NDArray[np.int64], rows: NDArray[np.uint8] | list[bytes]
 ) -> lf.PoseArrays:
     """Equal-length byte rows or any payloads, decoded at once; a bad one named by its log time."""
     try:
@@ -582,7 +582,7 @@ def _decode_poses(
             return lf.decode_pose_stamped_batch(rows)
         return lf.decode_pose_stamped_rows(rows)
     except lf.BatchDecodeError as exc:
-        t = log_times[exc.index]
+        t = int(log_times[exc.index])
         raise ReplayInputError(f"{path}: {lf.TOPIC_TRUTH_POSE} at log time {t} ns: {exc.error}") from exc
 
 
