@@ -22,7 +22,7 @@ Two adjacent triangles are connected at ``alpha >= max(r_i, r_j)``; on the minim
 of the triangle adjacency graph with those weights, the number of regions at alpha is
 ``#{r <= alpha} - #{MST edges <= alpha}``, evaluated for the whole spectrum at once.
 
-**Thinning (opt-in).** Delaunay costs about 2.4 us a point (11 ms for a 3,800-point canopy).
+**Thinning (opt-in).** Delaunay costs about 0.7 us a point (2.7 ms for a 3,800-point canopy).
 With ``thin_cell_m`` the points are first reduced to one per square cell of that size (the one
 farthest from the centroid, so the outline survives), about 3.5x faster at 4 cm. It is not the
 same outline: a small cluster of returns becomes one isolated point, which moves the critical
@@ -36,16 +36,20 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
+import pythoncdt as cdt
 import shapely
 from numpy.typing import ArrayLike, NDArray
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import minimum_spanning_tree
-from scipy.spatial import Delaunay, QhullError
 
 from canopycorr.checks import as_coords, positive
 from canopycorr.errors import ConfigError, EmptyCloudError, InvalidPointsError
+
+if TYPE_CHECKING:
+    from typing_extensions import Buffer
 
 FloatArray = NDArray[np.float64]
 
@@ -81,7 +85,70 @@ def thin_points(points_xz: ArrayLike, cell_m: float) -> FloatArray:
     return p[order[first_in_cell]]
 
 
-def _circumradii(pts: FloatArray, simplices: NDArray[np.int32]) -> FloatArray:
+IndexArray = NDArray[np.int64]
+
+
+@dataclass(frozen=True, eq=False)
+class Triangulation:
+    """A 2D Delaunay triangulation: vertex indices and neighbours of each triangle, (T, 3) each.
+
+    ``neighbors[t, k]`` is the triangle across the edge opposite vertex ``simplices[t, k]``, or -1
+    on the convex hull (scipy's convention).
+    """
+
+    simplices: IndexArray
+    neighbors: IndexArray
+
+
+_SUPER = 3  # CDT's super-triangle vertices come first; the input's follow, in order
+
+
+def _cdt_triangles(p: FloatArray) -> tuple[IndexArray, IndexArray]:
+    """(vertices, neighbours) of CDT's triangles, super-triangle included, as int64."""
+    t = cdt.Triangulation(cdt.VertexInsertionOrder.AUTO, cdt.IntersectingConstraintEdges.DONT_CHECK, 0.0)
+    t.insert_vertices(cast("Buffer", p))  # the (N, 2) float64 buffer, read in place
+    tris = t.triangles_array(copy=False)
+    return tris["vertices"].astype(np.int64), tris["neighbors"].astype(np.int64)
+
+
+def delaunay(points_xz: FloatArray) -> Triangulation:
+    """Delaunay triangulation of (N, 2) points with exact predicates (CDT, via pythoncdt).
+
+    About 2.5x faster than qhull (scipy.spatial.Delaunay) on canopy clouds, with the same
+    triangles wherever the triangulation is unique. Exact duplicates are triangulated once (the
+    first of them); the others belong to no triangle. Raises InvalidPointsError when the points
+    bound no area.
+    """
+    p = np.ascontiguousarray(points_xz, dtype=np.float64)
+    keep: IndexArray | None = None
+    try:
+        vertices, neighbors = _cdt_triangles(p)
+    except RuntimeError:  # CDT refuses duplicate vertices: triangulate the distinct ones
+        _, first = np.unique(p, axis=0, return_index=True)
+        keep = np.sort(first)
+        vertices, neighbors = _cdt_triangles(np.ascontiguousarray(p[keep]))
+    # The triangles touching the super-triangle go (CDT's erase_super_triangle, without its
+    # copying): the rest are renumbered, and a neighbour that went becomes -1 (hull edge).
+    inner = (vertices >= _SUPER).all(axis=1)
+    if not inner.any():
+        raise InvalidPointsError(
+            f"points_xz: the {p.shape[0]} points are collinear or coincident; they bound no area"
+        )
+    renumber = np.cumsum(inner) - 1
+    renumber = np.append(np.where(inner, renumber, -1), -1)  # NO_NEIGHBOR indexes the last
+    simplices = vertices[inner] - _SUPER
+    if keep is not None:
+        simplices = keep[simplices]
+    nbr = neighbors[inner]
+    nbr[nbr == cdt.NO_NEIGHBOR] = -1
+    # CDT's neighbour k lies across the edge (v_k, v_k+1), the one opposite vertex k + 2.
+    return Triangulation(simplices, renumber[nbr][:, [1, 2, 0]])
+
+
+_FLAT_EPS = 8.0 * float(np.finfo(np.float64).eps)
+
+
+def _circumradii(pts: FloatArray, simplices: IndexArray) -> FloatArray:
     # Coordinates gathered per column and edge lengths as sqrt(dx^2 + dz^2): the same operations
     # in the same order as norm() of the edge vectors, so the same values, without its overhead.
     x, z = pts[:, 0], pts[:, 1]
@@ -94,8 +161,12 @@ def _circumradii(pts: FloatArray, simplices: NDArray[np.int32]) -> FloatArray:
     lb = np.sqrt(acx * acx + acz * acz)
     lc = np.sqrt(abx * abx + abz * abz)
     area2 = np.abs(abx * acz - abz * acx)  # twice the area
-    with np.errstate(divide="ignore"):
-        return np.where(area2 > 0, la * lb * lc / (2.0 * area2), np.inf)
+    # A triangle flat to rounding (its largest angle within ~1e-15 rad of 180 degrees, as a hull
+    # sliver of three nearly collinear returns) has no meaningful circumradius: infinite, so it
+    # never joins a shape. Exact predicates keep such slivers in the triangulation.
+    flat = area2 <= _FLAT_EPS * (la * lb + lb * lc + lc * la)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(flat, np.inf, la * lb * lc / (2.0 * area2))
 
 
 @dataclass(frozen=True, eq=False)
@@ -103,7 +174,7 @@ class AlphaShape:
     """The Delaunay triangulation, circumradii and spectrum behind one boundary computation."""
 
     points: FloatArray
-    triangulation: Delaunay
+    triangulation: Triangulation
     radii: FloatArray
     spectrum: FloatArray  # distinct finite circumradii, ascending
     critical_alpha: float  # smallest alpha: one region holding every point
@@ -140,12 +211,7 @@ class AlphaShape:
 def alpha_shape(points_xz: ArrayLike) -> AlphaShape:
     """Triangulate (N, 2) points and find the alpha spectrum and the critical one-region alpha."""
     p = as_coords(points_xz, "points_xz", 2, min_rows=3)
-    try:
-        tri = Delaunay(p)
-    except QhullError:
-        raise InvalidPointsError(
-            f"points_xz: the {p.shape[0]} points are collinear or coincident; they bound no area"
-        ) from None
+    tri = delaunay(p)
     simplices = tri.simplices
     radii = _circumradii(p, simplices)
     finite = np.isfinite(radii)
@@ -154,7 +220,7 @@ def alpha_shape(points_xz: ArrayLike) -> AlphaShape:
     # Every point must belong to the shape: the smallest radius among its triangles.
     per_point = np.full(p.shape[0], np.inf)
     np.minimum.at(per_point, simplices.ravel(), np.repeat(radii, 3))
-    used = np.isfinite(per_point)  # points Qhull dropped as duplicates stay unused
+    used = np.isfinite(per_point)  # duplicates left out of the triangulation stay unused
     cover_alpha = float(per_point[used].max())
     # Regions as a function of alpha, via the MST of the adjacency graph (module docstring).
     n_tri = simplices.shape[0]

@@ -7,8 +7,16 @@ import pytest
 import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.spatial import Delaunay
 
-from canopycorr.boundary import alpha_shape, boundary_polygon, offtarget, thin_points
+from canopycorr.boundary import (
+    Triangulation,
+    alpha_shape,
+    boundary_polygon,
+    delaunay,
+    offtarget,
+    thin_points,
+)
 from canopycorr.errors import ConfigError, EmptyCloudError, InvalidPointsError
 
 
@@ -35,6 +43,57 @@ def _canopy_xz(n: int, seed: int) -> np.ndarray:
 
 
 points_2d = st.integers(0, 2**16).map(lambda s: np.random.default_rng(s).normal(size=(40, 2)))
+
+
+def _opposite(simplices: np.ndarray, neighbors: np.ndarray) -> dict[tuple[int, ...], object]:
+    """{(triangle's sorted vertices..., vertex): the sorted vertices of the triangle opposite it}."""
+    keys = [tuple(sorted(t)) for t in simplices.tolist()]
+    return {
+        (*keys[t], int(simplices[t, k])): (keys[n] if n >= 0 else None)
+        for t in range(len(keys))
+        for k, n in enumerate(neighbors[t].tolist())
+    }
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**16), st.integers(3, 400))
+def test_delaunay_has_the_triangles_and_neighbours_of_scipys(seed: int, n: int) -> None:
+    # Random points: the Delaunay triangulation is unique, so CDT and qhull must agree exactly.
+    p = np.random.default_rng(seed).normal(size=(n, 2))
+    ours, ref = delaunay(p), Delaunay(p)
+    assert isinstance(ours, Triangulation)
+    assert ours.simplices.shape == ref.simplices.shape
+    assert _opposite(ours.simplices, ours.neighbors) == _opposite(ref.simplices, ref.neighbors)
+
+
+def test_delaunay_triangulates_duplicates_once() -> None:
+    rng = np.random.default_rng(5)
+    p = rng.normal(size=(200, 2))
+    order = rng.permutation(250)
+    q = np.r_[p, p[:50]][order]  # 50 exact duplicates, interleaved
+    tri = delaunay(q)
+    used = np.unique(tri.simplices)
+    assert used.size == 200
+    _, first = np.unique(q, axis=0, return_index=True)
+    assert np.array_equal(used, np.sort(first))  # the first of each pair is the one used
+    as_coords = {tuple(sorted(map(tuple, q[t]))) for t in tri.simplices.tolist()}
+    assert as_coords == {tuple(sorted(map(tuple, p[t]))) for t in delaunay(p).simplices.tolist()}
+    same = shapely.normalize(shapely.Polygon(boundary_polygon(q)))
+    assert shapely.equals_exact(same, shapely.normalize(shapely.Polygon(boundary_polygon(p))), 0.0)
+
+
+def test_a_hull_sliver_flat_to_rounding_never_joins_the_shape() -> None:
+    # Three returns on one vertical line but for one ulp: exact predicates make them a triangle
+    # (CDT keeps it; qhull drops it). Its circumradius (~1e15) is rounding noise: infinite here,
+    # so it neither enters the alpha spectrum nor shifts the rank of the chosen alpha.
+    rng = np.random.default_rng(3)
+    edge = np.array([[-0.7, 0.0], [np.nextafter(-0.7, 0.0), 0.5], [-0.7, 1.0]])  # middle one ulp in
+    p = np.r_[rng.uniform([-0.69, 0.0], [0.3, 1.0], (300, 2)), edge]
+    shape = alpha_shape(p)
+    at = [k for k, t in enumerate(shape.triangulation.simplices.tolist()) if set(t) == {300, 301, 302}]
+    assert len(at) == 1
+    assert np.isinf(shape.radii[at[0]]) and np.isfinite(np.delete(shape.radii, at[0])).all()
+    assert shape.spectrum.max() < 1e4  # thin triangles of the random hull stay; 1e15 does not
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
