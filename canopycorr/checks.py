@@ -34,9 +34,8 @@ def as_coords(
         raise error(f"{name}: not a numeric array ({exc})") from None
     if p.ndim != 2 or p.shape[1] != ncols:
         raise error(f"{name}: expected shape (N, {ncols}), got {p.shape}")
-    finite = np.isfinite(p).all(axis=1)
-    if not finite.all():
-        bad = np.flatnonzero(~finite)
+    if not np.isfinite(p).all():  # one flat reduction; the per-row one only to name the row
+        bad = np.flatnonzero(~np.isfinite(p).all(axis=1))
         i = int(bad[0])
         raise error(f"{name}: {bad.size} {unit}(s) hold NaN or inf, first at {unit} {i}: {p[i].tolist()}")
     if p.shape[0] < min_rows:
