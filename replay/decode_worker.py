@@ -10,6 +10,7 @@ the reader comes back as the same one-line message.
 from __future__ import annotations
 
 import multiprocessing as mp
+import queue
 from collections.abc import Iterator
 from multiprocessing.context import BaseContext
 from multiprocessing.shared_memory import SharedMemory
@@ -59,6 +60,27 @@ def _produce(shm_name: str, free: Any, ready: Any, path: str, kwargs: dict[str, 
         shm.close()
 
 
+_POLL_S = 0.5
+
+
+def _next(ready: Any, proc: Any) -> tuple[str, Any]:
+    """The reader's next message; a reader that died without a word is an error, not a hang."""
+    while True:
+        try:
+            item: tuple[str, Any] = ready.get(timeout=_POLL_S)
+            return item
+        except queue.Empty:
+            if proc.is_alive():
+                continue
+        try:  # what it sent just before it ended may still be on its way
+            item = ready.get(timeout=_POLL_S)
+            return item
+        except queue.Empty:
+            raise ReplayInputError(
+                f"the decoding process exited with code {proc.exitcode} before the end of the drive"
+            ) from None
+
+
 def scans_in_worker(
     path: str | Path,
     *,
@@ -80,7 +102,7 @@ def scans_in_worker(
     proc.start()
     try:
         while True:
-            kind, payload = ready.get()
+            kind, payload = _next(ready, proc)
             if kind == "slot":
                 slot, n, index, stamp_ns, t0_s, n_packets = payload
                 pts, dt = _slot_views(shm, slot, n)

@@ -158,6 +158,10 @@ class TreePool:
             if proc.is_alive():
                 proc.terminate()
             proc.join()
+        # No worker reads the queue any more. Jobs still buffered for it (after a failure) must
+        # not keep this process from exiting: its feeder thread would wait on the pipe forever.
+        self._inbox.cancel_join_thread()
+        self._inbox.close()
 
     @property
     def peak_mb(self) -> float:

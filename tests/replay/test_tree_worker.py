@@ -77,6 +77,43 @@ def test_a_failing_worker_is_raised_as_one_line() -> None:
         pool.close()
 
 
+_UNREAD_JOBS = """
+import numpy as np
+from canopycorr.ground import Roi
+from canopycorr.pipeline import PipelineConfig, TreeFrame
+from canopycorr.timeline import InsTimeline
+from replay.decode_worker import context
+from replay.engine import TreeJob
+from replay.tree_worker import TreePool, TreeSetup
+
+t = np.arange(0.0, 20.0, 0.02)
+zero = np.zeros_like(t)
+timeline = InsTimeline(t, zero, zero, zero + 90.0, np.c_[1.25 * t, zero, zero])
+roi = Roi((-5.0, 5.0), (-3.75, -1.75), (-2.5, 2.5))
+pool = TreePool(TreeSetup(timeline, PipelineConfig(roi=roi)), 1, context())
+list(pool.finish())  # the worker has ended: from now on nothing reads the queue
+pts = np.random.default_rng(0).normal(size=(50_000, 3))  # far more than a pipe holds
+job = TreeJob(TreeFrame(0, 1.0, pts, np.ones(50_000)), pts, np.ones(50_000), 3.0)
+queued = 0
+while pool.offer(job):
+    queued += 1
+pool.close()
+print("queued", queued, "then closed")
+"""
+
+
+def test_a_process_with_jobs_left_unread_still_exits() -> None:
+    # Jobs left in the queue's buffer for a worker that is gone (as after a failure): closing the
+    # pool lets the process exit. It used to wait forever at exit, its queue's feeder thread stuck
+    # on a full pipe. A real subprocess, bounded by the timeout.
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-c", _UNREAD_JOBS], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "queued 8 then closed"
+
+
 def test_a_pool_needs_a_worker() -> None:
     with pytest.raises(ValueError, match="at least one worker"):
         TreePool(TreeSetup(_timeline(), PipelineConfig(roi=ROI)), 0, context())
