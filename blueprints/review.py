@@ -89,7 +89,15 @@ def build_blueprint(distances_m: Sequence[float] = DEFAULT_DISTANCES_M) -> rrb.B
         contents=[f"+ {paths.TREES}/**", f"- {paths.LIDAR_SCAN}"],
         time_ranges=window,
     )
-    attitude_view = rrb.TimeSeriesView(name="Attitude (deg)", origin=paths.ATTITUDE, contents="$origin/**")
+    # Roll and pitch (a few degrees) apart from the heading (0-360): on one axis they would be flat.
+    tilt_view = rrb.TimeSeriesView(
+        name="Roll and pitch (deg)",
+        origin=paths.ATTITUDE,
+        contents=[paths.attitude_series("roll"), paths.attitude_series("pitch")],
+    )
+    heading_view = rrb.TimeSeriesView(
+        name="Yaw (deg)", origin=paths.ATTITUDE, contents=[paths.attitude_series("yaw")]
+    )
     offtarget_view = rrb.TimeSeriesView(
         name="Off-target per tree (%)", origin=paths.OFFTARGET, contents="$origin/**"
     )
@@ -103,14 +111,15 @@ def build_blueprint(distances_m: Sequence[float] = DEFAULT_DISTANCES_M) -> rrb.B
                 row_shares=[3, 2],
             ),
             rrb.Vertical(
-                attitude_view,
+                rrb.Tabs(tilt_view, heading_view),
                 rrb.Tabs(offtarget_view, error_view),
                 results_view,
                 row_shares=[1, 1, 1],
             ),
             column_shares=[3, 2],
         ),
-        rrb.TimePanel(timeline=paths.TIMELINE_CLOCK, state="collapsed"),
+        # Opened at the end of the drive, every view holds data (the last trees); scrub back from there.
+        rrb.TimePanel(timeline=paths.TIMELINE_CLOCK, state="collapsed", play_state="following"),
         rrb.SelectionPanel(state="collapsed"),
         auto_views=False,
         collapse_panels=False,

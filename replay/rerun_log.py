@@ -32,7 +32,8 @@ COLUMN_BLOCK = 4096
 #: Trees whose density images and boundaries are buffered before one send_columns per entity.
 TREE_BLOCK = 32
 SCANNED_COLOR = (40, 200, 80)
-CORRECTED_COLOR = (255, 140, 0)
+#: Each model's predictions in their own colour (3D points and 2D outlines), the scan in green.
+CORRECTED_COLORS = {"paper": (255, 140, 0), "so3": (200, 90, 230), "rigid": (0, 190, 230)}
 RAW_RADIUS = 0.02
 TREE_RADIUS = 0.025
 TRACK_COLOR = (80, 80, 255)
@@ -89,7 +90,9 @@ class RerunLogger:
         self._since_flush = 0
         # Per tree and distance: density images and boundaries, sent in columns every TREE_BLOCK trees.
         self._images: dict[str, list[tuple[float, float, NDArray[np.float32], float]]] = defaultdict(list)
-        self._rings: dict[str, list[tuple[float, float, list[NDArray[np.float64]]]]] = defaultdict(list)
+        self._rings: dict[str, list[tuple[float, float, list[NDArray[np.float64]], tuple[int, int, int]]]] = (
+            defaultdict(list)
+        )
         self._trees_buffered = 0
 
     # -------------------------------------------------------------------------------- lifecycle
@@ -183,7 +186,7 @@ class RerunLogger:
                 paths.tree_corrected(r.model, r.distance_m),
                 rr.Points3D(
                     world_T_body.apply(r.corrected_points).astype(np.float32),
-                    colors=[CORRECTED_COLOR],
+                    colors=[CORRECTED_COLORS[r.model]],
                     radii=TREE_RADIUS,
                     class_ids=ids,  # a prediction holds the scan's points, moved
                 ),
@@ -202,7 +205,9 @@ class RerunLogger:
                 for p in (r.polygon_scanned, r.polygon_corrected)
                 if len(p)
             ]
-            self._rings[paths.boundary(r.model, r.distance_m)].append((*when, rings))
+            self._rings[paths.boundary(r.model, r.distance_m)].append(
+                (*when, rings, CORRECTED_COLORS[r.model])
+            )
             self._series[paths.offtarget_series(r.model, r.distance_m)].append((r.t_ref_s, r.offtarget_pct))
             if o.error_corrected_m is not None and o.error_uncorrected_m is not None:
                 self._series[paths.error_series(r.model, r.distance_m)].append(
@@ -244,9 +249,11 @@ class RerunLogger:
         for path, rows in self._rings.items():
             if not rows:
                 continue
-            t, dist, rings = zip(*rows, strict=True)
+            t, dist, rings, corrected = zip(*rows, strict=True)
             strips = [ring for row in rings for ring in row]
-            colors = [c for row in rings for c in (SCANNED_COLOR, CORRECTED_COLOR)[: len(row)]]
+            colors = [
+                c for row, cc in zip(rings, corrected, strict=True) for c in (SCANNED_COLOR, cc)[: len(row)]
+            ]
             lengths = [len(row) for row in rings]
             rec.send_columns(
                 path,

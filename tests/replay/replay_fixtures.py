@@ -135,6 +135,7 @@ class PointsRow:
     clock_ns: int
     positions: NDArray[np.float32]  # (N, 3)
     class_ids: NDArray[np.uint16]  # (N,), empty when the row has none
+    colors: NDArray[np.uint32]  # 0xRRGGBBAA, one per point or one for all; empty when none
 
 
 def _recording(rrd: Path) -> Any:
@@ -148,7 +149,7 @@ def rrd_entity_paths(rrd: Path) -> set[str]:
 
 
 def rrd_points(rrd: Path, entity: str) -> list[PointsRow]:
-    """The temporal rows of a Points3D entity in an .rrd (positions, class ids), in clock order."""
+    """The temporal rows of a Points3D entity in an .rrd (positions, class ids, colours), in clock order."""
     rows: list[PointsRow] = []
     for ch in _recording(rrd).stream().filter(content=entity).to_chunks():
         if ch.entity_path != entity or ch.is_static:
@@ -157,12 +158,19 @@ def rrd_points(rrd: Path, entity: str) -> list[PointsRow]:
         clock = rb.column("clock").cast(pa.int64()).to_numpy()
         positions = rb.column("Points3D:positions")
         ids = rb.column("Points3D:class_ids") if "Points3D:class_ids" in rb.schema.names else None
+        colors = rb.column("Points3D:colors") if "Points3D:colors" in rb.schema.names else None
         for i in range(rb.num_rows):
             p = positions[i].values
             xyz = np.empty((0, 3), np.float32) if p is None else p.flatten().to_numpy().reshape(-1, 3)
             c = None if ids is None else ids[i].values
             cls = np.empty(0, np.uint16) if c is None else c.to_numpy(zero_copy_only=False)
-            rows.append(PointsRow(int(clock[i]), xyz.astype(np.float32), cls.astype(np.uint16)))
+            k = None if colors is None else colors[i].values
+            rgba = np.empty(0, np.uint32) if k is None else k.to_numpy(zero_copy_only=False)
+            rows.append(
+                PointsRow(
+                    int(clock[i]), xyz.astype(np.float32), cls.astype(np.uint16), rgba.astype(np.uint32)
+                )
+            )
     return sorted(rows, key=lambda r: r.clock_ns)
 
 

@@ -15,6 +15,7 @@ from blueprints.review import blueprint_views, build_blueprint
 from canopycorr.pipeline import TreeResult
 from canopycorr.timeline import InsTimeline
 from replay.engine import ReplayConfig, run_replay
+from replay.rerun_log import CORRECTED_COLORS, SCANNED_COLOR
 from replay.results import results_table, summarize
 from replay.run import replay_drive
 
@@ -47,9 +48,15 @@ def _expected_world(points: np.ndarray, timeline: InsTimeline, t_ref_s: float) -
 
 
 def _assert_tree_rows(
-    rrd: Path, entity: str, clouds: dict[int, tuple[float, np.ndarray]], tl: InsTimeline
+    rrd: Path,
+    entity: str,
+    clouds: dict[int, tuple[float, np.ndarray]],
+    tl: InsTimeline,
+    color: tuple[int, int, int],
 ) -> None:
-    """One row per tree on the entity: its time, its tree id on every point, its points in the world."""
+    """One row per tree on the entity: its time, its tree id on every point, its points in the
+    world, in the entity's one colour."""
+    rgba = (color[0] << 24) | (color[1] << 16) | (color[2] << 8) | 0xFF
     rows = rrd_points(rrd, entity)
     assert len(rows) == len(clouds), entity
     assert sum(r.positions.shape[0] for r in rows) == sum(c.shape[0] for _, c in clouds.values())
@@ -58,6 +65,7 @@ def _assert_tree_rows(
         assert row.class_ids.size == row.positions.shape[0] > 0, entity
         tree_id = int(row.class_ids[0])
         assert np.all(row.class_ids == tree_id), entity
+        assert row.colors.size >= 1 and np.all(row.colors == rgba), entity
         seen.add(tree_id)
         t_ref, body = clouds[tree_id]
         assert row.clock_ns == round(t_ref * 1e9)
@@ -89,12 +97,14 @@ def test_rrd_holds_every_stage(sim_cache: Path, tmp_path: Path) -> None:
     full = [r for r in results if isinstance(r, TreeResult)]
     scanned = {r.tree_id: (r.t_ref_s, r.scanned_points) for r in full}
     assert len(scanned) == stats.trees_processed >= 3
-    _assert_tree_rows(rrd, paths.TREES_SCANNED, scanned, timeline)
+    _assert_tree_rows(rrd, paths.TREES_SCANNED, scanned, timeline, SCANNED_COLOR)
     for model, dist in table.select(["model", "distance_m"]).unique().iter_rows():
         mine = [r for r in full if r.model == model and r.distance_m == dist]
         assert sum(r.n_points_canopy for r in mine) == sum(r.corrected_points.shape[0] for r in mine)
         corrected = {r.tree_id: (r.t_ref_s, r.corrected_points) for r in mine}
-        _assert_tree_rows(rrd, paths.tree_corrected(model, dist), corrected, timeline)
+        _assert_tree_rows(
+            rrd, paths.tree_corrected(model, dist), corrected, timeline, CORRECTED_COLORS[model]
+        )
     counts = {
         p: rrd_entity_rows(rrd, p)[:2] for p in paths.tree_entities(("paper", "rigid"), (2.44, 4.88, 7.32))
     }
