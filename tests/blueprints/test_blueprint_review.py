@@ -86,7 +86,9 @@ def test_layout_has_the_review_views(tmp_path: Path) -> None:
     views = blueprint_views(save_blueprint(tmp_path / "r.rbl", distances_m=(2.44, 4.88)))
     classes = [v[0] for v in views]
     assert classes.count("3D") == 2
-    assert classes.count("TimeSeries") == 3
+    assert classes.count("TimeSeries") == 4  # roll and pitch, yaw (its own axis), off-target, error
+    names = {v[1] for v in views}
+    assert {"Roll and pitch (deg)", "Yaw (deg)", "Off-target per tree (%)"} <= names
     assert classes.count("TextDocument") == 1
     assert classes.count("2D") == 3 * 2  # density before, after, boundaries per distance
     origins = {v[2] for v in views}
