@@ -103,12 +103,11 @@ class Triangulation:
 _SUPER = 3  # CDT's super-triangle vertices come first; the input's follow, in order
 
 
-def _cdt_triangles(p: FloatArray) -> tuple[IndexArray, IndexArray]:
-    """(vertices, neighbours) of CDT's triangles, super-triangle included, as int64."""
+def _cdt_triangles(p: FloatArray) -> NDArray[np.void]:
+    """CDT's triangles (fields ``vertices`` and ``neighbors``, uint32), super-triangle included."""
     t = cdt.Triangulation(cdt.VertexInsertionOrder.AUTO, cdt.IntersectingConstraintEdges.DONT_CHECK, 0.0)
     t.insert_vertices(cast("Buffer", p))  # the (N, 2) float64 buffer, read in place
-    tris = t.triangles_array(copy=False)
-    return tris["vertices"].astype(np.int64), tris["neighbors"].astype(np.int64)
+    return t.triangles_array()
 
 
 def delaunay(points_xz: FloatArray) -> Triangulation:
@@ -122,27 +121,36 @@ def delaunay(points_xz: FloatArray) -> Triangulation:
     p = np.ascontiguousarray(points_xz, dtype=np.float64)
     keep: IndexArray | None = None
     try:
-        vertices, neighbors = _cdt_triangles(p)
+        tris = _cdt_triangles(p)
     except RuntimeError:  # CDT refuses duplicate vertices: triangulate the distinct ones
         _, first = np.unique(p, axis=0, return_index=True)
         keep = np.sort(first)
-        vertices, neighbors = _cdt_triangles(np.ascontiguousarray(p[keep]))
+        tris = _cdt_triangles(np.ascontiguousarray(p[keep]))
+    vertices, neighbors = tris["vertices"].astype(np.int64), tris["neighbors"].astype(np.int64)
     # The triangles touching the super-triangle go (CDT's erase_super_triangle, without its
     # copying): the rest are renumbered, and a neighbour that went becomes -1 (hull edge).
-    inner = (vertices >= _SUPER).all(axis=1)
-    if not inner.any():
+    # Column-wise minima and np.take: a reduction along the short axis or a boolean row mask
+    # costs several times as much.
+    lowest = np.minimum(np.minimum(vertices[:, 0], vertices[:, 1]), vertices[:, 2])
+    inner = np.flatnonzero(lowest >= _SUPER)
+    if inner.size == 0:
         raise InvalidPointsError(
             f"points_xz: the {p.shape[0]} points are collinear or coincident; they bound no area"
         )
-    renumber = np.cumsum(inner) - 1
-    renumber = np.append(np.where(inner, renumber, -1), -1)  # NO_NEIGHBOR indexes the last
-    simplices = vertices[inner] - _SUPER
+    n_all = vertices.shape[0]
+    simplices = np.take(vertices, inner, axis=0)
+    simplices -= _SUPER
     if keep is not None:
         simplices = keep[simplices]
-    nbr = neighbors[inner]
-    nbr[nbr == cdt.NO_NEIGHBOR] = -1
+    renumber = np.full(n_all + 1, -1, dtype=np.int64)  # the last entry: no neighbour
+    renumber[inner] = np.arange(inner.size)
+    # NO_NEIGHBOR (the largest uint32) is clipped onto renumber's last entry.
+    cdt_nbr = np.minimum(np.take(neighbors, inner, axis=0), n_all)
     # CDT's neighbour k lies across the edge (v_k, v_k+1), the one opposite vertex k + 2.
-    return Triangulation(simplices, renumber[nbr][:, [1, 2, 0]])
+    nbr = np.empty_like(cdt_nbr)
+    for k in range(3):
+        nbr[:, k] = renumber[cdt_nbr[:, (k + 1) % 3]]
+    return Triangulation(simplices, nbr)
 
 
 _FLAT_EPS = 8.0 * float(np.finfo(np.float64).eps)
@@ -222,28 +230,35 @@ def alpha_shape(points_xz: ArrayLike) -> AlphaShape:
     np.minimum.at(per_point, simplices.ravel(), np.repeat(radii, 3))
     used = np.isfinite(per_point)  # duplicates left out of the triangulation stay unused
     cover_alpha = float(per_point[used].max())
-    # Regions as a function of alpha, via the MST of the adjacency graph (module docstring).
+    # Regions as a function of alpha, via the MST of the adjacency graph (module docstring). The
+    # triangles are numbered by rank of circumradius and each edge is stored in the row of its
+    # larger-radius end, whose radius is the edge's weight: the rows come out ascending with no
+    # edge sort, and the weights sorted, which the MST's own sort passes through in linear time.
     n_tri = simplices.shape[0]
-    rows = np.repeat(np.arange(n_tri), 3)
-    cols = tri.neighbors.ravel()
-    pair = cols > rows
-    rows, cols = rows[pair], cols[pair]
-    weights = np.maximum(radii[rows], radii[cols])
-    ok = np.isfinite(weights)
-    rows, cols, weights = rows[ok], cols[ok], weights[ok]
-    # rows ascend already: the CSR arrays directly (the MST's sorted weights do not depend on it)
-    indptr = np.searchsorted(rows, np.arange(n_tri + 1))
-    graph = csr_matrix((weights, cols, indptr), shape=(n_tri, n_tri))
+    order = np.argsort(radii)
+    rank = np.empty(n_tri + 1, dtype=np.int32)
+    rank[order] = np.arange(n_tri, dtype=np.int32)
+    rank[n_tri] = n_tri  # hull edges (neighbour -1) index this: never below a row's own rank
+    by_rank = radii[order]
+    nbr_rank = rank[tri.neighbors[order]]
+    below = nbr_rank < np.arange(n_tri, dtype=np.int32)[:, None]
+    below[~np.isfinite(by_rank)] = False  # a flat triangle joins nothing
+    per_row = below.sum(axis=1, dtype=np.int32)
+    indptr = np.zeros(n_tri + 1, dtype=np.int32)
+    np.cumsum(per_row, out=indptr[1:])
+    graph = csr_matrix((np.repeat(by_rank, per_row), nbr_rank[below], indptr), shape=(n_tri, n_tri))
     mst_w = np.sort(minimum_spanning_tree(graph).data)
-    ordered = np.sort(radii[finite])
+    ordered = by_rank[: int(np.count_nonzero(finite))]  # the finite radii, ascending (inf sort last)
     first = np.ones(ordered.size, dtype=bool)
     first[1:] = ordered[1:] != ordered[:-1]
     spectrum = ordered[first]  # np.unique of the finite radii, from the one sort
-    regions = np.searchsorted(ordered, spectrum, side="right") - np.searchsorted(
-        mst_w, spectrum, side="right"
-    )
-    candidates = np.flatnonzero((regions == 1) & (spectrum >= cover_alpha))
-    critical = float(spectrum[candidates[0]] if candidates.size else spectrum[-1])
+    # Triangles up to each spectrum value: where its run of equal radii ends in ``ordered``.
+    # Only the values from cover_alpha up can be the critical one, a small tail of the spectrum.
+    run_end = np.append(np.flatnonzero(first)[1:], ordered.size)
+    tail = int(np.searchsorted(spectrum, cover_alpha))
+    regions = run_end[tail:] - np.searchsorted(mst_w, spectrum[tail:], side="right")
+    candidates = np.flatnonzero(regions == 1)
+    critical = float(spectrum[tail + candidates[0]] if candidates.size else spectrum[-1])
     return AlphaShape(p, tri, radii, spectrum, critical)
 
 
