@@ -22,9 +22,17 @@ Two adjacent triangles are connected at ``alpha >= max(r_i, r_j)``; on the minim
 of the triangle adjacency graph with those weights, the number of regions at alpha is
 ``#{r <= alpha} - #{MST edges <= alpha}``, evaluated for the whole spectrum at once.
 
-**Thinning (opt-in).** Delaunay costs about 0.7 us a point (2.7 ms for a 3,800-point canopy).
-With ``thin_cell_m`` the points are first reduced to one per square cell of that size (the one
-farthest from the centroid, so the outline survives), about 3.5x faster at 4 cm. It is not the
+**Triangulation.** The Delaunay triangulation is CDT's (pythoncdt, MPL-2.0), with exact
+orientation and in-circle predicates: about 0.7 us a point, 2.5-3x faster than qhull's, and the
+same triangles wherever the triangulation is unique (tested against scipy.spatial.Delaunay).
+Exact predicates also keep hull slivers that qhull drops: three returns collinear but for the last
+bit. Such a triangle's circumradius (1e15 m) is rounding noise; it is taken as infinite, so it
+never joins a shape and does not shift the rank of the chosen alpha. A whole boundary costs about
+4.7 ms on a 3,800-point orchard canopy (``python -m benchmarks.bench_boundary``).
+
+**Thinning (opt-in).** With ``thin_cell_m`` the points are first reduced to one per square cell
+of that size (the one farthest from the centroid, so the outline survives), about 2.8x faster at
+4 cm. It is not the
 same outline: a small cluster of returns becomes one isolated point, which moves the critical
 alpha and with it the whole spectrum. On dense clouds the change is small (within 2 % of the area,
 see the tests); on the simulated leaf-cluster canopies of a 30 s site3 drive it is 2.7 % of the
