@@ -33,6 +33,7 @@ from canopycorr.ground import Roi
 from canopycorr.pipeline import STUDY_DISTANCES_M, PipelineConfig, TreeFrame, TreeResult, process_tree
 from canopycorr.timeline import VLP16_FIRING_SEQUENCE_S, InsTimeline
 from canopycorr.trees import find_trees
+from replay.memory import release_free_memory
 from replay.reader import (
     DriveInfo,
     NoInsError,
@@ -58,6 +59,9 @@ from replay.truth_window import TruthWindow, has_truth
 
 FloatArray = NDArray[np.float64]
 DEFAULT_SPACING_M = 1.22
+#: Freed heap memory goes back to the system every this many rotations (about 13 s of drive):
+#: without it resident memory creeps up with the drive's length (replay.memory).
+RELEASE_EVERY_SCANS = 64
 _NS = 1_000_000_000
 
 
@@ -558,6 +562,8 @@ def run_replay(
     try:
         for scan in _scans(path, config, start_ns, end_ns, info.lidar_model):
             n_scans += 1
+            if n_scans % RELEASE_EVERY_SCANS == 0:
+                release_free_memory()
             n_points += scan.points.shape[0]
             if sink is not None:
                 sink.scan(scan, math.nan if timeline is None else _scan_distance(timeline, scan))
