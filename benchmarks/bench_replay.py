@@ -53,11 +53,13 @@ def ensure_drive(site: str, minutes: float) -> Path:
     return path
 
 
-def _peak_mb() -> tuple[float, float]:
-    """Peak RSS of this process and of its largest finished child (MB; Linux reports KiB)."""
-    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
-    return own, kids
+def _peak_mb() -> float:
+    """Peak resident memory of this process (MB), its own: VmHWM, not ru_maxrss, which Linux
+    carries over from the parent that started it (replay.memory.peak_rss_mb)."""
+    from replay.memory import peak_rss_mb
+
+    own = peak_rss_mb()
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 if own is None else own
 
 
 def decode_only(drive: Path) -> dict[str, float]:
@@ -195,8 +197,7 @@ def main(argv: list[str] | None = None) -> None:
                 boundary_thin_m=args.boundary_thin,
                 workers=args.workers,
             )
-        own, kids = _peak_mb()
-        result |= {"peak_mb": own, "worker_peak_mb": max(kids, result.get("tree_worker_peak_mb", 0.0))}
+        result |= {"peak_mb": _peak_mb(), "worker_peak_mb": result.get("tree_worker_peak_mb", 0.0)}
         print(json.dumps(result))
         return
 

@@ -506,6 +506,8 @@ def run_replay(
         samples = read_ins(path, recover=config.recover)
         ins_source = samples.source
         timeline = build_timeline(samples)
+        del samples
+        release_free_memory()  # the samples and the timeline's temporaries, several times its size
     except NoInsError:
         pass  # a LiDAR-only capture: decoded and logged, no trees
     simulated = has_truth(path, recover=config.recover)

@@ -19,6 +19,22 @@ def rss_mb() -> float | None:
     return resident_pages * os.sysconf("SC_PAGE_SIZE") / 1e6
 
 
+def peak_rss_mb() -> float | None:
+    """This process's peak resident set size in MB (``VmHWM``), or None without ``/proc``.
+
+    Not ``getrusage``'s ``ru_maxrss``: Linux carries that high-water mark over ``fork`` and
+    ``exec``, so a process started from a large parent reports the parent's peak as its own.
+    """
+    try:
+        with open("/proc/self/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024 / 1e6
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
 def _glibc_malloc_trim() -> Callable[[int], int] | None:
     """glibc's ``malloc_trim``, or None on another C library or platform."""
     try:

@@ -27,7 +27,7 @@ from typing import Any
 from canopycorr.pipeline import PipelineConfig
 from canopycorr.timeline import InsTimeline
 from replay.engine import TreeJob, TreeOutcome, score_tree
-from replay.memory import rss_mb
+from replay.memory import peak_rss_mb, release_free_memory, rss_mb
 
 #: Tree jobs queued per worker (about 0.3 MB each) before the main process runs one itself: enough
 #: that a worker never waits while the main process is busy decoding or running a tree.
@@ -61,17 +61,24 @@ class TreeSetup:
 
 def _serve(setup: TreeSetup, inbox: Any, outbox: Any) -> None:
     try:
+        # Rebuilding the timeline from its pickle leaves freed temporaries of a few times its size
+        # (its interpolator): handed back, so the worker's memory is what it holds.
+        release_free_memory()
         jobs = 0
         samples: list[float] = []
         while (job := inbox.get()) is not None:
             # Only the row position goes back with the outcomes, not the job's points.
             outbox.put(("tree", (job.row_position_m, score_tree(job, setup.timeline, setup.pipeline))))
             jobs += 1
-            if jobs % RSS_EVERY_JOBS == 0 and (now := rss_mb()) is not None:
-                samples.append(now)
+            if jobs % RSS_EVERY_JOBS == 0:
+                if (now := rss_mb()) is not None:
+                    samples.append(now)
+                release_free_memory()
         use = resource.getrusage(resource.RUSAGE_SELF)
         cpu = use.ru_utime + use.ru_stime
-        outbox.put(("done", TreeWorkerReport(jobs, use.ru_maxrss / 1024, cpu, tuple(samples))))
+        peak = peak_rss_mb()
+        peak = use.ru_maxrss / 1024 if peak is None else peak
+        outbox.put(("done", TreeWorkerReport(jobs, peak, cpu, tuple(samples))))
     except BaseException as exc:  # everything goes back as one line; the main process raises it
         outbox.put(("error", f"{type(exc).__name__}: {exc}"))
 
