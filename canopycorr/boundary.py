@@ -208,9 +208,10 @@ class AlphaShape:
         practice above the critical alpha), the largest region is returned.
         """
         tri = self.triangulation
-        keep = self.radii <= alpha
-        nbr = tri.neighbors
-        outside = np.where(nbr >= 0, ~keep[np.maximum(nbr, 0)], True) & keep[:, None]
+        keep = np.append(self.radii <= alpha, False)  # neighbour -1 (the hull) reads the False
+        outside = keep[tri.neighbors]
+        np.logical_not(outside, out=outside)
+        outside &= keep[:-1, None]
         t, j = np.nonzero(outside)
         s = tri.simplices
         a = s[t, (j + 1) % 3]
@@ -251,7 +252,8 @@ def alpha_shape(points_xz: ArrayLike) -> AlphaShape:
     nbr_rank = rank[tri.neighbors[order]]
     below = nbr_rank < np.arange(n_tri, dtype=np.int32)[:, None]
     below[~np.isfinite(by_rank)] = False  # a flat triangle joins nothing
-    per_row = below.sum(axis=1, dtype=np.int32)
+    # Row sums column by column: a reduction along the short axis costs several times as much.
+    per_row = below[:, 0].astype(np.int32) + below[:, 1] + below[:, 2]
     indptr = np.zeros(n_tri + 1, dtype=np.int32)
     np.cumsum(per_row, out=indptr[1:])
     graph = csr_matrix((np.repeat(by_rank, per_row), nbr_rank[below], indptr), shape=(n_tri, n_tri))
