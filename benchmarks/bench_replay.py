@@ -151,13 +151,23 @@ def _drive_seconds(drive: Path) -> float:
     return (last - first) / 1e9
 
 
-def _held_per_minute(drive: Path, minutes: float) -> float:
-    """MB a minute of drive of the one record held whole: the INS timeline."""
-    import pickle
-
+def _held_per_minute(drives: list[tuple[Path, float]]) -> float:
+    """Resident MB a minute of drive of the one record held whole, the INS timeline with its
+    interpolator: built for a short and a long drive in turn, each measured with the freed
+    temporaries handed back, the difference over the difference in minutes (one-time costs of
+    the first read cancel out)."""
+    from replay.memory import release_free_memory, rss_mb
     from replay.reader import build_timeline, read_ins
 
-    return len(pickle.dumps(build_timeline(read_ins(drive)))) / 1e6 / minutes
+    held: list[float] = []
+    for drive, _ in drives:
+        timeline = build_timeline(read_ins(drive))
+        release_free_memory()
+        held.append(rss_mb() or float("nan"))
+        del timeline
+        release_free_memory()
+    (_, short_min), (_, long_min) = drives
+    return (held[1] - held[0]) / (long_min - short_min)
 
 
 def _mb_list(values: list[float]) -> str:
@@ -165,8 +175,16 @@ def _mb_list(values: list[float]) -> str:
 
 
 def _half_growth(values: list[float]) -> float:
-    """How much the last sample is above the middle one (MB): growth over the second half."""
-    return values[-1] - values[len(values) // 2] if len(values) >= 2 else 0.0
+    """Drift over the second half of the samples (MB): the least-squares line through them, from
+    its first sample to its last, so one high or low sample (the heap trims' saw-tooth) weighs
+    little."""
+    import numpy as np
+
+    half = values[len(values) // 2 :]
+    if len(half) < 2:
+        return 0.0
+    slope = float(np.polyfit(np.arange(len(half)), np.asarray(half), 1)[0])
+    return slope * (len(half) - 1)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -250,7 +268,7 @@ def main(argv: list[str] | None = None) -> None:
             flush=True,
         )
     short = _run_pass("full", short_drive, workers=args.workers)
-    ins_mb = _held_per_minute(short_drive, args.short_minutes)
+    ins_mb = _held_per_minute([(short_drive, args.short_minutes), (long_drive, args.minutes)])
     print(
         f"memory vs length: {args.short_minutes:g}-minute drive peak {short['peak_mb']:.0f} MB "
         f"(+ worker {short['worker_peak_mb']:.0f} MB) vs {args.minutes:g}-minute {full['peak_mb']:.0f} MB "
@@ -259,14 +277,16 @@ def main(argv: list[str] | None = None) -> None:
     print(f"resident memory along the {args.minutes:g}-minute drive:")
     print(f"  main process, every minute of drive: {_mb_list(full['main_rss_mb'])}")
     print(f"  busiest tree worker, every 25 trees: {_mb_list(full['worker_rss_mb'])}")
+    main_drift, worker_drift = _half_growth(full["main_rss_mb"]), _half_growth(full["worker_rss_mb"])
     print(
-        f"  second half vs first half: main {_half_growth(full['main_rss_mb']):+.1f} MB, "
-        f"worker {_half_growth(full['worker_rss_mb']):+.1f} MB (warm-up first, then flat)"
+        "  drift over the second half (least-squares line): "
+        f"main {main_drift:+.1f} MB, worker {worker_drift:+.1f} MB"
     )
     print(
-        f"held whole for the drive: the INS timeline, {ins_mb:.2f} MB a minute (main process and each "
-        "tree worker); everything else is bounded (band scans of a few metres, a few queued tree jobs, "
-        "a few seconds of truth per tree, the Rerun sink waited on every 1.5 M points)"
+        f"held whole for the drive: the INS timeline with its interpolator, {ins_mb:.2f} MB a minute "
+        "(main process and each tree worker), and the results rows; everything else is bounded "
+        "(band scans of a few metres, a few queued tree jobs, a few seconds of truth per tree, the "
+        "Rerun sink waited on every 1.5 M points)"
     )
 
 
