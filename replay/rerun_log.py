@@ -8,6 +8,9 @@ Point clouds go one ``log`` call per scan; poses and scalars are buffered and se
 from __future__ import annotations
 
 import math
+import os
+import shutil
+import sysconfig
 import uuid
 from collections import defaultdict
 from collections.abc import Sequence
@@ -43,6 +46,26 @@ MAX_TREE_ID = 65535
 FLUSH_POINTS = 1_500_000
 
 
+class ViewerError(ValueError):
+    """No Rerun viewer to spawn, or it would not start (a ValueError: the CLI prints one line)."""
+
+
+def viewer_executable() -> Path:
+    """The ``rerun`` viewer to spawn: the one installed beside this interpreter (the environment's
+    scripts folder, found whether or not the environment is activated), else the first on PATH."""
+    name = "rerun.exe" if os.name == "nt" else "rerun"
+    beside = Path(sysconfig.get_path("scripts")) / name
+    if beside.is_file() and os.access(beside, os.X_OK):
+        return beside
+    found = shutil.which("rerun")
+    if found is None:
+        raise ViewerError(
+            f"no Rerun viewer to spawn: none at {beside} nor on PATH "
+            "(install rerun-sdk==0.41.0 in this environment, or write an .rrd with --rrd)"
+        )
+    return Path(found)
+
+
 def open_recording(
     *,
     rrd: str | Path | None = None,
@@ -58,7 +81,12 @@ def open_recording(
         Path(rrd).parent.mkdir(parents=True, exist_ok=True)
         rec.save(str(rrd), default_blueprint=blueprint)
     elif spawn:
-        rec.spawn(default_blueprint=blueprint)
+        viewer = viewer_executable()
+        try:
+            rr.spawn(executable_path=str(viewer), recording=rec, default_blueprint=blueprint)
+        except RuntimeError as exc:  # the viewer would not start: one line, not the SDK's trace
+            reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise ViewerError(f"the Rerun viewer {viewer} did not start: {reason}") from None
     elif connect is not None:
         rec.connect_grpc(connect, default_blueprint=blueprint)
     return rec
