@@ -26,9 +26,11 @@ def test_scans_from_the_second_process_equal_the_ones_decoded_here(sim_cache: Pa
 
 @pytest.mark.slow
 def test_a_reader_that_dies_is_an_error_not_a_hang(sim_cache: Path) -> None:
-    scans = scans_in_worker(sim_drive(sim_cache, "site1"))
+    drive = sim_drive(sim_cache, "site1")
+    others = set(mp.active_children())  # processes other tests of this session may still hold
+    scans = scans_in_worker(drive)
     next(scans)
-    (reader,) = mp.active_children()
+    (reader,) = set(mp.active_children()) - others
     reader.kill()
     with pytest.raises(ReplayInputError, match=r"decoding process exited with code -9 before the end"):
         for _ in scans:  # what it had handed over comes first, then the error
