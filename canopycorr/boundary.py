@@ -118,7 +118,7 @@ def _cdt_triangles(p: FloatArray) -> NDArray[np.void]:
     return t.triangles_array()
 
 
-def delaunay(points_xz: FloatArray) -> Triangulation:
+def delaunay(points_xz: ArrayLike) -> Triangulation:
     """Delaunay triangulation of (N, 2) points with exact predicates (CDT, via pythoncdt).
 
     About 2.5x faster than qhull (scipy.spatial.Delaunay) on canopy clouds, with the same
@@ -126,14 +126,18 @@ def delaunay(points_xz: FloatArray) -> Triangulation:
     first of them); the others belong to no triangle. Raises InvalidPointsError when the points
     bound no area.
     """
-    p = np.ascontiguousarray(points_xz, dtype=np.float64)
+    p = np.ascontiguousarray(as_coords(points_xz, "points_xz", 2, min_rows=3))
     keep: IndexArray | None = None
     try:
         tris = _cdt_triangles(p)
     except RuntimeError:  # CDT refuses duplicate vertices: triangulate the distinct ones
         _, first = np.unique(p, axis=0, return_index=True)
         keep = np.sort(first)
-        tris = _cdt_triangles(np.ascontiguousarray(p[keep]))
+        try:
+            tris = _cdt_triangles(np.ascontiguousarray(p[keep]))
+        except RuntimeError as exc:
+            reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise InvalidPointsError(f"points_xz: no triangulation of the points ({reason})") from None
     vertices, neighbors = tris["vertices"].astype(np.int64), tris["neighbors"].astype(np.int64)
     # The triangles touching the super-triangle go (CDT's erase_super_triangle, without its
     # copying): the rest are renumbered, and a neighbour that went becomes -1 (hull edge).

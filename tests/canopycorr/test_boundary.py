@@ -227,6 +227,10 @@ def test_offtarget_is_a_percentage(p: np.ndarray, q: np.ndarray) -> None:
 
 
 def test_bad_input_names_the_problem() -> None:
+    with pytest.raises(InvalidPointsError, match="collinear or coincident"):
+        delaunay(np.zeros((3, 2)))  # three copies of one point: one distinct point
+    with pytest.raises(InvalidPointsError, match="first at row 1"):
+        delaunay(np.array([[0.0, 0.0], [np.nan, 1.0], [1.0, 0.0]]))
     with pytest.raises(InvalidPointsError, match="collinear"):
         boundary_polygon(np.c_[np.arange(10.0), 2 * np.arange(10.0)])
     with pytest.raises(EmptyCloudError, match="at least 3"):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import shapely
-from hypothesis import assume, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -84,11 +84,14 @@ def test_grid_origin_is_snapped_and_matches_histogram2d(a: np.ndarray, shift: tu
     nz, nx = small.shape
     np.testing.assert_array_equal(big[k0 : k0 + nz, i0 : i0 + nx], small)
     assert big.sum() == small.sum()
-    # Same counts as a histogram on those edges (points within rounding of an edge are skipped).
+    # Same counts as a histogram on those edges, for the points not within rounding of an edge
+    # (left out rather than assumed away: hypothesis favours round values such as 0.0 or 1.5,
+    # which lie on edges, and filtering those examples out failed its health check at times).
     on_edge = [np.abs(v / d - np.round(v / d)) < 1e-9 for v, d in ((a[:, 0], dx), (a[:, 2], dz))]
-    assume(not (on_edge[0] | on_edge[1]).any())
-    hist, _, _ = np.histogram2d(a[:, 2], a[:, 0], bins=[g_a.z_edges, g_a.x_edges])
-    np.testing.assert_array_equal(small, hist.astype(np.int64))
+    off = a[~(on_edge[0] | on_edge[1])]
+    if off.shape[0]:
+        hist, _, _ = np.histogram2d(off[:, 2], off[:, 0], bins=[g_a.z_edges, g_a.x_edges])
+        np.testing.assert_array_equal(density_map(off, g_a).counts, hist.astype(np.int64))
 
 
 def test_observed_region_separates_gaps_from_unobserved_cells() -> None:
