@@ -46,6 +46,16 @@ MAX_TREE_ID = 65535
 FLUSH_POINTS = 1_500_000
 
 
+UNCORRECTED_COLOR = (170, 170, 170)
+
+
+def series_color(model: str, k: int, n: int) -> tuple[int, int, int]:
+    """A model's colour (grey for ``none``), darker for the k-th of n distances (k = 0 is full)."""
+    base = UNCORRECTED_COLOR if model == "none" else CORRECTED_COLORS[model]
+    f = 1.0 - 0.45 * k / max(n - 1, 1)
+    return (round(base[0] * f), round(base[1] * f), round(base[2] * f))
+
+
 class ViewerError(ValueError):
     """No Rerun viewer to spawn, or it would not start (a ValueError: the CLI prints one line)."""
 
@@ -138,6 +148,15 @@ class RerunLogger:
             paths.ATTITUDE_AXES, ((220, 40, 40), (40, 160, 40), (40, 40, 220)), strict=True
         ):
             rec.log(paths.attitude_series(axis), rr.SeriesLines(colors=[color], names=[axis]), static=True)
+        # Per-tree series in their model's colour, darker with distance (no correction in grey).
+        n = len(config.distances_m)
+        for k, d in enumerate(config.distances_m):
+            for model in config.models:
+                style = rr.SeriesLines(colors=[series_color(model, k, n)], names=[f"{model} {d:.2f} m"])
+                rec.log(paths.offtarget_series(model, d), style, static=True)
+                rec.log(paths.error_series(model, d), style, static=True)
+            none = rr.SeriesLines(colors=[series_color("none", k, n)], names=[f"none {d:.2f} m"])
+            rec.log(paths.error_series("none", d), none, static=True)
         if timeline is None:
             return
         t = timeline.t_s

@@ -128,6 +128,22 @@ def rrd_entity_rows(rrd: Path, entity: str, *, static: bool = False) -> tuple[in
     return rows, inst, timelines
 
 
+def rrd_static_column(rrd: Path, entity: str, column: str) -> list[Any]:
+    """The values of one component column (e.g. ``SeriesLines:colors``) of an entity's static
+    data in an .rrd, flattened over its rows."""
+    reader = rc.RrdReader(str(rrd))
+    store = reader.store(store=reader.recordings()[0])
+    values: list[Any] = []
+    for ch in store.stream().filter(content=entity).to_chunks():
+        if ch.entity_path != entity or not ch.is_static:
+            continue
+        rb = ch.to_record_batch()
+        if column in rb.schema.names:
+            for row in rb.column(column).to_pylist():
+                values.extend(row or [])
+    return values
+
+
 @dataclass(frozen=True)
 class PointsRow:
     """One row of a Points3D entity read back from an .rrd."""

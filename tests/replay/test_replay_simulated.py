@@ -8,14 +8,14 @@ import numpy as np
 import polars as pl
 import pytest
 from polars.testing import assert_frame_equal
-from replay_fixtures import rrd_entity_paths, rrd_entity_rows, rrd_points, sim_drive
+from replay_fixtures import rrd_entity_paths, rrd_entity_rows, rrd_points, rrd_static_column, sim_drive
 
 from blueprints import paths
 from blueprints.review import blueprint_views, build_blueprint
 from canopycorr.pipeline import TreeResult
 from canopycorr.timeline import InsTimeline
 from replay.engine import ReplayConfig, run_replay
-from replay.rerun_log import CORRECTED_COLORS, SCANNED_COLOR
+from replay.rerun_log import CORRECTED_COLORS, SCANNED_COLOR, series_color
 from replay.results import results_table, summarize
 from replay.run import replay_drive
 
@@ -118,6 +118,16 @@ def test_rrd_holds_every_stage(sim_cache: Path, tmp_path: Path) -> None:
     assert off_rows == off_values == n_rows
     err_rows = rrd_entity_rows(rrd, paths.error_series("rigid", 2.44))[0]
     assert err_rows == n_rows
+
+    # Series styled per model (its colour, darker with distance; no correction in grey).
+    def rgba(c: tuple[int, int, int]) -> int:
+        return (c[0] << 24) | (c[1] << 16) | (c[2] << 8) | 0xFF
+
+    rigid = paths.offtarget_series("rigid", 2.44)
+    assert rrd_static_column(rrd, rigid, "SeriesLines:colors") == [rgba(CORRECTED_COLORS["rigid"])]
+    assert rrd_static_column(rrd, rigid, "SeriesLines:names") == ["rigid 2.44 m"]
+    none_far = paths.error_series("none", 7.32)
+    assert rrd_static_column(rrd, none_far, "SeriesLines:colors") == [rgba(series_color("none", 2, 3))]
     att_rows = rrd_entity_rows(rrd, paths.attitude_series("roll"))[0]
     assert att_rows == files.output.timeline.t_s.size  # type: ignore[union-attr]
     assert rrd_entity_rows(rrd, paths.VEHICLE)[0] == att_rows
