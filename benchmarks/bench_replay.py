@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import subprocess
 import sys
 import tempfile
@@ -58,8 +57,7 @@ def _peak_mb() -> float:
     carries over from the parent that started it (replay.memory.peak_rss_mb)."""
     from replay.memory import peak_rss_mb
 
-    own = peak_rss_mb()
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024 if own is None else own
+    return peak_rss_mb()
 
 
 def decode_only(drive: Path) -> dict[str, float]:

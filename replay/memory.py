@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import ctypes
 import os
+import resource
+import sys
 from collections.abc import Callable
 from typing import cast
 
@@ -19,11 +21,11 @@ def rss_mb() -> float | None:
     return resident_pages * os.sysconf("SC_PAGE_SIZE") / 1e6
 
 
-def peak_rss_mb() -> float | None:
-    """This process's peak resident set size in MB (``VmHWM``), or None without ``/proc``.
+def peak_rss_mb() -> float:
+    """This process's peak resident set size in MB: ``VmHWM`` from ``/proc``, else ``getrusage``.
 
-    Not ``getrusage``'s ``ru_maxrss``: Linux carries that high-water mark over ``fork`` and
-    ``exec``, so a process started from a large parent reports the parent's peak as its own.
+    ``/proc`` first because Linux carries ``ru_maxrss`` over ``fork`` and ``exec``: a process
+    started from a large parent reports the parent's peak as its own.
     """
     try:
         with open("/proc/self/status", encoding="ascii") as f:
@@ -31,8 +33,9 @@ def peak_rss_mb() -> float | None:
                 if line.startswith("VmHWM:"):
                     return int(line.split()[1]) * 1024 / 1e6
     except (OSError, ValueError, IndexError):
-        return None
-    return None
+        pass
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux, bytes on macOS
+    return peak / 1e6 if sys.platform == "darwin" else peak * 1024 / 1e6
 
 
 def _glibc_malloc_trim() -> Callable[[int], int] | None:
@@ -55,8 +58,9 @@ def release_free_memory() -> bool:
 
     A replay allocates and frees many buffers of many sizes per rotation (decoded points, Arrow
     arrays for Rerun); glibc keeps freed memory in its arenas, so resident memory creeps up with
-    the drive's length although the live data does not (measured: +23 MB over a 20-minute drive
-    without trimming, +2 MB over its second half with a trim once a minute). Takes a few ms.
+    the drive's length although the live data does not (measured on a 20-minute drive: +23 MB
+    without trimming; with a trim every 64 rotations, +0.6 MB over its second half). Takes
+    0.2 ms to a few ms.
     """
     if _MALLOC_TRIM is None:
         return False

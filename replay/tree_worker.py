@@ -76,9 +76,7 @@ def _serve(setup: TreeSetup, inbox: Any, outbox: Any) -> None:
                 release_free_memory()
         use = resource.getrusage(resource.RUSAGE_SELF)
         cpu = use.ru_utime + use.ru_stime
-        peak = peak_rss_mb()
-        peak = use.ru_maxrss / 1024 if peak is None else peak
-        outbox.put(("done", TreeWorkerReport(jobs, peak, cpu, tuple(samples))))
+        outbox.put(("done", TreeWorkerReport(jobs, peak_rss_mb(), cpu, tuple(samples))))
     except BaseException as exc:  # everything goes back as one line; the main process raises it
         outbox.put(("error", f"{type(exc).__name__}: {exc}"))
 
