@@ -106,7 +106,9 @@ def build_blueprint(distances_m: Sequence[float] = DEFAULT_DISTANCES_M) -> rrb.B
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
-                rrb.Tabs(row_view, trees_view),
+                # The trees first: the row view follows the vehicle up close, with the trees just
+                # passed behind the camera until one zooms out.
+                rrb.Tabs(trees_view, row_view),
                 rrb.Tabs(*[_density_tab(d) for d in distances_m]),
                 row_shares=[3, 2],
             ),

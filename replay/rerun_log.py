@@ -38,6 +38,8 @@ SCANNED_COLOR = (40, 200, 80)
 #: Each model's predictions in their own colour (3D points and 2D outlines), the scan in green.
 CORRECTED_COLORS = {"paper": (255, 140, 0), "so3": (200, 90, 230), "rigid": (0, 190, 230)}
 RAW_RADIUS = 0.02
+#: Raw scans in a neutral grey, so the trees' coloured clouds stand out in the row view.
+RAW_COLOR = (150, 150, 150)
 TREE_RADIUS = 0.025
 TRACK_COLOR = (80, 80, 255)
 #: Tree ids go to the viewer as class ids, which are 16-bit.
@@ -197,7 +199,7 @@ class RerunLogger:
 
     def scan(self, scan: Scan, distance_m: float) -> None:
         self._set_time(scan.t_s, distance_m, scan.index)
-        self.rec.log(paths.LIDAR_SCAN, rr.Points3D(scan.points, radii=RAW_RADIUS))
+        self.rec.log(paths.LIDAR_SCAN, rr.Points3D(scan.points, radii=RAW_RADIUS, colors=[RAW_COLOR]))
         self._n_raw_points += scan.points.shape[0]
         self._since_flush += scan.points.shape[0]
         if self._since_flush >= FLUSH_POINTS:
