@@ -146,6 +146,8 @@ class RerunLogger:
             static=True,
         )
         rec.log(paths.VEHICLE, rr.TransformAxes3D(axis_length=1.0), static=True)
+        # The raw scans' size and colour once, static: each rotation then carries its points only.
+        rec.log(paths.LIDAR_SCAN, rr.Points3D.from_fields(radii=RAW_RADIUS, colors=[RAW_COLOR]), static=True)
         for axis, color in zip(
             paths.ATTITUDE_AXES, ((220, 40, 40), (40, 160, 40), (40, 40, 220)), strict=True
         ):
@@ -199,7 +201,7 @@ class RerunLogger:
 
     def scan(self, scan: Scan, distance_m: float) -> None:
         self._set_time(scan.t_s, distance_m, scan.index)
-        self.rec.log(paths.LIDAR_SCAN, rr.Points3D(scan.points, radii=RAW_RADIUS, colors=[RAW_COLOR]))
+        self.rec.log(paths.LIDAR_SCAN, rr.Points3D(scan.points))
         self._n_raw_points += scan.points.shape[0]
         self._since_flush += scan.points.shape[0]
         if self._since_flush >= FLUSH_POINTS:

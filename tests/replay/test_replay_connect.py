@@ -59,7 +59,7 @@ def test_replay_connects_to_a_receiver(tmp_path: Path) -> None:
             if saved.exists():
                 try:
                     for ch in rc.RrdReader(str(saved)).stream().filter(content=paths.LIDAR_SCAN).to_chunks():
-                        if ch.entity_path == paths.LIDAR_SCAN:
+                        if ch.entity_path == paths.LIDAR_SCAN and not ch.is_static:  # size, colour
                             points += len(ch.to_record_batch().column("Points3D:positions").flatten())
                 except (OSError, ValueError, RuntimeError):
                     points = 0  # the receiver is still writing

@@ -15,7 +15,7 @@ from blueprints.review import blueprint_views, build_blueprint
 from canopycorr.pipeline import TreeResult
 from canopycorr.timeline import InsTimeline
 from replay.engine import ReplayConfig, run_replay
-from replay.rerun_log import CORRECTED_COLORS, SCANNED_COLOR, series_color
+from replay.rerun_log import CORRECTED_COLORS, RAW_COLOR, SCANNED_COLOR, series_color
 from replay.results import results_table, summarize
 from replay.run import replay_drive
 
@@ -126,6 +126,7 @@ def test_rrd_holds_every_stage(sim_cache: Path, tmp_path: Path) -> None:
     rigid = paths.offtarget_series("rigid", 2.44)
     assert rrd_static_column(rrd, rigid, "SeriesLines:colors") == [rgba(CORRECTED_COLORS["rigid"])]
     assert rrd_static_column(rrd, rigid, "SeriesLines:names") == ["rigid 2.44 m"]
+    assert rrd_static_column(rrd, paths.LIDAR_SCAN, "Points3D:colors") == [rgba(RAW_COLOR)]  # once, static
     none_far = paths.error_series("none", 7.32)
     assert rrd_static_column(rrd, none_far, "SeriesLines:colors") == [rgba(series_color("none", 2, 3))]
     att_rows = rrd_entity_rows(rrd, paths.attitude_series("roll"))[0]
