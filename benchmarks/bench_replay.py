@@ -52,14 +52,6 @@ def ensure_drive(site: str, minutes: float) -> Path:
     return path
 
 
-def _peak_mb() -> float:
-    """Peak resident memory of this process (MB), its own: VmHWM, not ru_maxrss, which Linux
-    carries over from the parent that started it (replay.memory.peak_rss_mb)."""
-    from replay.memory import peak_rss_mb
-
-    return peak_rss_mb()
-
-
 def decode_only(drive: Path) -> dict[str, float]:
     """The baseline: read every rotation and decode it with velodyne-decoder; nothing else."""
     from replay.reader import iter_scans
@@ -213,7 +205,9 @@ def main(argv: list[str] | None = None) -> None:
                 boundary_thin_m=args.boundary_thin,
                 workers=args.workers,
             )
-        result |= {"peak_mb": _peak_mb(), "worker_peak_mb": result.get("tree_worker_peak_mb", 0.0)}
+        from replay.memory import peak_rss_mb
+
+        result |= {"peak_mb": peak_rss_mb(), "worker_peak_mb": result.get("tree_worker_peak_mb", 0.0)}
         print(json.dumps(result))
         return
 
@@ -274,7 +268,9 @@ def main(argv: list[str] | None = None) -> None:
     )
     print(f"resident memory along the {args.minutes:g}-minute drive:")
     print(f"  main process, every minute of drive: {_mb_list(full['main_rss_mb'])}")
-    print(f"  busiest tree worker, every 25 trees: {_mb_list(full['worker_rss_mb'])}")
+    from replay.tree_worker import RSS_EVERY_JOBS
+
+    print(f"  busiest tree worker, every {RSS_EVERY_JOBS} trees: {_mb_list(full['worker_rss_mb'])}")
     main_drift, worker_drift = _half_growth(full["main_rss_mb"]), _half_growth(full["worker_rss_mb"])
     print(
         "  drift over the second half (least-squares line): "

@@ -126,7 +126,11 @@ def delaunay(points_xz: ArrayLike) -> Triangulation:
     first of them); the others belong to no triangle. Raises InvalidPointsError when the points
     bound no area.
     """
-    p = np.ascontiguousarray(as_coords(points_xz, "points_xz", 2, min_rows=3))
+    return _delaunay(np.ascontiguousarray(as_coords(points_xz, "points_xz", 2, min_rows=3)))
+
+
+def _delaunay(p: FloatArray) -> Triangulation:
+    """:func:`delaunay` of points already checked (finite, (N >= 3, 2), C-contiguous float64)."""
     keep: IndexArray | None = None
     try:
         tris = _cdt_triangles(p)
@@ -231,12 +235,16 @@ class AlphaShape:
 
 def alpha_shape(points_xz: ArrayLike) -> AlphaShape:
     """Triangulate (N, 2) points and find the alpha spectrum and the critical one-region alpha."""
-    p = as_coords(points_xz, "points_xz", 2, min_rows=3)
-    tri = delaunay(p)
+    return _alpha_shape(as_coords(points_xz, "points_xz", 2, min_rows=3))
+
+
+def _alpha_shape(p: FloatArray) -> AlphaShape:
+    """:func:`alpha_shape` of points already checked."""
+    tri = _delaunay(np.ascontiguousarray(p))
     simplices = tri.simplices
     radii = _circumradii(p, simplices)
-    finite = np.isfinite(radii)
-    if not finite.any():
+    n_finite = int(np.count_nonzero(np.isfinite(radii)))
+    if n_finite == 0:
         raise InvalidPointsError("points_xz: every Delaunay triangle is degenerate; no area")
     # Every point must belong to the shape: the smallest radius among its triangles.
     per_point = np.full(p.shape[0], np.inf)
@@ -255,14 +263,14 @@ def alpha_shape(points_xz: ArrayLike) -> AlphaShape:
     by_rank = radii[order]
     nbr_rank = rank[tri.neighbors[order]]
     below = nbr_rank < np.arange(n_tri, dtype=np.int32)[:, None]
-    below[~np.isfinite(by_rank)] = False  # a flat triangle joins nothing
+    below[n_finite:] = False  # flat triangles (infinite radius, ranked last) join nothing
     # Row sums column by column: a reduction along the short axis costs several times as much.
     per_row = below[:, 0].astype(np.int32) + below[:, 1] + below[:, 2]
     indptr = np.zeros(n_tri + 1, dtype=np.int32)
     np.cumsum(per_row, out=indptr[1:])
     graph = csr_matrix((np.repeat(by_rank, per_row), nbr_rank[below], indptr), shape=(n_tri, n_tri))
     mst_w = np.sort(minimum_spanning_tree(graph).data)
-    ordered = by_rank[: int(np.count_nonzero(finite))]  # the finite radii, ascending (inf sort last)
+    ordered = by_rank[:n_finite]  # the finite radii, ascending
     first = np.ones(ordered.size, dtype=bool)
     first[1:] = ordered[1:] != ordered[:-1]
     spectrum = ordered[first]  # np.unique of the finite radii, from the one sort
@@ -292,7 +300,7 @@ def boundary_polygon(
         p = thin_points(p, thin_cell_m)
         if p.shape[0] < 3:
             raise EmptyCloudError(f"points_xz: thinning at {thin_cell_m} m left {p.shape[0]} point(s)")
-    shape = alpha_shape(p)
+    shape = _alpha_shape(p)
     poly = shape.polygon(shape.alpha_for_shrink(s))
     return np.asarray(poly.exterior.coords, dtype=np.float64)[:-1]
 

@@ -570,8 +570,7 @@ def run_replay(
             if sink is not None:
                 sink.scan(scan, math.nan if timeline is None else _scan_distance(timeline, scan))
             if timeline is not None:
-                cut = band_cut(scan, info.mount, config)
-                band = None if cut is None else band_from_cut(cut, info.mount, timeline, config)
+                band = band_scan(scan, info.mount, timeline, config)
                 if band is not None:
                     dispatch(tracker.add(*band))
                 if pool is not None:

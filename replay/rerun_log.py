@@ -58,6 +58,9 @@ def series_color(model: str, k: int, n: int) -> tuple[int, int, int]:
     return (round(base[0] * f), round(base[1] * f), round(base[2] * f))
 
 
+_RingsRow = tuple[float, float, list[NDArray[np.float64]]]  # clock time, row position, outlines
+
+
 class ViewerError(ValueError):
     """No Rerun viewer to spawn, or it would not start (a ValueError: the CLI prints one line)."""
 
@@ -130,7 +133,8 @@ class RerunLogger:
         self._since_flush = 0
         # Per tree and distance: density images and boundaries, sent in columns every TREE_BLOCK trees.
         self._images: dict[str, list[tuple[float, float, NDArray[np.float32], float]]] = defaultdict(list)
-        self._rings: dict[str, list[tuple[float, float, list[NDArray[np.float64]], tuple[int, int, int]]]] = (
+        # Outlines per (model, distance): one entity each, its corrected outline in the model's colour.
+        self._rings: dict[tuple[str, float], list[tuple[float, float, list[NDArray[np.float64]]]]] = (
             defaultdict(list)
         )
         self._trees_buffered = 0
@@ -256,9 +260,7 @@ class RerunLogger:
                 for p in (r.polygon_scanned, r.polygon_corrected)
                 if len(p)
             ]
-            self._rings[paths.boundary(r.model, r.distance_m)].append(
-                (*when, rings, CORRECTED_COLORS[r.model])
-            )
+            self._rings[r.model, r.distance_m].append((*when, rings))
             self._series[paths.offtarget_series(r.model, r.distance_m)].append((r.t_ref_s, r.offtarget_pct))
             if o.error_corrected_m is not None and o.error_uncorrected_m is not None:
                 self._series[paths.error_series(r.model, r.distance_m)].append(
@@ -297,17 +299,16 @@ class RerunLogger:
                 ),
             )
             images.clear()
-        for path, rows in self._rings.items():
+        for (model, distance_m), rows in self._rings.items():
             if not rows:
                 continue
-            t, dist, rings, corrected = zip(*rows, strict=True)
+            t, dist, rings = zip(*rows, strict=True)
             strips = [ring for row in rings for ring in row]
-            colors = [
-                c for row, cc in zip(rings, corrected, strict=True) for c in (SCANNED_COLOR, cc)[: len(row)]
-            ]
+            pair = (SCANNED_COLOR, CORRECTED_COLORS[model])
+            colors = [c for row in rings for c in pair[: len(row)]]
             lengths = [len(row) for row in rings]
             rec.send_columns(
-                path,
+                paths.boundary(model, distance_m),
                 indexes=self._tree_index(t, dist),
                 columns=[
                     *rr.LineStrips2D.columns(strips=strips, colors=colors).partition(lengths),
