@@ -115,7 +115,16 @@ def test_update_keeps_the_drive_record_and_the_settings(sim_cache: Path, tmp_pat
     rewritten = load_golden(copy)
     assert rewritten["drive"] == shipped["drive"]  # how the drive was made is not lost
     assert rewritten["replay"] == shipped["replay"]
-    assert rewritten["rows"] == shipped["rows"]
+    # the values themselves agree within the check's own tolerance: their last bits depend on the
+    # machine's floating-point kernels, which is why check compares with a tolerance
+    assert len(rewritten["rows"]) == len(shipped["rows"])
+    for new_row, old_row in zip(rewritten["rows"], shipped["rows"], strict=True):
+        assert new_row.keys() == old_row.keys()
+        for key, value in old_row.items():
+            if isinstance(value, float):
+                assert new_row[key] == pytest.approx(value, rel=1e-9, abs=1e-9), key
+            else:
+                assert new_row[key] == value, key
 
 
 def test_boundary_thinning_is_a_stored_replay_setting() -> None:
