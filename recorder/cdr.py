@@ -10,8 +10,10 @@ import struct
 from collections.abc import Sequence
 from typing import Any
 
+from recorder.errors import RecorderError
 
-class LogFormatError(ValueError):
+
+class LogFormatError(RecorderError):
     """A message that does not decode as its schema says (names the field and offset)."""
 
 

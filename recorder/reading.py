@@ -26,12 +26,13 @@ from mcap.writer import Writer
 
 from recorder import logformat as lf
 from recorder.clock import vlp16_device_time_ns
+from recorder.errors import RecorderError
 from recorder.writer import COMPRESSIONS
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
-class DriveReadError(ValueError):
+class DriveReadError(RecorderError):
     """A file that cannot be read as a drive (names the file and what is wrong)."""
 
 

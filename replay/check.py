@@ -16,6 +16,7 @@ from typing import Any
 import polars as pl
 
 from replay.engine import ReplayConfig, run_replay
+from replay.errors import ReplayError
 from replay.reader import TimeRange
 from replay.results import COLUMNS, KEY_COLUMNS, results_table
 
@@ -42,7 +43,7 @@ TOLERANCES: dict[str, float] = {
 }
 
 
-class GoldenFileError(ValueError):
+class GoldenFileError(ReplayError):
     """A golden file that is missing, not JSON or not in the expected layout."""
 
 

@@ -28,6 +28,7 @@ from canopycorr.timeline import InsTimeline
 from recorder import logformat as lf
 from recorder.reading import DriveReadError, open_drive
 from recorder.records import InsSolution
+from replay.errors import ReplayError
 from replay.indexed import iter_indexed, iter_indexed_rows
 
 FloatArray = NDArray[np.float64]
@@ -39,7 +40,7 @@ _VLP16_MIN_PACKET_SPACING_US = 600.0
 _NS = 1_000_000_000
 
 
-class ReplayInputError(ValueError):
+class ReplayInputError(ReplayError):
     """A drive that cannot be replayed as asked (no LiDAR, no INS, unknown model, bad range)."""
 
 

@@ -27,6 +27,7 @@ from canopycorr.density import DensityMap
 from canopycorr.pipeline import TreeResult
 from canopycorr.timeline import InsTimeline
 from replay.engine import ReplayConfig, TreeOutcome
+from replay.errors import ReplayError
 from replay.reader import DriveInfo, Scan
 from replay.results import markdown_table, results_table
 
@@ -61,7 +62,7 @@ def series_color(model: str, k: int, n: int) -> tuple[int, int, int]:
 _RingsRow = tuple[float, float, list[NDArray[np.float64]]]  # clock time, row position, outlines
 
 
-class ViewerError(ValueError):
+class ViewerError(ReplayError):
     """No Rerun viewer to spawn, or it would not start (a ValueError: the CLI prints one line)."""
 
 

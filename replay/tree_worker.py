@@ -27,6 +27,7 @@ from typing import Any
 from canopycorr.pipeline import PipelineConfig
 from canopycorr.timeline import InsTimeline
 from replay.engine import TreeJob, TreeOutcome, score_tree
+from replay.errors import ReplayError
 from replay.memory import peak_rss_mb, release_free_memory, rss_mb
 
 #: Tree jobs queued per worker (about 0.3 MB each) before the main process runs one itself: enough
@@ -37,7 +38,7 @@ RSS_EVERY_JOBS = 25
 _POLL_S = 0.5
 
 
-class TreeProcessError(RuntimeError):
+class TreeProcessError(ReplayError):
     """A tree worker failed; the message is its one-line reason."""
 
 

@@ -18,11 +18,12 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation, Slerp
 
 from canopycorr.frames import Transform
+from replay.errors import ReplayError
 
 FloatArray = NDArray[np.float64]
 
 
-class TruthCoverageError(ValueError):
+class TruthCoverageError(ReplayError):
     """A truth query outside the span of ``/truth/pose``."""
 
 

@@ -31,13 +31,14 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from recorder.errors import RecorderError
 from recorder.records import InsSolution
 
 REQUIRED = ("roll_deg", "pitch_deg", "yaw_deg", "latitude_deg", "longitude_deg", "altitude_m")
 TIME_COLUMNS = ("time_utc_ns", "time_utc_s")
 
 
-class InsCsvError(ValueError):
+class InsCsvError(RecorderError):
     """A CSV that cannot be read as INS solutions (names file, line and column)."""
 
 

@@ -20,6 +20,7 @@ from tqdm import tqdm
 
 from recorder import logformat as lf
 from recorder import metadata as md
+from recorder.errors import RecorderError
 from recorder.imports.ins_csv import InsCsvRow, read_ins_csv
 from recorder.writer import DriveWriter
 
@@ -37,7 +38,7 @@ POSITION_PORT = 8308
 INS_PROTOCOL_CSV = "csv"
 
 
-class CaptureError(ValueError):
+class CaptureError(RecorderError):
     """A capture that cannot be read (names the file, the packet index and what is wrong)."""
 
 

@@ -30,6 +30,7 @@ from tqdm import tqdm
 from canopycorr.frames import matrix_to_attitude
 from recorder import logformat as lf
 from recorder import metadata as md
+from recorder.errors import RecorderError
 from recorder.records import InsSolution
 from recorder.writer import DriveWriter
 
@@ -39,7 +40,7 @@ MSGTYPE_FIX = "sensor_msgs/msg/NavSatFix"
 INS_PROTOCOL_ROS = "ros2 sensor_msgs"
 
 
-class BagError(ValueError):
+class BagError(RecorderError):
     """A bag that cannot be imported (names the bag and what is wrong)."""
 
 

@@ -11,6 +11,8 @@ single packet raise :class:`ProtocolError` naming the field and offset.
 
 from __future__ import annotations
 
+from recorder.errors import RecorderError
 
-class ProtocolError(ValueError):
+
+class ProtocolError(RecorderError):
     """A packet or frame that does not follow its protocol; the message names the field and offset."""

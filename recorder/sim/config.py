@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from canopycorr.frames import BODY_FRAME, LIDAR_FRAME, Transform, study_mount
+from recorder.errors import RecorderError
 
 SITES = ("flat", "site1", "site2", "site3")
 RETURN_MODES = ("strongest", "last", "dual")
@@ -20,7 +21,7 @@ METADATA_KEY = "config"
 MAX_ENCODABLE_RANGE_M = 65535 * 0.002  # a VLP-16 distance is a uint16 count of 2 mm
 
 
-class SimConfigError(ValueError):
+class SimConfigError(RecorderError):
     """A simulation parameter out of its range; the message names it."""
 
 

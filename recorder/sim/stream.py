@@ -18,12 +18,13 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from urllib.parse import urlparse
 
+from recorder.errors import RecorderError
 from recorder.sim.drive import KIND_INS, KIND_LIDAR, KIND_POSITION, SensorEvent
 
 PTY = "pty"
 
 
-class StreamTargetError(ValueError):
+class StreamTargetError(RecorderError):
     """A stream target that is neither ``udp://HOST:PORT`` nor ``pty``."""
 
 

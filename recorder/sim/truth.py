@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from canopycorr.geodesy import LocalTangentPlane
+from recorder.errors import RecorderError
 from recorder.sim.clocks import Clocks
 from recorder.sim.config import SimConfig
 from recorder.sim.vehicle import Drive
@@ -34,7 +35,7 @@ FloatArray = NDArray[np.float64]
 TRUTH_KEYS = ("config", "origin", "row_bearing_deg", "trees", "distances_m")
 
 
-class TruthError(ValueError):
+class TruthError(RecorderError):
     """A truth query that cannot be answered (unknown tree, time outside the drive)."""
 
 

@@ -8,11 +8,13 @@ import ipaddress
 from dataclasses import dataclass
 from urllib.parse import parse_qs, urlsplit
 
+from recorder.errors import RecorderError
+
 SCHEMES = ("udp", "tcp", "serial", "pty")
 DEFAULT_BAUD = 460_800
 
 
-class EndpointError(ValueError):
+class EndpointError(RecorderError):
     """A source URL that cannot be used (names the URL and the part that is wrong)."""
 
 

@@ -1,0 +1,12 @@
+"""The root of the replay's exceptions: every error about a replay, its outputs or a golden file."""
+
+from __future__ import annotations
+
+from canopycorr.errors import CanopycorrError
+
+
+class ReplayError(CanopycorrError):
+    """Bad input or a failed operation in the replay (drive input, viewer, golden files, workers)."""
+
+
+__all__ = ["ReplayError"]
