@@ -19,7 +19,13 @@ class LogFormatError(RecorderError):
 
 CDR_HEADER = b"\x00\x01\x00\x00"
 STAMP = struct.Struct("<iI")
+I8 = struct.Struct("<b")
+U16 = struct.Struct("<H")
+I32 = struct.Struct("<i")
 U32 = struct.Struct("<I")
+I64 = struct.Struct("<q")
+U64 = struct.Struct("<Q")
+F64 = struct.Struct("<d")
 NS_PER_S = 1_000_000_000
 
 
@@ -53,6 +59,10 @@ class CdrWriter:
         self.align(align)
         self.buf += fmt.pack(*values)
 
+    def u8(self, value: int) -> None:
+        """One unsigned byte (a uint8, bool or octet field: no alignment)."""
+        self.buf.append(value & 0xFF)
+
     def time(self, t_ns: int) -> None:
         self.pack(STAMP, 4, *split_ns(t_ns))
 
@@ -80,31 +90,43 @@ class CdrWriter:
 class CdrReader:
     """Little-endian CDR reader that names the field and offset when the data runs short."""
 
-    __slots__ = ("data", "pos", "what")
+    __slots__ = ("_pos", "data", "what")
 
     def __init__(self, data: bytes, what: str) -> None:
         if len(data) < 4 or data[1] != 1:
             raise LogFormatError(f"{what}: not little-endian CDR (header {bytes(data[:4])!r})")
         self.data = data
-        self.pos = 4
+        self._pos = 4
         self.what = what
 
+    @property
+    def offset(self) -> int:
+        """Where the next field starts: bytes from the start of the message (header included)."""
+        return self._pos
+
     def _need(self, n: int, field_name: str) -> None:
-        if self.pos + n > len(self.data):
+        if self._pos + n > len(self.data):
             raise LogFormatError(
                 f"{self.what}: message ends at byte {len(self.data)} while reading {field_name} "
-                f"({n} bytes at offset {self.pos})"
+                f"({n} bytes at offset {self._pos})"
             )
 
     def align(self, n: int) -> None:
-        self.pos += (-(self.pos - 4)) % n
+        self._pos += (-(self._pos - 4)) % n
 
     def unpack(self, fmt: struct.Struct, align: int, field_name: str) -> tuple[Any, ...]:
         self.align(align)
         self._need(fmt.size, field_name)
-        values = fmt.unpack_from(self.data, self.pos)
-        self.pos += fmt.size
+        values = fmt.unpack_from(self.data, self._pos)
+        self._pos += fmt.size
         return values
+
+    def u8(self, field_name: str) -> int:
+        """One unsigned byte (a uint8, bool or octet field: no alignment)."""
+        self._need(1, field_name)
+        value = self.data[self._pos]
+        self._pos += 1
+        return int(value)
 
     def time(self, field_name: str) -> int:
         sec, nsec = self.unpack(STAMP, 4, field_name)
@@ -113,8 +135,8 @@ class CdrReader:
     def string(self, field_name: str) -> str:
         (n,) = self.unpack(U32, 4, field_name)
         self._need(n, field_name)
-        raw = self.data[self.pos : self.pos + n]
-        self.pos += n
+        raw = self.data[self._pos : self._pos + n]
+        self._pos += n
         return bytes(raw).rstrip(b"\x00").decode("utf-8", errors="replace")
 
     def header(self, field_name: str = "header") -> tuple[int, str]:
@@ -123,13 +145,13 @@ class CdrReader:
     def f64s(self, n: int, field_name: str) -> tuple[float, ...]:
         self.align(8)
         self._need(8 * n, field_name)
-        values = struct.unpack_from(f"<{n}d", self.data, self.pos)
-        self.pos += 8 * n
+        values = struct.unpack_from(f"<{n}d", self.data, self._pos)
+        self._pos += 8 * n
         return values
 
     def bytes_seq(self, field_name: str) -> bytes:
         (n,) = self.unpack(U32, 4, field_name)
         self._need(n, field_name)
-        raw = bytes(self.data[self.pos : self.pos + n])
-        self.pos += n
+        raw = bytes(self.data[self._pos : self._pos + n])
+        self._pos += n
         return raw

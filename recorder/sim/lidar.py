@@ -23,6 +23,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from recorder.protocols.vlp16 import DATA_SIZE as DATA_PACKET_SIZE
+from recorder.protocols.vlp16 import PRODUCT_ID_VLP16, RETURN_MODE_BYTE
 from recorder.sim.clocks import Clocks
 from recorder.sim.config import SimConfig
 from recorder.sim.raycast import REFLECTIVITY, cast_components
@@ -39,11 +41,7 @@ SEQUENCES_SINGLE = 24
 SEQUENCES_DUAL = 12
 FOCAL_OFFSET_M = 0.04191
 DISTANCE_UNIT_M = 0.002
-DATA_PACKET_SIZE = 1206
-DATA_PORT = 2368
-BLOCK_FLAG = 0xEEFF
-PRODUCT_ID_VLP16 = 0x22
-RETURN_MODE_BYTE = {"strongest": 0x37, "last": 0x38, "dual": 0x39}
+BLOCK_FLAG = 0xEEFF  # ff ee read as a little-endian uint16
 
 _CHANNEL = np.dtype([("distance", "<u2"), ("reflectivity", "u1")])
 _BLOCK = np.dtype([("flag", "<u2"), ("azimuth", "<u2"), ("channels", _CHANNEL, (32,))])

@@ -14,6 +14,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from recorder import logformat as lf
 from recorder.cdr import CdrWriter, join_ns, split_ns
+from recorder.logformat import batch as lf_batch
 from recorder.records import InsSolution
 
 _ENCODERS: dict[str, object] = {}
@@ -482,7 +483,7 @@ def test_layout_probe_disagreeing_with_the_decoder_falls_back_to_it(monkeypatch)
     import dataclasses
 
     def wrong_layout(first: bytes) -> tuple[int, np.dtype]:
-        end, dtype = lf._pose_layout(first)
+        end, dtype = lf_batch._pose_layout(first)
         fields = dict(dtype.fields or {})
         names = list(fields)
         offsets = [fields[n][1] for n in names]
@@ -496,7 +497,8 @@ def test_layout_probe_disagreeing_with_the_decoder_falls_back_to_it(monkeypatch)
             }
         )
 
-    monkeypatch.setattr(lf, "_POSE_CODEC", dataclasses.replace(lf._POSE_CODEC, layout=wrong_layout))
+    wrong = dataclasses.replace(lf_batch._POSE_CODEC, layout=wrong_layout)
+    monkeypatch.setattr(lf_batch, "_POSE_CODEC", wrong)
     payloads = _poses(12, seed=2)
     _assert_pose_batch_matches(payloads, lf.decode_pose_stamped_batch(payloads))
 
