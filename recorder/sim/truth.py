@@ -232,14 +232,18 @@ class GroundTruth:
         }
 
     @classmethod
+    def of_config(cls, config: SimConfig) -> GroundTruth:
+        """The truth of the drive ``config`` describes, built from its parts as the drive builds them."""
+        drive = Drive(config)
+        return cls(config, drive, Orchard(config, drive.terrain, drive.s_lo, drive.s_hi), Clocks(config))
+
+    @classmethod
     def from_metadata(cls, values: dict[str, str]) -> GroundTruth:
         """Rebuild the truth from :meth:`to_metadata`'s record; checks it matches what was stored."""
         missing = [k for k in TRUTH_KEYS if k not in values]
         if missing:
             raise TruthError(f"truth metadata lacks keys {missing}")
-        from recorder.sim.drive import SimulatedDrive
-
-        truth = SimulatedDrive(SimConfig.from_json(values["config"])).truth
+        truth = cls.of_config(SimConfig.from_json(values["config"]))
         stored = float(values["row_bearing_deg"])
         if abs(stored - truth.row_bearing_deg) > 1e-9:
             raise TruthError(
