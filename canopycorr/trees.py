@@ -19,10 +19,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.ndimage import gaussian_filter1d
-from scipy.signal import find_peaks
 
 from canopycorr.checks import as_vector, positive
 from canopycorr.errors import ConfigError
+from canopycorr.peaks import find_peaks
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -71,7 +71,7 @@ def find_trees(
     n_bins = int(np.ceil((s.max() + spacing - lo) / bin_w)) + 1
     counts = np.bincount(np.clip(((s - lo) / bin_w).astype(np.intp), 0, n_bins - 1), minlength=n_bins)
     density = gaussian_filter1d(counts.astype(np.float64), sigma, mode="constant")
-    peaks, _ = find_peaks(density, distance=max(1, round(sep * spacing / bin_w)))
+    peaks = find_peaks(density, distance=max(1, round(sep * spacing / bin_w)))
     if peaks.size == 0:
         return []
     heights = density[peaks]
