@@ -1,5 +1,6 @@
 """Byte-exact sensor protocols: encoders (for the simulator and fixtures) and streaming decoders.
 
+* :mod:`recorder.protocols.vlp16` - VLP-16 1206-byte data packet fields (sizes, offsets, ids).
 * :mod:`recorder.protocols.position` - VLP-16 512-byte position (telemetry) packet.
 * :mod:`recorder.protocols.inertiallabs` - Inertial Labs binary frames, OPVT (0x52) output.
 * :mod:`recorder.protocols.nmea` - NMEA 0183 checksum, ``$PASHR``/``$GPGGA``/``$GPRMC``/``$GPHDT``.

@@ -535,3 +535,31 @@ def test_batch_round_trips_random_values_bit_for_bit(items):
     assert poses.stamp_ns.tolist() == [t for t, _, _ in items]
     assert _bits(poses.translation) == _bits([v[:3] for v in expected])
     assert _bits(poses.quaternion_xyzw) == _bits([v[3:7] for v in expected])
+
+
+def test_the_package_re_exports_every_public_name_of_its_modules():
+    """``recorder.logformat.X`` names everything its modules define at top level, the very same object."""
+    import ast
+    import importlib
+
+    from recorder.protocols import vlp16
+
+    for part in ("names", "schemas", "messages", "codecs", "batch"):
+        module = importlib.import_module(f"recorder.logformat.{part}")
+        tree = ast.parse(Path(module.__file__ or "").read_text(encoding="utf-8"))
+        own = {n.name for n in tree.body if isinstance(n, ast.FunctionDef | ast.ClassDef)}
+        own |= {
+            t.id for n in tree.body if isinstance(n, ast.Assign) for t in n.targets if isinstance(t, ast.Name)
+        }
+        own |= {
+            n.target.id for n in tree.body if isinstance(n, ast.AnnAssign) and isinstance(n.target, ast.Name)
+        }
+        public = sorted(n for n in own if not n.startswith("_") and not n.endswith("Array"))
+        assert public, part
+        missing = [n for n in public if getattr(lf, n, None) is not getattr(module, n)]
+        assert not missing, f"recorder.logformat lacks {part}.{missing}"
+    assert lf.VLP16_DATA_SIZE == vlp16.DATA_SIZE == 1206
+    assert lf.check_vlp16_data_packet is vlp16.check_data_packet
+    packet = bytes(1200) + (3_599_999_999).to_bytes(4, "little") + bytes([0x37, 0x22])
+    assert lf.vlp16_top_of_hour_us(packet) == 3_599_999_999
+    assert lf.vlp16_position_top_of_hour_us(bytes(198) + (12345).to_bytes(4, "little") + bytes(310)) == 12345
