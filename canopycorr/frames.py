@@ -1,6 +1,6 @@
 """Frames, rotation conventions and rigid transforms shared by the whole toolkit.
 
-Conventions (the one place they are defined; the README repeats them):
+Conventions (the one place they are defined; docs/architecture.md repeats them):
 
 * **world**: a local tangent plane, ENU: x east, y north, z up, metres, origin at a reference
   latitude/longitude/altitude (see :mod:`canopycorr.geodesy`).
