@@ -16,6 +16,7 @@ from typing import Any
 
 from canopycorr.correction import MODEL_NAMES
 from canopycorr.errors import CanopycorrError
+from canopycorr.timeline import DEFAULT_MAX_GAP_S
 
 EXIT_OK = 0
 EXIT_DRIFT = 1
@@ -67,6 +68,13 @@ def _add_replay_options(p: argparse.ArgumentParser) -> None:
         help="thin the points to M-metre cells before each boundary: faster, not MATLAB's outline",
     )
     p.add_argument(
+        "--ins-max-gap",
+        type=float,
+        default=DEFAULT_MAX_GAP_S,
+        metavar="S",
+        help=f"longest INS gap (device time) a point may fall in, seconds (default {DEFAULT_MAX_GAP_S:g})",
+    )
+    p.add_argument(
         "--workers",
         type=int,
         default=None,
@@ -88,6 +96,7 @@ def _config(args: argparse.Namespace) -> Any:
         lidar_model=args.lidar_model,
         boundary_thin_m=args.boundary_thin,
         workers=default_workers() if args.workers is None else args.workers,
+        ins_max_gap_s=args.ins_max_gap,
     )
 
 

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from recorder.devicetime import LidarTimeBase
 from replay.reader import ReplayInputError, Scan, iter_scans
 
 SLOTS = 6
@@ -89,6 +90,7 @@ def scans_in_worker(
     recover: bool = False,
     model: str | None = None,
     ctx: BaseContext | None = None,
+    time_base: LidarTimeBase | None = None,
 ) -> Iterator[Scan]:
     """Like :func:`replay.reader.iter_scans`, decoded in a child process."""
     ctx = ctx or context()
@@ -97,7 +99,13 @@ def scans_in_worker(
     ready = ctx.Queue(maxsize=SLOTS + 2)
     for slot in range(SLOTS):
         free.put(slot)
-    kwargs = {"start_ns": start_ns, "end_ns": end_ns, "recover": recover, "model": model}
+    kwargs = {
+        "start_ns": start_ns,
+        "end_ns": end_ns,
+        "recover": recover,
+        "model": model,
+        "time_base": time_base,
+    }
     proc = ctx.Process(target=_produce, args=(shm.name, free, ready, str(path), kwargs), daemon=True)  # type: ignore[attr-defined]
     proc.start()
     try:

@@ -31,12 +31,12 @@ from canopycorr.errors import CanopycorrError
 from canopycorr.frames import Transform
 from canopycorr.ground import Roi
 from canopycorr.pipeline import STUDY_DISTANCES_M, PipelineConfig, TreeFrame, TreeResult, process_tree
-from canopycorr.timeline import VLP16_FIRING_SEQUENCE_S, InsTimeline
+from canopycorr.timeline import DEFAULT_MAX_GAP_S, VLP16_FIRING_SEQUENCE_S, InsTimeline
 from canopycorr.trees import find_trees
+from recorder.devicetime import LidarTimeBase
 from replay.memory import release_free_memory
 from replay.reader import (
     DriveInfo,
-    NoInsError,
     ReplayInputError,
     Scan,
     TimeRange,
@@ -45,9 +45,9 @@ from replay.reader import (
     is_decoder_model,
     iter_scans,
     read_drive_info,
-    read_ins,
     window_ns,
 )
+from replay.timebase import drive_times
 from replay.truth import (
     TruthCoverageError,
     TruthPoses,
@@ -86,6 +86,7 @@ class ReplayConfig:
     decode_in_worker: bool = False
     keep_points: bool = False
     lookahead_spacings: float = 3.0
+    ins_max_gap_s: float = DEFAULT_MAX_GAP_S  # longest INS gap a query may fall in (--ins-max-gap)
 
     def __post_init__(self) -> None:
         bad = [m for m in self.models if m not in MODEL_NAMES]
@@ -95,6 +96,8 @@ class ReplayConfig:
             raise ReplayInputError(f"--distances must be positive metres, got {self.distances_m}")
         if self.workers < 0:
             raise ReplayInputError(f"workers must be >= 0, got {self.workers}")
+        if not (self.ins_max_gap_s > 0 and math.isfinite(self.ins_max_gap_s)):
+            raise ReplayInputError(f"--ins-max-gap must be positive seconds, got {self.ins_max_gap_s}")
         thin = self.boundary_thin_m
         if thin is not None and not (thin > 0 and math.isfinite(thin)):
             raise ReplayInputError(f"--boundary-thin must be a positive cell size in metres, got {thin}")
@@ -168,6 +171,7 @@ class ReplayStats:
     worker_cpu_s: float = 0.0
     worker_rss_mb: tuple[float, ...] = ()  # the busiest worker's resident memory every few trees
     trees_in_main: int = 0  # trees run by the main process itself (the pool's queue was full)
+    time_notes: tuple[str, ...] = ()  # missing INS, unlocked clocks, INS not covering the LiDAR
 
 
 @dataclass(frozen=True, eq=False)
@@ -502,14 +506,12 @@ def run_replay(
         _warm_up_workers()
     timeline: InsTimeline | None = None
     ins_source = "none"
-    try:
-        samples = read_ins(path, recover=config.recover)
-        ins_source = samples.source
-        timeline = build_timeline(samples)
-        del samples
+    times = drive_times(path, recover=config.recover)  # device time from the raw bytes
+    if times.ins is not None:
+        ins_source = times.ins.source
+        timeline = build_timeline(times.ins, max_gap_s=config.ins_max_gap_s)
         release_free_memory()  # the samples and the timeline's temporaries, several times its size
-    except NoInsError:
-        pass  # a LiDAR-only capture: decoded and logged, no trees
+    times = replace(times, ins=None)  # a LiDAR-only capture is decoded and logged, no trees
     simulated = has_truth(path, recover=config.recover)
     start_ns, end_ns = window_ns(path, config.window, recover=config.recover)
     pconf = pipeline_config(config)
@@ -562,7 +564,7 @@ def run_replay(
     worker_peak = worker_cpu = 0.0
     worker_rss: tuple[float, ...] = ()
     try:
-        for scan in _scans(path, config, start_ns, end_ns, info.lidar_model):
+        for scan in _scans(path, config, start_ns, end_ns, info.lidar_model, times.lidar):
             n_scans += 1
             if n_scans % RELEASE_EVERY_SCANS == 0:
                 release_free_memory()
@@ -601,6 +603,7 @@ def run_replay(
         skipped=tuple(tracker.skipped + skipped),
         ins_source=ins_source,
         simulated=simulated,
+        time_notes=times.notes,
         worker_peak_mb=worker_peak,
         worker_cpu_s=worker_cpu,
         worker_rss_mb=worker_rss,
@@ -610,18 +613,27 @@ def run_replay(
 
 
 def _scans(
-    path: Path, config: ReplayConfig, start_ns: int | None, end_ns: int | None, recorded_model: str | None
+    path: Path,
+    config: ReplayConfig,
+    start_ns: int | None,
+    end_ns: int | None,
+    recorded_model: str | None,
+    time_base: LidarTimeBase,
 ) -> Iterator[Scan]:
     """Decoded scans; the model is the override, else the one the recorder wrote, else detected."""
     model = config.lidar_model
     if model is None and recorded_model is not None and is_decoder_model(recorded_model):
         model = recorded_model
     if not config.decode_in_worker:
-        yield from iter_scans(path, start_ns=start_ns, end_ns=end_ns, recover=config.recover, model=model)
+        yield from iter_scans(
+            path, start_ns=start_ns, end_ns=end_ns, recover=config.recover, model=model, time_base=time_base
+        )
         return
     from replay.decode_worker import scans_in_worker
 
-    yield from scans_in_worker(path, start_ns=start_ns, end_ns=end_ns, recover=config.recover, model=model)
+    yield from scans_in_worker(
+        path, start_ns=start_ns, end_ns=end_ns, recover=config.recover, model=model, time_base=time_base
+    )
 
 
 def _warm_up_workers() -> None:

@@ -4,9 +4,10 @@ Memory stays bounded whatever the drive's length: rotations are read one MCAP me
 (the chunk index seeks to the requested time range), decoded and handed on. Only the INS stream
 (about 50 rows a second) and, for simulated drives, the truth poses are held whole.
 
-Times: every time here is the drive's shared host clock (MCAP ``log_time``; receive time), as
-float64 seconds (UTC epoch) for the method library. A point's time is its packet's receive time
-plus velodyne-decoder's firing offset inside the scan.
+Times: every time handed to the method library is **device time** (UTC, float64 seconds), never
+the host's receive time: a point's time is its packet's top-of-hour stamp resolved to UTC
+(:class:`recorder.devicetime.LidarTimeBase`) plus velodyne-decoder's firing offset; an INS
+sample's time is its GPS time. Log times (receive order) only select and order messages.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from canopycorr.errors import CanopycorrError
 from canopycorr.frames import BODY_FRAME, LIDAR_FRAME, Transform, study_mount
 from canopycorr.timeline import InsTimeline
 from recorder import logformat as lf
+from recorder.devicetime import LidarTimeBase, resolve_ms_of_week_array
 from recorder.reading import DriveReadError, open_drive
 from recorder.records import InsSolution
 from replay.errors import ReplayError
@@ -223,8 +225,9 @@ def choose_model(packets: list[bytes], override: str | None) -> ModelChoice:
 class LidarDecoder:
     """velodyne-decoder's StreamDecoder fed one rotation message at a time (packets as ``bytes``)."""
 
-    def __init__(self, model_override: str | None = None) -> None:
+    def __init__(self, model_override: str | None = None, time_base: LidarTimeBase | None = None) -> None:
         self._override = model_override
+        self._time_base = time_base
         self._decoder: vd.StreamDecoder | None = None
         self._patch: int | None = None
         self.model: vd.Model | None = None
@@ -245,7 +248,11 @@ class LidarDecoder:
         decoder = self._decoder
         patch = self._patch
         pieces: list[tuple[float, np.ndarray]] = []
-        stamps = msg.packet_stamps_ns / _NS
+        if self._time_base is None:
+            stamps = msg.packet_stamps_ns / _NS
+        else:
+            toh = np.array([lf.vlp16_top_of_hour_us(p) for p in msg.packets], dtype=np.int64)
+            stamps = self._time_base.resolve(toh, msg.packet_stamps_ns) / _NS
         try:
             for stamp, packet in zip(stamps.tolist(), msg.packets, strict=True):
                 data = packet if patch is None or packet[1205] == patch else packet[:1205] + bytes((patch,))
@@ -318,9 +325,13 @@ def iter_scans(
     recover: bool = False,
     model: str | None = None,
     first_index: int = 0,
+    time_base: LidarTimeBase | None = None,
 ) -> Iterator[Scan]:
-    """Decoded rotations in log-time order; ``index`` counts messages from ``first_index``."""
-    decoder = LidarDecoder(model)
+    """Decoded rotations in log-time order; ``index`` counts messages from ``first_index``.
+
+    With ``time_base`` the points carry device time (UTC); without, receive time.
+    """
+    decoder = LidarDecoder(model, time_base)
     index = first_index
     for raw in iter_messages(
         path, [lf.TOPIC_VELODYNE_PACKETS], start_ns=start_ns, end_ns=end_ns, recover=recover
@@ -333,8 +344,13 @@ def iter_scans(
         index += 1
 
 
-def _solutions_from_raw(path: str | Path, recover: bool) -> tuple[list[int], list[InsSolution]]:
-    """Re-decode ``/ins/raw`` with the recorder's protocol parsers (time = receive time)."""
+def _solutions_from_raw(
+    path: str | Path, recover: bool, reference: LidarTimeBase | None = None
+) -> tuple[list[int], list[InsSolution]]:
+    """Re-decode ``/ins/raw`` with the recorder's protocol parsers: (receive times, solutions).
+
+    ``reference`` (a GPS-locked LiDAR) gives the week of a bare ms-of-week, else the receive time.
+    """
     from recorder.protocols import inertiallabs, nmea
 
     parsers: dict[str, object] = {}
@@ -358,7 +374,12 @@ def _solutions_from_raw(path: str | Path, recover: bool) -> tuple[list[int], lis
                     f"{path}: /ins/raw protocol {pkt.protocol!r} is not one of {lf.INS_PROTOCOLS}"
                 )
             parsers[pkt.protocol] = parser
-        for _frame, sol in parser.feed(pkt.data, reference_ns=raw.log_time_ns):  # type: ignore[attr-defined]
+        ref = (
+            raw.log_time_ns
+            if reference is None
+            else int(reference.reference_ns(np.array([raw.log_time_ns]))[0])
+        )
+        for _frame, sol in parser.feed(pkt.data, reference_ns=ref):  # type: ignore[attr-defined]
             times.append(raw.log_time_ns)
             sols.append(sol)
     return times, sols
@@ -366,11 +387,13 @@ def _solutions_from_raw(path: str | Path, recover: bool) -> tuple[list[int], lis
 
 @dataclass(frozen=True, eq=False)
 class InsSamples:
-    """INS samples as arrays: receive times (ns) and (roll, pitch, yaw, lat, lon, alt) rows."""
+    """INS samples as arrays: device times (UTC ns), (roll, pitch, yaw, lat, lon, alt) rows, and
+    the host receive times (ns) they arrived at."""
 
     t_ns: NDArray[np.int64]
     values: FloatArray
     source: str
+    receive_ns: NDArray[np.int64]
 
     def __len__(self) -> int:
         return int(self.t_ns.size)
@@ -380,20 +403,37 @@ def _attitude_position(sol: InsSolution) -> tuple[float, ...]:
     return (sol.roll_deg, sol.pitch_deg, sol.yaw_deg, sol.latitude_deg, sol.longitude_deg, sol.altitude_m)
 
 
-def read_ins(path: str | Path, *, recover: bool = False) -> InsSamples:
-    """The INS samples, from ``/ins/solution`` or else re-decoded from ``/ins/raw``.
+def read_ins(
+    path: str | Path, *, recover: bool = False, reference: LidarTimeBase | None = None
+) -> InsSamples:
+    """The INS samples on device time, from ``/ins/solution`` or else re-decoded from ``/ins/raw``.
+
+    A GPS-locked LiDAR (``reference``) gives the GPS week of a bare ms-of-week stamp, so the host
+    clock never decides it; otherwise the stored device time stands (week nearest the receive time).
 
     The payloads are gathered as byte rows and decoded many at once
     (:func:`recorder.logformat.decode_ins_solution_rows`), bit-identical to decoding them one by
     one; values go straight into flat arrays (48 bytes a sample), not objects.
     """
     ins = _gather(path, [lf.TOPIC_INS_SOLUTION], recover)[lf.TOPIC_INS_SOLUTION]
-    values = _decode_topic(path, ins, lf.decode_ins_solution_rows, lambda a: {"values": a.values})["values"]
-    times = ins.log_time_ns
+    cols = _decode_topic(
+        path,
+        ins,
+        lf.decode_ins_solution_rows,
+        lambda a: {"values": a.values, "device": a.device_time_ns, "ms": a.gps_ms_of_week},
+    )
+    values, receive = cols["values"], ins.log_time_ns
+    times = cols["device"].astype(np.int64)
+    if reference is not None and reference.locked and times.size:
+        ms = cols["ms"].astype(np.int64)
+        has_ms = ms >= 0
+        reresolved = resolve_ms_of_week_array(np.where(has_ms, ms, 0), reference.reference_ns(receive))
+        times = np.where(has_ms, reresolved, times)
     source = lf.TOPIC_INS_SOLUTION
     if not times.size:
-        raw_times, sols = _solutions_from_raw(path, recover)
-        times = np.asarray(raw_times, dtype=np.int64)
+        raw_times, sols = _solutions_from_raw(path, recover, reference)
+        receive = np.asarray(raw_times, dtype=np.int64)
+        times = np.asarray([sol.device_time_ns for sol in sols], dtype=np.int64)
         values = np.array([_attitude_position(sol) for sol in sols], dtype=np.float64).reshape(-1, 6)
         source = lf.TOPIC_INS_RAW
     if not times.size:
@@ -401,7 +441,7 @@ def read_ins(path: str | Path, *, recover: bool = False) -> InsSamples:
             f"{path}: no INS data (neither {lf.TOPIC_INS_SOLUTION} nor {lf.TOPIC_INS_RAW}); "
             "the correction needs the vehicle's attitude"
         )
-    return InsSamples(times, values, source)
+    return InsSamples(times, values, source, receive)
 
 
 @dataclass(frozen=True, eq=False)
@@ -512,7 +552,7 @@ def build_timeline(
     max_gap_s: float = 0.2,
     min_step_m: float = ODOMETER_STEP_M,
 ) -> InsTimeline:
-    """The canopycorr INS timeline on the shared clock; repeated receive times are dropped."""
+    """The canopycorr INS timeline on device time; repeated device times are dropped."""
     order = np.argsort(samples.t_ns, kind="stable")
     t = samples.t_ns[order]
     keep = np.concatenate([[True], np.diff(t) > 0])

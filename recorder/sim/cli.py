@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
+import time
 from pathlib import Path
 
 from recorder.sim.config import (
@@ -19,6 +22,7 @@ from recorder.sim.drive import KIND_INS, KIND_LIDAR, KIND_POSITION, SimulatedDri
 from recorder.sim.record import write_drive
 from recorder.sim.stream import PtyTarget, StreamTargetError, Target, open_target, status_line, stream_events
 
+PREFIX = "canopycorr simulate: "
 EXIT_OK = 0
 EXIT_BAD_INPUT = 2
 EXACT_SENSORS = NoiseConfig(
@@ -90,42 +94,73 @@ def run_simulate(args: argparse.Namespace) -> int:
     try:
         config = config_from_args(args)
     except SimConfigError as exc:
-        print(f"simulate: {exc}", file=sys.stderr)
+        print(f"{PREFIX}{exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     streams = {KIND_LIDAR: args.stream_lidar, KIND_POSITION: args.stream_position, KIND_INS: args.stream_ins}
     if args.out is None and not any(streams.values()):
-        print("simulate: give --out DRIVE.mcap and/or a --stream-* target", file=sys.stderr)
+        print(f"{PREFIX}give --out DRIVE.mcap and/or a --stream-* target", file=sys.stderr)
         return EXIT_BAD_INPUT
     if args.out is not None:
         try:
             path = write_drive(config, Path(args.out), progress=True)
         except OSError as exc:
-            print(f"simulate: cannot write {args.out}: {exc.strerror or exc}", file=sys.stderr)
+            print(f"{PREFIX}cannot write {args.out}: {exc.strerror or exc}", file=sys.stderr)
             return EXIT_BAD_INPUT
         print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB, {config.duration_s:g} s on {config.site})")
     if any(streams.values()):
-        targets: dict[str, Target] = {}
-        try:
-            for kind, spec in streams.items():
-                if spec:
-                    targets[kind] = open_target(spec)
-        except (StreamTargetError, OSError) as exc:
-            print(f"simulate: {exc}", file=sys.stderr)
-            return EXIT_BAD_INPUT
+        return _stream(config, streams, args.rate)
+    return EXIT_OK
+
+
+def _stream(config: SimConfig, streams: dict[str, str | None], rate: float) -> int:
+    """Precompute the whole drive, announce the start on stderr, stream it; a stop ends it at once."""
+    targets: dict[str, Target] = {}
+    stop = threading.Event()
+    in_main = threading.current_thread() is threading.main_thread()  # signals reach the main thread only
+    previous = (
+        {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+        if in_main
+        else {}
+    )
+    try:
+        for kind, spec in streams.items():
+            if spec:
+                targets[kind] = open_target(spec)
         for kind, target in targets.items():
             if isinstance(target, PtyTarget):
                 print(f"{kind} on pseudo-terminal {target.name}", flush=True)
-        try:
-            report = stream_events(
-                SimulatedDrive(config).events(), targets, rate=args.rate, status=status_line
-            )
-        except KeyboardInterrupt:
-            print("\nsimulate: interrupted", file=sys.stderr)
+        print(f"{PREFIX}preparing {config.duration_s:g} s of drive", file=sys.stderr, flush=True)
+        t0 = time.monotonic()
+        events = [e for e in SimulatedDrive(config).events() if e.kind in targets]
+        if stop.is_set():
+            print(f"\n{PREFIX}interrupted", file=sys.stderr)
             return EXIT_OK
-        finally:
-            for target in targets.values():
-                target.close()
-        sys.stderr.write("\n")
-        print(f"sent {report.sent} in {report.wall_s:.1f} s (drive {report.drive_s:.1f} s)")
-        print(f"dropped {report.dropped}")
+        print(
+            f"{PREFIX}streaming starts: {len(events)} packets, {config.duration_s:g} s of drive at "
+            f"{rate:g}x (prepared in {time.monotonic() - t0:.1f} s)",
+            file=sys.stderr,
+            flush=True,
+        )
+        report = stream_events(events, targets, rate=rate, status=status_line, warn=_warn, stop=stop)
+    except (StreamTargetError, OSError) as exc:
+        print(f"{PREFIX}{exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    finally:
+        for target in targets.values():
+            target.close()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    sys.stderr.write("\n")
+    if report.stopped:
+        print(f"{PREFIX}interrupted", file=sys.stderr)
+    print(
+        f"sent {report.sent} in {report.wall_s:.1f} s "
+        f"(drive {report.drive_s:.1f} s, max lag {report.max_lag_s * 1e3:.0f} ms)"
+    )
+    print(f"dropped {report.dropped}")
     return EXIT_OK
+
+
+def _warn(text: str) -> None:
+    sys.stderr.write(f"\n{PREFIX}warning: {text}\n")
+    sys.stderr.flush()

@@ -28,17 +28,19 @@ T0 = 1_700_000_000_000_000_000
 
 def per_message(
     path: Path, *, recover: bool = False
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """INS log times and values, truth times, rotations and translations, one message at a time
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """INS log times, device times and values, truth times, rotations and translations, one message at a time
     with the per-message decoders (the reference the batch path must match)."""
     ins_t: list[int] = []
     ins_v: list[tuple[float, ...]] = []
+    ins_dev: list[int] = []
     pose_t: list[int] = []
     pose_v: list[np.ndarray] = []
     for raw in iter_messages(path, [lf.TOPIC_INS_SOLUTION, lf.TOPIC_TRUTH_POSE], recover=recover):
         if raw.topic == lf.TOPIC_INS_SOLUTION:
             s = lf.decode_ins_solution(raw.data)
             ins_t.append(raw.log_time_ns)
+            ins_dev.append(s.device_time_ns)
             ins_v.append((s.roll_deg, s.pitch_deg, s.yaw_deg, s.latitude_deg, s.longitude_deg, s.altitude_m))
         else:
             m = lf.decode_pose_stamped(raw.data)
@@ -50,6 +52,7 @@ def per_message(
     rot = Rotation.from_quat(v[order, :4]).as_matrix()
     return (
         np.asarray(ins_t, dtype=np.int64),
+        np.asarray(ins_dev, dtype=np.int64),
         np.asarray(ins_v).reshape(-1, 6),
         t[order] / 1e9,
         rot,
@@ -58,10 +61,11 @@ def per_message(
 
 
 def assert_same(path: Path, *, recover: bool) -> None:
-    ins_t, ins_v, truth_t, truth_r, truth_p = per_message(path, recover=recover)
+    ins_t, ins_dev, ins_v, truth_t, truth_r, truth_p = per_message(path, recover=recover)
     samples, track = read_ins(path, recover=recover), read_truth(path, recover=recover)
     assert samples.source == lf.TOPIC_INS_SOLUTION
-    assert samples.t_ns.dtype == np.int64 and np.array_equal(samples.t_ns, ins_t)
+    assert samples.t_ns.dtype == np.int64 and np.array_equal(samples.t_ns, ins_dev)  # device time
+    assert samples.receive_ns.dtype == np.int64 and np.array_equal(samples.receive_ns, ins_t)
     assert samples.values.tobytes() == ins_v.tobytes()
     assert track is not None
     assert track.t_s.tobytes() == truth_t.tobytes()

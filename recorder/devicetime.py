@@ -1,0 +1,213 @@
+"""Device time: each sensor's own stamps resolved to UTC, whatever the host's clock says.
+
+The host clock only orders messages (and maps a sensor that has no GPS time of its own):
+
+* VLP-16 with PPS locked: a data packet carries microseconds past the top of the hour; the hour
+  and date come from the ``$GPRMC`` sentence of the position packets (PPS status 2). Each position
+  packet gives ``device - receive`` (the *anchor* offset); a data packet's stamp is resolved to the
+  hour nearest ``receive + anchor offset`` of the nearest position packet, i.e. within +/-30 min
+  of the GPS time, so receive delays of seconds or a host clock hours off change nothing.
+* VLP-16 free-running (no PPS, no ``$GPRMC``): its stamps are resolved near the receive time and
+  shifted by the *lower envelope* of ``receive - device`` (receive delays only ever add), then from
+  the host clock to UTC by the upper envelope of the INS's ``device - receive``. The estimate's
+  uncertainty (the spread of the fastest 5 % of deliveries) is reported and warned about.
+* INS: GPS week + ms of week (Inertial Labs), date + time (NMEA). A bare ms-of-week (OPVT carries
+  no week) takes its week from the VLP-16's ``$GPRMC`` date when the drive has one, else the week
+  nearest the receive time (the host clock may then be up to 3.5 days off).
+"""
+
+from __future__ import annotations
+
+import calendar
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from recorder.clock import (
+    HOUR_NS,
+    LEAP_SECONDS,
+    NS_PER_S,
+    TOP_OF_HOUR_US_MAX,
+    WEEK_MS,
+    gps_time_to_utc_ns,
+)
+from recorder.protocols import ProtocolError
+from recorder.protocols.nmea import split_sentence
+from recorder.protocols.position import PpsStatus, decode_position_packet
+
+IntArray = NDArray[np.int64]
+
+METHOD_GPRMC = "gps (PPS locked, $GPRMC hour and date)"
+METHOD_ENVELOPE = "host clock (free-running, lower envelope of receive delays)"
+METHOD_HOST = "host clock (free-running, no INS to map the host clock to UTC)"
+#: Fraction of the fastest deliveries whose spread is the free-running estimate's uncertainty.
+ENVELOPE_QUANTILE = 0.05
+
+
+def gprmc_utc_ns(sentence: str) -> int | None:
+    """UTC ns of a valid (status ``A``, checksum good) ``$GPRMC``/``$GNRMC`` with date, else None."""
+    if not sentence:
+        return None
+    try:
+        s = split_sentence(sentence)
+    except ProtocolError:
+        return None
+    f = s.fields
+    if not s.address.endswith("RMC") or len(f) < 9 or f[1] != "A":
+        return None
+    tod, date = f[0], f[8]
+    if len(tod) < 6 or not tod[:6].isdigit() or len(date) != 6 or not date.isdigit():
+        return None
+    h, m, sec = int(tod[0:2]), int(tod[2:4]), int(tod[4:6])
+    day, month, year = int(date[:2]), int(date[2:4]), 2000 + int(date[4:])
+    if h > 23 or m > 59 or sec > 60 or not (1 <= month <= 12 and 1 <= day <= 31):
+        return None
+    frac_ns = round(float("0" + tod[6:]) * NS_PER_S) if len(tod) > 6 else 0
+    return calendar.timegm((year, month, day, h, m, sec)) * NS_PER_S + frac_ns
+
+
+def resolve_top_of_hour_array(toh_us: IntArray, reference_ns: IntArray) -> IntArray:
+    """Vectorised :func:`recorder.clock.resolve_top_of_hour` (stamps must lie inside the hour)."""
+    ref = np.asarray(reference_ns, dtype=np.int64)
+    t = ref - ref % HOUR_NS + np.asarray(toh_us, dtype=np.int64) * 1000
+    d = t - ref
+    t = np.where(d > HOUR_NS // 2, t - HOUR_NS, t)
+    return np.where(d <= -HOUR_NS // 2, t + HOUR_NS, t)
+
+
+@dataclass(frozen=True)
+class PositionAnchors:
+    """Position packets with PPS locked and a valid ``$GPRMC``: receive ns and device UTC ns."""
+
+    receive_ns: IntArray
+    device_ns: IntArray
+    packets: int
+    pps_states: tuple[str, ...]
+
+    @property
+    def locked(self) -> bool:
+        return self.receive_ns.size > 0
+
+
+def position_anchors(packets: Iterable[tuple[int, bytes]]) -> PositionAnchors:
+    """Anchors from ``(receive_ns, 512-byte payload)`` pairs in receive order (bad packets skipped)."""
+    recv: list[int] = []
+    dev: list[int] = []
+    states: set[str] = set()
+    n = 0
+    for receive_ns, payload in packets:
+        n += 1
+        try:
+            pkt = decode_position_packet(payload)
+        except ProtocolError:
+            continue
+        states.add(pkt.pps_status.name)
+        if pkt.pps_status != PpsStatus.LOCKED:
+            continue
+        utc = gprmc_utc_ns(pkt.nmea)
+        if utc is None:
+            continue
+        recv.append(receive_ns)
+        # the sentence names the last PPS second; the packet's own stamp is within the hour of it
+        dev.append(int(resolve_top_of_hour_array(np.array([pkt.toh_us]), np.array([utc]))[0]))
+    order = np.argsort(np.asarray(recv, dtype=np.int64), kind="stable")
+    return PositionAnchors(
+        np.asarray(recv, dtype=np.int64)[order],
+        np.asarray(dev, dtype=np.int64)[order],
+        n,
+        tuple(sorted(states)),
+    )
+
+
+@dataclass(frozen=True)
+class LidarTimeBase:
+    """How one drive's VLP-16 top-of-hour stamps become UTC (see the module docstring)."""
+
+    method: str
+    anchor_receive_ns: IntArray
+    anchor_offset_ns: IntArray
+    free_offset_ns: int = 0
+    uncertainty_s: float = 0.0
+
+    @property
+    def locked(self) -> bool:
+        return self.anchor_receive_ns.size > 0
+
+    def reference_ns(self, receive_ns: IntArray) -> IntArray:
+        """Receive times moved onto GPS time by the nearest anchor (receive times when unlocked)."""
+        recv = np.asarray(receive_ns, dtype=np.int64)
+        if not self.locked:
+            return recv
+        k = np.searchsorted(self.anchor_receive_ns, recv)
+        lo = np.clip(k - 1, 0, self.anchor_receive_ns.size - 1)
+        hi = np.clip(k, 0, self.anchor_receive_ns.size - 1)
+        near = np.where(
+            np.abs(self.anchor_receive_ns[hi] - recv) < np.abs(recv - self.anchor_receive_ns[lo]), hi, lo
+        )
+        return recv + self.anchor_offset_ns[near]
+
+    def resolve(self, toh_us: IntArray, receive_ns: IntArray) -> IntArray:
+        """UTC ns of data or position packets from their stamps and receive times.
+
+        A stamp outside the hour (a corrupt field) gets its receive time mapped the same way.
+        """
+        toh = np.asarray(toh_us, dtype=np.int64)
+        recv = np.asarray(receive_ns, dtype=np.int64)
+        bad = (toh < 0) | (toh >= TOP_OF_HOUR_US_MAX)
+        toh_ok = np.where(bad, 0, toh)
+        if self.locked:
+            ref = self.reference_ns(recv)
+            return np.where(bad, ref, resolve_top_of_hour_array(toh_ok, ref))
+        dev = resolve_top_of_hour_array(toh_ok, recv)
+        return np.where(bad, recv, dev) + self.free_offset_ns
+
+
+def lower_envelope_offset(later_ns: IntArray, earlier_ns: IntArray) -> tuple[int, float]:
+    """``min(later - earlier)`` and the spread (s) of the fastest :data:`ENVELOPE_QUANTILE` of them.
+
+    ``later = earlier + constant + delay`` with ``delay >= 0``: the minimum is the best estimate of
+    the constant (a mean or median would add the typical delay, which grows with the host's load).
+    """
+    d = np.asarray(later_ns, dtype=np.int64) - np.asarray(earlier_ns, dtype=np.int64)
+    if d.size == 0:
+        return 0, float("nan")
+    lowest = int(d.min())
+    q = int(np.quantile(d, ENVELOPE_QUANTILE)) if d.size > 1 else lowest
+    return lowest, (q - lowest) / NS_PER_S
+
+
+def lidar_time_base(
+    anchors: PositionAnchors,
+    data_toh_us: IntArray,
+    data_receive_ns: IntArray,
+    ins_device_ns: IntArray | None = None,
+    ins_receive_ns: IntArray | None = None,
+) -> LidarTimeBase:
+    """The drive's LiDAR time base: GPS anchors when locked, else the envelope estimates."""
+    if anchors.locked:
+        return LidarTimeBase(METHOD_GPRMC, anchors.receive_ns, anchors.device_ns - anchors.receive_ns)
+    empty = np.zeros(0, dtype=np.int64)
+    toh = np.asarray(data_toh_us, dtype=np.int64)
+    recv = np.asarray(data_receive_ns, dtype=np.int64)
+    ok = (toh >= 0) & (toh < TOP_OF_HOUR_US_MAX)
+    dev = resolve_top_of_hour_array(toh[ok], recv[ok])
+    host_minus_dev, unc = lower_envelope_offset(recv[ok], dev)
+    if ins_device_ns is None or ins_receive_ns is None or np.asarray(ins_device_ns).size == 0:
+        return LidarTimeBase(METHOD_HOST, empty, empty, host_minus_dev, unc)
+    # INS: receive = utc + c + delay  ->  utc - receive = -c - delay: its upper envelope is -c
+    neg, unc_ins = lower_envelope_offset(np.asarray(ins_receive_ns), np.asarray(ins_device_ns))
+    return LidarTimeBase(METHOD_ENVELOPE, empty, empty, host_minus_dev - neg, unc + unc_ins)
+
+
+def resolve_ms_of_week_array(ms_of_week: IntArray, reference_ns: IntArray) -> IntArray:
+    """UTC ns of bare GPS ms-of-week stamps, each in the week that puts it nearest its reference."""
+    ms = np.asarray(ms_of_week, dtype=np.int64)
+    ref = np.asarray(reference_ns, dtype=np.int64)
+    gps0 = gps_time_to_utc_ns(0, 0, LEAP_SECONDS)
+    week = (ref - gps0) // (WEEK_MS * 1_000_000)
+    best = gps0 + week * WEEK_MS * 1_000_000 + ms * 1_000_000
+    half = WEEK_MS * 1_000_000 // 2
+    best = np.where(best - ref > half, best - WEEK_MS * 1_000_000, best)
+    return np.where(best - ref <= -half, best + WEEK_MS * 1_000_000, best)

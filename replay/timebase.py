@@ -1,0 +1,139 @@
+"""The drive's device time, resolved at replay from the raw bytes the log keeps.
+
+Position packets (``/velodyne_position``) give the VLP-16's GPS hour and date when PPS is locked;
+a free-running VLP-16 is mapped through the lower envelope of its receive delays (one extra pass
+over the rotations' packet stamps, no point decoding). The INS is read on its GPS time, its week
+taken from the LiDAR's ``$GPRMC`` date when there is one. What could not be resolved from the
+devices, and an INS that does not cover the LiDAR's time, is said in one line each
+(:attr:`DriveTimes.notes`). Rules: ``docs/log-format.md``, "Clocks".
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from recorder import logformat as lf
+from recorder.devicetime import (
+    METHOD_ENVELOPE,
+    METHOD_HOST,
+    LidarTimeBase,
+    PositionAnchors,
+    lidar_time_base,
+    position_anchors,
+)
+from replay.reader import InsSamples, NoInsError, ReplayInputError, iter_messages, read_ins
+
+_NS = 1_000_000_000
+#: LiDAR time outside the INS's range beyond this is said (s): a sensor starting a moment later is not.
+COVERAGE_SLACK_S = 1.0
+#: Without INS the replay still decodes and logs every rotation; this says how to get trees.
+NO_INS_NOTE = (
+    "no INS in this drive: rotations are logged uncorrected and no tree is processed; "
+    "to add an attitude source, import again with --ins-csv INS.csv (docs/log-format.md, INS CSV)"
+)
+
+
+def iso_utc(t_ns: int) -> str:
+    """UTC ns as ISO 8601 to the millisecond (``2021-06-01T10:00:00.000Z``)."""
+    t = dt.datetime.fromtimestamp(t_ns // _NS, dt.UTC).replace(tzinfo=None)
+    return f"{t.isoformat()}.{(t_ns % _NS) // 1_000_000:03d}Z"
+
+
+def range_text(t0_ns: int, t1_ns: int) -> str:
+    return f"{iso_utc(t0_ns)} .. {iso_utc(t1_ns)}"
+
+
+@dataclass(frozen=True)
+class DriveTimes:
+    """The LiDAR time base, the INS samples on device time (None: no INS) and what to say."""
+
+    lidar: LidarTimeBase
+    ins: InsSamples | None
+    lidar_range_ns: tuple[int, int] | None
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+
+def read_anchors(path: str | Path, *, recover: bool = False) -> PositionAnchors:
+    """GPS anchors from the drive's position packets."""
+
+    def packets() -> Iterator[tuple[int, bytes]]:
+        for raw in iter_messages(path, [lf.TOPIC_VELODYNE_POSITION], recover=recover):
+            try:
+                pkt = lf.decode_raw_packet(raw.data)
+            except lf.LogFormatError:
+                continue
+            yield pkt.receive_ns, pkt.data
+
+    return position_anchors(packets())
+
+
+def read_data_stamps(path: str | Path, *, recover: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Every data packet's top-of-hour stamp (us) and receive time (ns), in log order."""
+    toh: list[int] = []
+    recv: list[np.ndarray] = []
+    for raw in iter_messages(path, [lf.TOPIC_VELODYNE_PACKETS], recover=recover):
+        try:
+            msg = lf.decode_velodyne_scan(raw.data)
+        except lf.LogFormatError as exc:
+            raise ReplayInputError(f"{path}: LiDAR message at log time {raw.log_time_ns} ns: {exc}") from exc
+        toh.extend(lf.vlp16_top_of_hour_us(p) for p in msg.packets)
+        recv.append(np.asarray(msg.packet_stamps_ns, dtype=np.int64))
+    stamps = np.concatenate(recv) if recv else np.zeros(0, dtype=np.int64)
+    return np.asarray(toh, dtype=np.int64), stamps
+
+
+def drive_times(path: str | Path, *, recover: bool = False) -> DriveTimes:
+    """Resolve the drive's device times (see the module docstring)."""
+    anchors = read_anchors(path, recover=recover)
+    notes: list[str] = []
+    ins: InsSamples | None
+    lidar_range: tuple[int, int] | None
+    if anchors.locked:
+        reference = lidar_time_base(anchors, np.zeros(0, np.int64), np.zeros(0, np.int64))
+        try:
+            ins = read_ins(path, recover=recover, reference=reference)
+        except NoInsError:
+            ins = None
+        base = reference
+        lidar_range = (int(anchors.device_ns[0]), int(anchors.device_ns[-1]))
+    else:
+        try:
+            ins = read_ins(path, recover=recover)
+        except NoInsError:
+            ins = None
+        toh, recv = read_data_stamps(path, recover=recover)
+        base = lidar_time_base(
+            anchors, toh, recv, None if ins is None else ins.t_ns, None if ins is None else ins.receive_ns
+        )
+        resolved = base.resolve(toh, recv) if toh.size else toh
+        lidar_range = (int(resolved.min()), int(resolved.max())) if resolved.size else None
+        if base.method in (METHOD_ENVELOPE, METHOD_HOST) and toh.size:
+            states = ", ".join(anchors.pps_states) or "no position packets"
+            notes.append(
+                f"VLP-16 clock not GPS-locked (PPS {states}): its stamps are mapped through the "
+                f"{'host clock and the INS' if base.method == METHOD_ENVELOPE else 'host clock alone'} "
+                f"(offset {base.free_offset_ns / _NS:+.3f} s, uncertainty {base.uncertainty_s * 1e3:.2f} ms)"
+            )
+    if ins is None:
+        notes.append(NO_INS_NOTE)
+    elif lidar_range is not None:
+        note = coverage_note(lidar_range, (int(ins.t_ns.min()), int(ins.t_ns.max())))
+        if note:
+            notes.append(note)
+    return DriveTimes(base, ins, lidar_range, tuple(notes))
+
+
+def coverage_note(lidar_ns: tuple[int, int], ins_ns: tuple[int, int]) -> str | None:
+    """One line when the INS's time range does not cover the LiDAR's (None when it does)."""
+    l0, l1 = lidar_ns
+    i0, i1 = ins_ns
+    slack = round(COVERAGE_SLACK_S * _NS)
+    if i0 <= l0 + slack and i1 >= l1 - slack:
+        return None
+    what = "does not overlap" if i1 < l0 or i0 > l1 else "does not cover"
+    return f"INS time {range_text(i0, i1)} {what} LiDAR time {range_text(l0, l1)}"
