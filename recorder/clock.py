@@ -6,12 +6,12 @@
   resolves them against a reference time to a full UTC time (the nearest candidate hour).
 * INS stamps are GPS time (week, ms of week); :func:`gps_time_to_utc_ns` subtracts the leap
   seconds, :func:`resolve_ms_of_week` resolves a bare ms-of-week against a reference time.
-* :class:`OffsetEstimator` tracks each device's offset (device - host) for stats and metadata.
+* :class:`OffsetEstimator` tracks each device's offset (device - host, fastest delivery) for stats
+  and metadata.
 """
 
 from __future__ import annotations
 
-import statistics
 import threading
 import time
 from collections import deque
@@ -102,7 +102,12 @@ def resolve_ms_of_week(ms_of_week: int, reference_ns: int, leap_seconds: int = L
 
 @dataclass(frozen=True)
 class ClockOffset:
-    """Device clock minus host clock, over the recent window: median and spread, in seconds."""
+    """Device clock minus host clock over the recent window, in seconds.
+
+    ``offset_s`` is the upper envelope (the fastest delivery: receive delays only ever add);
+    ``jitter_s`` the inter-quartile half-range of the receive delays (host scheduling, not the
+    sensor); ``min_offset_s`` the slowest delivery.
+    """
 
     device: str
     samples: int
@@ -122,9 +127,10 @@ class ClockOffset:
 class OffsetEstimator:
     """Running estimate of ``device_ns - host_receive_ns`` for one device (thread-safe, bounded).
 
-    The median over the last ``window`` samples is robust to receive-latency spikes; the
-    jitter is the inter-quartile half-range. The minimum of (device - host) marks the fastest
-    delivery seen. Feed one sample per device message.
+    ``device - host = offset - delay`` with ``delay >= 0``: the maximum over the last ``window``
+    samples (the fastest delivery) estimates the offset; a median or mean would add the typical
+    delay, which grows with the host's load. The jitter is the inter-quartile half-range of the
+    delays. Feed one sample per device message.
     """
 
     def __init__(self, device: str, window: int = 512) -> None:
@@ -150,9 +156,8 @@ class OffsetEstimator:
         if not values:
             return None
         values.sort()
-        median = statistics.median(values)
         q1 = values[len(values) // 4]
         q3 = values[(3 * len(values)) // 4]
         return ClockOffset(
-            self.device, count, median / NS_PER_S, (q3 - q1) / 2 / NS_PER_S, values[0] / NS_PER_S
+            self.device, count, values[-1] / NS_PER_S, (q3 - q1) / 2 / NS_PER_S, values[0] / NS_PER_S
         )

@@ -19,6 +19,7 @@ The host clock only orders messages (and maps a sensor that has no GPS time of i
 from __future__ import annotations
 
 import calendar
+import datetime as dt
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -91,6 +92,23 @@ class PositionAnchors:
         return self.receive_ns.size > 0
 
 
+def position_device_time(payload: bytes) -> tuple[str | None, int | None]:
+    """(PPS state name, UTC ns of the packet's own stamp) of a position packet.
+
+    The time is None unless PPS is locked and the ``$GPRMC`` is valid; the state is None for a
+    packet that does not decode. The sentence names the last PPS second; the packet's own
+    top-of-hour stamp is resolved to the hour nearest it.
+    """
+    try:
+        pkt = decode_position_packet(payload)
+    except ProtocolError:
+        return None, None
+    utc = gprmc_utc_ns(pkt.nmea) if pkt.pps_status == PpsStatus.LOCKED else None
+    if utc is None:
+        return pkt.pps_status.name, None
+    return pkt.pps_status.name, int(resolve_top_of_hour_array(np.array([pkt.toh_us]), np.array([utc]))[0])
+
+
 def position_anchors(packets: Iterable[tuple[int, bytes]]) -> PositionAnchors:
     """Anchors from ``(receive_ns, 512-byte payload)`` pairs in receive order (bad packets skipped)."""
     recv: list[int] = []
@@ -99,19 +117,12 @@ def position_anchors(packets: Iterable[tuple[int, bytes]]) -> PositionAnchors:
     n = 0
     for receive_ns, payload in packets:
         n += 1
-        try:
-            pkt = decode_position_packet(payload)
-        except ProtocolError:
-            continue
-        states.add(pkt.pps_status.name)
-        if pkt.pps_status != PpsStatus.LOCKED:
-            continue
-        utc = gprmc_utc_ns(pkt.nmea)
-        if utc is None:
-            continue
-        recv.append(receive_ns)
-        # the sentence names the last PPS second; the packet's own stamp is within the hour of it
-        dev.append(int(resolve_top_of_hour_array(np.array([pkt.toh_us]), np.array([utc]))[0]))
+        state, utc = position_device_time(payload)
+        if state is not None:
+            states.add(state)
+        if utc is not None:
+            recv.append(receive_ns)
+            dev.append(utc)
     order = np.argsort(np.asarray(recv, dtype=np.int64), kind="stable")
     return PositionAnchors(
         np.asarray(recv, dtype=np.int64)[order],
@@ -211,3 +222,9 @@ def resolve_ms_of_week_array(ms_of_week: IntArray, reference_ns: IntArray) -> In
     half = WEEK_MS * 1_000_000 // 2
     best = np.where(best - ref > half, best - WEEK_MS * 1_000_000, best)
     return np.where(best - ref <= -half, best + WEEK_MS * 1_000_000, best)
+
+
+def iso_utc(t_ns: int) -> str:
+    """UTC ns as ISO 8601 to the millisecond (``2021-06-01T10:00:00.000Z``)."""
+    t = dt.datetime.fromtimestamp(t_ns // NS_PER_S, dt.UTC).replace(tzinfo=None)
+    return f"{t.isoformat()}.{(t_ns % NS_PER_S) // 1_000_000:03d}Z"

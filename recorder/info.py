@@ -1,10 +1,13 @@
 """``canopycorr info DRIVE.mcap``: what a drive holds, how regular its streams are, how it ended.
 
 Works on files that lost their summary too (recover mode streams the records). Per stream: message
-count, span, rate, and gaps (intervals longer than ``gap_factor`` times the median interval; for
-sensor streams, measured on the devices' own stamps, as receive times on a network come in bursts,
-with the number of messages the gaps hide). Clock offsets are measured from the data:
-header/publish time (device, UTC) minus receive time.
+count, first and last host (receive) time and, for sensor streams, first and last device time;
+rate and gaps (intervals longer than ``gap_factor`` times the median interval, with the number of
+messages the gaps hide) are measured on the devices' own stamps, as receive times on a busy host
+come in bursts; raw byte chunks (``/ins/raw``) have no cadence of their own and get no gap count.
+Per device: the clock's lock state, how its stamps were resolved (``recorder.devicetime``) and the
+offset device minus host, from the fastest deliveries (receive delays only ever add). A warning
+line names devices that disagree and clocks that jump.
 """
 
 from __future__ import annotations
@@ -16,11 +19,39 @@ from pathlib import Path
 import numpy as np
 
 from recorder import logformat as lf
-from recorder.clock import vlp16_device_time_ns
+from recorder.devicetime import (
+    METHOD_GPRMC,
+    LidarTimeBase,
+    iso_utc,
+    lower_envelope_offset,
+    position_device_time,
+    resolve_ms_of_week_array,
+)
 from recorder.reading import DriveMessage, DriveReadError, open_drive
 
 _DEVICE_STAMPED = {lf.TOPIC_VELODYNE_POSITION, lf.TOPIC_INS_SOLUTION, lf.TOPIC_INS_IMU, lf.TOPIC_INS_FIX}
 """Topics whose gaps and rates are measured on device time (receive times are bursty on a network)."""
+DISAGREE_S = 1.0
+"""Two GPS-timed devices whose offsets to the host differ by more than this are warned about."""
+JUMP_S = 2.0
+"""A device clock that steps by more than this against the host between two messages has jumped."""
+_NS = 1_000_000_000
+
+
+@dataclass(frozen=True)
+class DeviceClock:
+    """One device's clock as the drive shows it: lock state, resolution and offset to the host."""
+
+    device: str
+    state: str
+    method: str
+    samples: int
+    offset_s: float
+    """Device minus host from the fastest delivery (the upper envelope of device - receive)."""
+    delivery_spread_s: float
+    """How much later than the fastest the fastest 5 % were delivered (host scheduling, not the sensor)."""
+    first_ns: int
+    last_ns: int
 
 
 @dataclass(frozen=True)
@@ -40,6 +71,10 @@ class StreamInfo:
     items: int
     """Packets for the LiDAR (several per message), else the message count."""
     clock_offset_s: float | None
+    """Device minus host (s) from the fastest delivery; None without device time."""
+    device_first_ns: int | None = None
+    """First and last device time (UTC) of the topic; None without device time."""
+    device_last_ns: int | None = None
 
 
 @dataclass(frozen=True)
@@ -55,6 +90,8 @@ class DriveInfo:
     streams: tuple[StreamInfo, ...]
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     last_stats: lf.RecorderStats | None = None
+    clocks: tuple[DeviceClock, ...] = ()
+    warnings: tuple[str, ...] = ()
 
     @property
     def duration_s(self) -> float:
@@ -84,43 +121,138 @@ def _gaps(times: np.ndarray, gap_factor: float) -> tuple[int, float, int, float]
     return int(big.sum()), float(dt.max()) / 1e9, missing, rate
 
 
-def _tally(
-    m: DriveMessage,
-    counts: dict[str, int],
-    spans: dict[str, list[int]],
-    times: dict[str, list[int]],
-    offsets: dict[str, list[int]],
-) -> lf.RecorderStats | None:
-    """Count one message into the per-topic tallies; the decoded stats when it is a stats message."""
-    counts[m.topic] = counts.get(m.topic, 0) + 1
-    span = spans.setdefault(m.topic, [m.log_time_ns, m.log_time_ns])
-    span[0] = min(span[0], m.log_time_ns)
-    span[1] = max(span[1], m.log_time_ns)
-    if m.topic == lf.TOPIC_VELODYNE_PACKETS:
-        scan = lf.decode_velodyne_scan(m.data)
-        # device times: capture/receive times of a real network are bursty
-        dev = times.setdefault(m.topic, [])
-        for rx, p in zip(scan.packet_stamps_ns.tolist(), scan.packets, strict=True):
-            dev.append(vlp16_device_time_ns(lf.vlp16_top_of_hour_us(p), rx))
-        if scan.packets:
-            offsets.setdefault(m.topic, []).append(scan.stamp_ns - int(scan.packet_stamps_ns[0]))
+@dataclass
+class _Tally:
+    """Per-topic counts and times gathered in one pass (two int64 per packet or message)."""
+
+    counts: dict[str, int] = field(default_factory=dict)
+    spans: dict[str, list[int]] = field(default_factory=dict)
+    device: dict[str, list[int]] = field(default_factory=dict)
+    receive: dict[str, list[int]] = field(default_factory=dict)
+    lidar_toh: list[int] = field(default_factory=list)
+    lidar_rx: list[int] = field(default_factory=list)
+    anchors_rx: list[int] = field(default_factory=list)
+    anchors_dev: list[int] = field(default_factory=list)
+    pps_states: set[str] = field(default_factory=set)
+    ins_ms: list[int] = field(default_factory=list)
+
+    def add(self, m: DriveMessage) -> lf.RecorderStats | None:
+        """Count one message in; the decoded stats when it is a stats message."""
+        self.counts[m.topic] = self.counts.get(m.topic, 0) + 1
+        span = self.spans.setdefault(m.topic, [m.log_time_ns, m.log_time_ns])
+        span[0] = min(span[0], m.log_time_ns)
+        span[1] = max(span[1], m.log_time_ns)
+        if m.topic == lf.TOPIC_VELODYNE_PACKETS:
+            scan = lf.decode_velodyne_scan(m.data)
+            self.lidar_toh.extend(lf.vlp16_top_of_hour_us(p) for p in scan.packets)
+            self.lidar_rx.extend(scan.packet_stamps_ns.tolist())
+            return None
+        if m.topic == lf.TOPIC_VELODYNE_POSITION:
+            raw = lf.decode_raw_packet(m.data)
+            state, utc = position_device_time(raw.data)
+            if state is not None:
+                self.pps_states.add(state)
+            if utc is not None:
+                self.anchors_rx.append(raw.receive_ns)
+                self.anchors_dev.append(utc)
+        if m.topic == lf.TOPIC_INS_SOLUTION:
+            self.ins_ms.append(lf.decode_ins_solution(m.data).gps_ms_of_week)
+        if m.topic in _DEVICE_STAMPED:
+            dev = utc if m.topic == lf.TOPIC_VELODYNE_POSITION and utc is not None else m.publish_time_ns
+            self.device.setdefault(m.topic, []).append(dev)
+            self.receive.setdefault(m.topic, []).append(m.log_time_ns)
+        else:
+            self.receive.setdefault(m.topic, []).append(m.log_time_ns)
+        if m.topic == lf.TOPIC_RECORDER_STATS:
+            return lf.decode_recorder_stats(m.data)
         return None
-    device_stamped = m.topic in _DEVICE_STAMPED
-    times.setdefault(m.topic, []).append(m.publish_time_ns if device_stamped else m.log_time_ns)
-    if m.topic in (lf.TOPIC_INS_SOLUTION, lf.TOPIC_VELODYNE_POSITION):
-        offsets.setdefault(m.topic, []).append(m.publish_time_ns - m.log_time_ns)
-    if m.topic == lf.TOPIC_RECORDER_STATS:
-        return lf.decode_recorder_stats(m.data)
-    return None
+
+    def lidar_base(self) -> LidarTimeBase:
+        """GPS anchors when the position packets carry them, else the stamps near the receive time."""
+        empty = np.zeros(0, dtype=np.int64)
+        if self.anchors_rx:
+            rx = np.asarray(self.anchors_rx, dtype=np.int64)
+            order = np.argsort(rx, kind="stable")
+            dev = np.asarray(self.anchors_dev, dtype=np.int64)[order]
+            return LidarTimeBase(METHOD_GPRMC, rx[order], dev - rx[order])
+        return LidarTimeBase("free-running: top-of-hour stamps resolved near the receive time", empty, empty)
+
+    def device_times(self) -> None:
+        """Resolve the LiDAR packets' device times, and the INS's GPS week from the LiDAR's date."""
+        base = self.lidar_base()
+        if base.locked and self.ins_ms:
+            rx = np.asarray(self.receive[lf.TOPIC_INS_SOLUTION], dtype=np.int64)
+            ms = np.asarray(self.ins_ms, dtype=np.int64)
+            weeks = resolve_ms_of_week_array(np.where(ms >= 0, ms, 0), base.reference_ns(rx))
+            dev = np.where(ms >= 0, weeks, np.asarray(self.device[lf.TOPIC_INS_SOLUTION], dtype=np.int64))
+            for topic in (lf.TOPIC_INS_SOLUTION, lf.TOPIC_INS_IMU, lf.TOPIC_INS_FIX):
+                if len(self.device.get(topic, [])) == dev.size:
+                    self.device[topic] = dev.tolist()
+        if self.lidar_rx:
+            rx = np.asarray(self.lidar_rx, dtype=np.int64)
+            self.device[lf.TOPIC_VELODYNE_PACKETS] = base.resolve(np.asarray(self.lidar_toh), rx).tolist()
+            self.receive[lf.TOPIC_VELODYNE_PACKETS] = self.lidar_rx
+
+
+def _clock(name: str, state: str, method: str, dev: np.ndarray, rx: np.ndarray) -> DeviceClock:
+    neg, spread = lower_envelope_offset(rx, dev)
+    return DeviceClock(name, state, method, int(dev.size), -neg / _NS, spread, int(dev.min()), int(dev.max()))
+
+
+def _clocks(tally: _Tally, metadata: dict[str, dict[str, str]]) -> tuple[list[DeviceClock], list[str]]:
+    """The devices' clocks and the warnings about them (disagreeing devices, jumps)."""
+    clocks: list[DeviceClock] = []
+    warnings: list[str] = []
+    lidar_dev = tally.device.get(lf.TOPIC_VELODYNE_PACKETS)
+    if lidar_dev:
+        locked = bool(tally.anchors_rx)
+        states = ", ".join(sorted(tally.pps_states)) or "no position packets"
+        base = tally.lidar_base()
+        clocks.append(
+            _clock(
+                "vlp16",
+                f"PPS {states}" + ("" if locked else " (free-running: no GPS hour or date)"),
+                base.method,
+                np.asarray(lidar_dev, dtype=np.int64),
+                np.asarray(tally.lidar_rx, dtype=np.int64),
+            )
+        )
+    ins_dev = tally.device.get(lf.TOPIC_INS_SOLUTION)
+    if ins_dev:
+        protocol = metadata.get(lf.METADATA_INS, {}).get("protocol", "?")
+        clocks.append(
+            _clock(
+                "ins",
+                "GPS time",
+                f"{protocol}: GPS week and ms of week minus leap seconds (date and time for NMEA)",
+                np.asarray(ins_dev, dtype=np.int64),
+                np.asarray(tally.receive[lf.TOPIC_INS_SOLUTION], dtype=np.int64),
+            )
+        )
+    gps = [c for c in clocks if c.device == "ins" or c.method == METHOD_GPRMC]
+    if len(gps) == 2 and abs(gps[0].offset_s - gps[1].offset_s) > DISAGREE_S:
+        warnings.append(
+            f"WARNING: {gps[0].device} and {gps[1].device} clocks disagree by "
+            f"{gps[0].offset_s - gps[1].offset_s:+.3f} s (both claim GPS time)"
+        )
+    for topic, name in ((lf.TOPIC_VELODYNE_PACKETS, "vlp16"), (lf.TOPIC_INS_SOLUTION, "ins")):
+        dev = np.asarray(tally.device.get(topic, []), dtype=np.int64)
+        rx = np.asarray(tally.receive.get(topic, []), dtype=np.int64)
+        if dev.size > 1:
+            step = np.diff(dev) - np.diff(rx)
+            k = int(np.argmax(np.abs(step)))
+            if abs(int(step[k])) > JUMP_S * _NS:
+                warnings.append(
+                    f"WARNING: {name} clock jumps by {step[k] / _NS:+.3f} s against the host "
+                    f"at message {k + 1}"
+                )
+    return clocks, warnings
 
 
 def drive_info(path: str | Path, *, gap_factor: float = 3.0, recover: bool | None = None) -> DriveInfo:
-    """Read a whole drive once and summarise it (bounded memory: one int64 per packet/message)."""
+    """Read a whole drive once and summarise it (bounded memory: two int64 per packet/message)."""
     path = Path(path)
-    times: dict[str, list[int]] = {}
-    offsets: dict[str, list[int]] = {}
-    counts: dict[str, int] = {}
-    spans: dict[str, list[int]] = {}
+    tally = _Tally()
     last_stats: lf.RecorderStats | None = None
     with open_drive(path, recover=recover) as d:
         schemas = d.topics()
@@ -128,41 +260,58 @@ def drive_info(path: str | Path, *, gap_factor: float = 3.0, recover: bool | Non
         closed = d.has_summary
         for m in d.messages():
             try:
-                last_stats = _tally(m, counts, spans, times, offsets) or last_stats
+                last_stats = tally.add(m) or last_stats
             except lf.LogFormatError as e:
                 raise DriveReadError(
                     f"{path}: {m.topic} message at log time {m.log_time_ns} ns (sequence {m.sequence}): {e}"
                 ) from None
         stopped = d.report.stopped_reason if d.recover else "footer"
+    tally.device_times()
     streams = []
     start = end = 0
-    all_first = []
-    all_last = []
-    for topic in sorted(counts):
-        t = np.sort(np.asarray(times.get(topic, []), dtype=np.int64))
+    for topic in sorted(tally.counts):
+        dev_list = tally.device.get(topic)
+        t = np.sort(np.asarray(dev_list if dev_list else tally.receive.get(topic, []), dtype=np.int64))
         gaps, max_gap, missing, rate = _gaps(t, gap_factor)
-        off = offsets.get(topic)
+        off = None
+        if dev_list:
+            neg, _ = lower_envelope_offset(np.asarray(tally.receive[topic]), np.asarray(dev_list))
+            off = -neg / _NS
+        else:  # raw chunks and bookkeeping: receive times have no cadence to count gaps against
+            gaps, missing = 0, 0
         streams.append(
             StreamInfo(
                 topic=topic,
                 schema=schemas.get(topic, ""),
-                messages=counts[topic],
-                first_ns=spans[topic][0],
-                last_ns=spans[topic][1],
+                messages=tally.counts[topic],
+                first_ns=tally.spans[topic][0],
+                last_ns=tally.spans[topic][1],
                 rate_hz=rate,
                 gaps=gaps,
                 max_gap_s=max_gap,
                 missing_estimate=missing,
                 items=int(t.size),
-                clock_offset_s=float(np.median(off)) / 1e9 if off else None,
+                clock_offset_s=off,
+                device_first_ns=int(t[0]) if dev_list else None,
+                device_last_ns=int(t[-1]) if dev_list else None,
             )
         )
-        all_first.append(spans[topic][0])
-        all_last.append(spans[topic][1])
-    if all_first:
-        start, end = min(all_first), max(all_last)
+    if tally.spans:
+        start = min(s[0] for s in tally.spans.values())
+        end = max(s[1] for s in tally.spans.values())
+    clocks, warnings = _clocks(tally, metadata)
     return DriveInfo(
-        path, path.stat().st_size, closed, stopped, start, end, tuple(streams), metadata, last_stats
+        path,
+        path.stat().st_size,
+        closed,
+        stopped,
+        start,
+        end,
+        tuple(streams),
+        metadata,
+        last_stats,
+        tuple(clocks),
+        tuple(warnings),
     )
 
 
@@ -192,10 +341,25 @@ def format_info(info: DriveInfo) -> str:
     )
     for s in info.streams:
         off = f"{s.clock_offset_s:+.6f}" if s.clock_offset_s is not None else "-"
+        timed = s.device_first_ns is not None
+        gaps, missing = (str(s.gaps), str(s.missing_estimate)) if timed else ("-", "-")
         lines.append(
-            f"  {s.topic:<22}{s.schema:<34}{s.messages:>8}{s.items:>9}{s.rate_hz:>10.2f}{s.gaps:>6}"
-            f"{s.max_gap_s:>11.4f}{s.missing_estimate:>9}{off:>19}"
+            f"  {s.topic:<22}{s.schema:<34}{s.messages:>8}{s.items:>9}{s.rate_hz:>10.2f}{gaps:>6}"
+            f"{s.max_gap_s:>11.4f}{missing:>9}{off:>19}"
         )
+    lines.append(f"  {'time (UTC)':<22}{'host first .. last':<54}device first .. last")
+    for s in info.streams:
+        dev = "-"
+        if s.device_first_ns is not None and s.device_last_ns is not None:
+            dev = f"{iso_utc(s.device_first_ns)} .. {iso_utc(s.device_last_ns)}"
+        lines.append(f"  {s.topic:<22}{iso_utc(s.first_ns) + ' .. ' + iso_utc(s.last_ns):<54}{dev}")
+    for c in info.clocks:
+        lines.append(
+            f"  clock {c.device}: {c.state}; {c.method}; device - host {c.offset_s:+.3f} s "
+            f"from the fastest of {c.samples} deliveries "
+            f"(the fastest 5 % within {c.delivery_spread_s * 1e3:.1f} ms)"
+        )
+    lines += [f"  {w}" for w in info.warnings]
     if info.last_stats is not None:
         st = info.last_stats
         lines.append(
@@ -211,7 +375,10 @@ def format_info(info: DriveInfo) -> str:
     if close:
         offsets = json.loads(close.get(lf.KEY_CLOCK_OFFSETS, "{}"))
         for dev, o in offsets.items():
-            lines.append(f"  clock offset {dev}: {o['offset_s']:+.6f} s (jitter {o['jitter_s']:.6f} s)")
+            lines.append(
+                f"  recorder's clock estimate {dev}: {o['offset_s']:+.6f} s "
+                f"(receive-delay spread {o['jitter_s']:.6f} s)"
+            )
         if close.get(lf.KEY_WRITE_ERRORS, "0") != "0":
             lines.append(f"  WRITE ERRORS: {close[lf.KEY_WRITE_ERRORS]} ({close.get(lf.KEY_LAST_ERROR, '')})")
     return "\n".join(lines)

@@ -20,6 +20,7 @@ import os
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import replace
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from types import TracebackType
@@ -35,9 +36,11 @@ from recorder.clock import (
     TOP_OF_HOUR_US_MAX,
     ClockOffset,
     OffsetEstimator,
+    resolve_ms_of_week,
     resolve_top_of_hour,
     vlp16_device_time_ns,
 )
+from recorder.devicetime import position_device_time
 from recorder.records import InsSolution
 
 COMPRESSIONS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
@@ -105,6 +108,8 @@ class DriveWriter:
         self._scan_last_key = -1
         self._scan_last_receive_ns = 0
         self.offsets = {DEVICE_LIDAR: OffsetEstimator(DEVICE_LIDAR), DEVICE_INS: OffsetEstimator(DEVICE_INS)}
+        # GPS time minus receive time of the last PPS-locked position packet ($GPRMC hour and date)
+        self._gps_minus_receive_ns: int | None = None
         self._guarded(
             lambda: self._mcap.start(profile=lf.PROFILE, library=f"canopycorr {software_version()}")
         )
@@ -224,6 +229,11 @@ class DriveWriter:
         self._guarded(op)
         self._last_flush = time.monotonic()
 
+    def _gps_ref(self, receive_ns: int) -> int:
+        """A receive time moved onto GPS time by the last locked position packet (else as it is)."""
+        off = self._gps_minus_receive_ns
+        return receive_ns if off is None else receive_ns + off
+
     # --- lidar -----------------------------------------------------------------------------------
     def write_lidar_packet(self, receive_ns: int, payload: bytes, device_ns: int | None = None) -> bool:
         """Add one 1206-byte data packet to the open rotation; a rotation is written when it completes.
@@ -243,7 +253,7 @@ class DriveWriter:
             ):
                 self._emit_scan_locked()
             if device_ns is None:
-                device_ns = vlp16_device_time_ns(lf.vlp16_top_of_hour_us(payload), receive_ns)
+                device_ns = vlp16_device_time_ns(lf.vlp16_top_of_hour_us(payload), self._gps_ref(receive_ns))
             self.offsets[DEVICE_LIDAR].update(device_ns, receive_ns)
             if not self._scan_packets:
                 self._scan_device_ns = device_ns
@@ -299,8 +309,13 @@ class DriveWriter:
             if len(payload) != lf.VLP16_POSITION_SIZE:
                 self._write_malformed_locked(receive_ns, payload, lf.PROTOCOL_VLP16_POSITION)
                 return False
+            _state, gps_ns = position_device_time(payload)
+            if gps_ns is not None:
+                self._gps_minus_receive_ns = gps_ns - receive_ns
             if device_ns is None:
-                device_ns = vlp16_device_time_ns(lf.vlp16_position_top_of_hour_us(payload), receive_ns)
+                device_ns = gps_ns or vlp16_device_time_ns(
+                    lf.vlp16_position_top_of_hour_us(payload), receive_ns
+                )
             data = lf.encode_raw_packet(
                 device_ns, receive_ns, lf.PROTOCOL_VLP16_POSITION, payload, self._lidar_frame_id
             )
@@ -334,6 +349,12 @@ class DriveWriter:
     def write_ins_solution(self, receive_ns: int, solution: InsSolution) -> bool:
         """A decoded solution: ``/ins/solution`` plus ``/ins/imu`` and ``/ins/fix`` for viewers."""
         with self._lock:
+            if self._gps_minus_receive_ns is not None and solution.gps_ms_of_week >= 0:
+                # a bare ms-of-week takes its week from the LiDAR's GPS date, not the host clock
+                week_ref = self._gps_ref(receive_ns)
+                solution = replace(
+                    solution, device_time_ns=resolve_ms_of_week(solution.gps_ms_of_week, week_ref)
+                )
             t = solution.device_time_ns
             self.offsets[DEVICE_INS].update(t, receive_ns)
             ok = self._write(lf.TOPIC_INS_SOLUTION, receive_ns, t, lf.encode_ins_solution(solution))

@@ -10,7 +10,6 @@ devices, and an INS that does not cover the LiDAR's time, is said in one line ea
 
 from __future__ import annotations
 
-import datetime as dt
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,6 +22,7 @@ from recorder.devicetime import (
     METHOD_HOST,
     LidarTimeBase,
     PositionAnchors,
+    iso_utc,
     lidar_time_base,
     position_anchors,
 )
@@ -36,16 +36,6 @@ NO_INS_NOTE = (
     "no INS in this drive: rotations are logged uncorrected and no tree is processed; "
     "to add an attitude source, import again with --ins-csv INS.csv (docs/log-format.md, INS CSV)"
 )
-
-
-def iso_utc(t_ns: int) -> str:
-    """UTC ns as ISO 8601 to the millisecond (``2021-06-01T10:00:00.000Z``)."""
-    t = dt.datetime.fromtimestamp(t_ns // _NS, dt.UTC).replace(tzinfo=None)
-    return f"{t.isoformat()}.{(t_ns % _NS) // 1_000_000:03d}Z"
-
-
-def range_text(t0_ns: int, t1_ns: int) -> str:
-    return f"{iso_utc(t0_ns)} .. {iso_utc(t1_ns)}"
 
 
 @dataclass(frozen=True)
@@ -136,4 +126,4 @@ def coverage_note(lidar_ns: tuple[int, int], ins_ns: tuple[int, int]) -> str | N
     if i0 <= l0 + slack and i1 >= l1 - slack:
         return None
     what = "does not overlap" if i1 < l0 or i0 > l1 else "does not cover"
-    return f"INS time {range_text(i0, i1)} {what} LiDAR time {range_text(l0, l1)}"
+    return f"INS time {iso_utc(i0)} .. {iso_utc(i1)} {what} LiDAR time {iso_utc(l0)} .. {iso_utc(l1)}"

@@ -77,7 +77,7 @@ def test_host_clock_never_goes_back_and_tracks_wall_time():
     assert abs(clock.drift_from_wall_ns()) < 1_000_000_000
 
 
-def test_offset_estimator_median_jitter_and_minimum():
+def test_offset_estimator_upper_envelope_jitter_and_minimum():
     est = OffsetEstimator("vlp16", window=5)
     assert est.estimate() is None
     for device, host in [(100, 110), (200, 205), (300, 330), (400, 401), (500, 520), (600, 612)]:
@@ -86,7 +86,7 @@ def test_offset_estimator_median_jitter_and_minimum():
     assert e is not None
     # window holds the last five: offsets -5, -30, -1, -20, -12 -> sorted -30 -20 -12 -5 -1
     assert e.samples == 6
-    assert e.offset_s == pytest.approx(-12e-9)
+    assert e.offset_s == pytest.approx(-1e-9)  # the fastest delivery, not the median (-12)
     assert e.min_offset_s == pytest.approx(-30e-9)
     assert e.jitter_s == pytest.approx((-5 - -20) / 2 * 1e-9)
 
