@@ -124,7 +124,7 @@ def cmd_import(a: argparse.Namespace) -> int:
                 f"{r.malformed} malformed; "
                 f"model {r.model} ({r.model_source})"
             )
-            for n in r.notes:
+            for n in r.notes + r.time_notes:
                 print(f"  note: {n}")
         else:
             b = import_rosbag(

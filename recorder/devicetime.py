@@ -43,6 +43,7 @@ IntArray = NDArray[np.int64]
 METHOD_GPRMC = "gps (PPS locked, $GPRMC hour and date)"
 METHOD_ENVELOPE = "host clock (free-running, lower envelope of receive delays)"
 METHOD_HOST = "host clock (free-running, no INS to map the host clock to UTC)"
+METHOD_NEAR_RECEIVE = "free-running: top-of-hour stamps resolved to the hour nearest the receive time"
 #: Fraction of the fastest deliveries whose spread is the free-running estimate's uncertainty.
 ENVELOPE_QUANTILE = 0.05
 
@@ -109,27 +110,45 @@ def position_device_time(payload: bytes) -> tuple[str | None, int | None]:
     return pkt.pps_status.name, int(resolve_top_of_hour_array(np.array([pkt.toh_us]), np.array([utc]))[0])
 
 
-def position_anchors(packets: Iterable[tuple[int, bytes]]) -> PositionAnchors:
-    """Anchors from ``(receive_ns, 512-byte payload)`` pairs in receive order (bad packets skipped)."""
-    recv: list[int] = []
-    dev: list[int] = []
-    states: set[str] = set()
-    n = 0
-    for receive_ns, payload in packets:
-        n += 1
+class AnchorCollector:
+    """Gathers :class:`PositionAnchors` one position packet at a time (two int64 per locked packet)."""
+
+    def __init__(self) -> None:
+        self._rx: list[int] = []
+        self._dev: list[int] = []
+        self._states: set[str] = set()
+        self.packets = 0
+
+    def add(self, receive_ns: int, payload: bytes) -> None:
+        self.packets += 1
         state, utc = position_device_time(payload)
         if state is not None:
-            states.add(state)
+            self._states.add(state)
         if utc is not None:
-            recv.append(receive_ns)
-            dev.append(utc)
-    order = np.argsort(np.asarray(recv, dtype=np.int64), kind="stable")
-    return PositionAnchors(
-        np.asarray(recv, dtype=np.int64)[order],
-        np.asarray(dev, dtype=np.int64)[order],
-        n,
-        tuple(sorted(states)),
-    )
+            self._rx.append(receive_ns)
+            self._dev.append(utc)
+
+    def anchors(self) -> PositionAnchors:
+        rx = np.asarray(self._rx, dtype=np.int64)
+        order = np.argsort(rx, kind="stable")
+        dev = np.asarray(self._dev, dtype=np.int64)
+        return PositionAnchors(rx[order], dev[order], self.packets, tuple(sorted(self._states)))
+
+    def base(self) -> LidarTimeBase:
+        """GPS anchors when locked, else the stamps resolved near the receive time (no offset)."""
+        a = self.anchors()
+        if a.locked:
+            return LidarTimeBase(METHOD_GPRMC, a.receive_ns, a.device_ns - a.receive_ns)
+        empty = np.zeros(0, dtype=np.int64)
+        return LidarTimeBase(METHOD_NEAR_RECEIVE, empty, empty)
+
+
+def position_anchors(packets: Iterable[tuple[int, bytes]]) -> PositionAnchors:
+    """Anchors from ``(receive_ns, 512-byte payload)`` pairs (bad packets skipped)."""
+    collector = AnchorCollector()
+    for receive_ns, payload in packets:
+        collector.add(receive_ns, payload)
+    return collector.anchors()
 
 
 @dataclass(frozen=True)
@@ -228,3 +247,24 @@ def iso_utc(t_ns: int) -> str:
     """UTC ns as ISO 8601 to the millisecond (``2021-06-01T10:00:00.000Z``)."""
     t = dt.datetime.fromtimestamp(t_ns // NS_PER_S, dt.UTC).replace(tzinfo=None)
     return f"{t.isoformat()}.{(t_ns % NS_PER_S) // 1_000_000:03d}Z"
+
+
+#: LiDAR time outside the INS's range beyond this is said (s): a sensor starting a moment later is not.
+COVERAGE_SLACK_S = 1.0
+#: Said of a drive without INS, at import and at replay.
+NO_INS_NOTE = (
+    "no INS in this drive: the raw scans are kept and logged, but without INS there is no attitude "
+    "correction and no tree is processed; add one with --ins-csv INS.csv at import "
+    "(docs/log-format.md, INS CSV)"
+)
+
+
+def coverage_note(lidar_ns: tuple[int, int], ins_ns: tuple[int, int]) -> str | None:
+    """One line when the INS's time range does not cover the LiDAR's (None when it does)."""
+    l0, l1 = lidar_ns
+    i0, i1 = ins_ns
+    slack = round(COVERAGE_SLACK_S * NS_PER_S)
+    if i0 <= l0 + slack and i1 >= l1 - slack:
+        return None
+    what = "does not overlap" if i1 < l0 or i0 > l1 else "does not cover"
+    return f"INS time {iso_utc(i0)} .. {iso_utc(i1)} {what} LiDAR time {iso_utc(l0)} .. {iso_utc(l1)}"

@@ -21,6 +21,7 @@ import numpy as np
 from recorder import logformat as lf
 from recorder.devicetime import (
     METHOD_GPRMC,
+    AnchorCollector,
     LidarTimeBase,
     iso_utc,
     lower_envelope_offset,
@@ -131,9 +132,7 @@ class _Tally:
     receive: dict[str, list[int]] = field(default_factory=dict)
     lidar_toh: list[int] = field(default_factory=list)
     lidar_rx: list[int] = field(default_factory=list)
-    anchors_rx: list[int] = field(default_factory=list)
-    anchors_dev: list[int] = field(default_factory=list)
-    pps_states: set[str] = field(default_factory=set)
+    anchors: AnchorCollector = field(default_factory=AnchorCollector)
     ins_ms: list[int] = field(default_factory=list)
 
     def add(self, m: DriveMessage) -> lf.RecorderStats | None:
@@ -149,12 +148,8 @@ class _Tally:
             return None
         if m.topic == lf.TOPIC_VELODYNE_POSITION:
             raw = lf.decode_raw_packet(m.data)
-            state, utc = position_device_time(raw.data)
-            if state is not None:
-                self.pps_states.add(state)
-            if utc is not None:
-                self.anchors_rx.append(raw.receive_ns)
-                self.anchors_dev.append(utc)
+            _state, utc = position_device_time(raw.data)
+            self.anchors.add(raw.receive_ns, raw.data)
         if m.topic == lf.TOPIC_INS_SOLUTION:
             self.ins_ms.append(lf.decode_ins_solution(m.data).gps_ms_of_week)
         if m.topic in _DEVICE_STAMPED:
@@ -169,13 +164,7 @@ class _Tally:
 
     def lidar_base(self) -> LidarTimeBase:
         """GPS anchors when the position packets carry them, else the stamps near the receive time."""
-        empty = np.zeros(0, dtype=np.int64)
-        if self.anchors_rx:
-            rx = np.asarray(self.anchors_rx, dtype=np.int64)
-            order = np.argsort(rx, kind="stable")
-            dev = np.asarray(self.anchors_dev, dtype=np.int64)[order]
-            return LidarTimeBase(METHOD_GPRMC, rx[order], dev - rx[order])
-        return LidarTimeBase("free-running: top-of-hour stamps resolved near the receive time", empty, empty)
+        return self.anchors.base()
 
     def device_times(self) -> None:
         """Resolve the LiDAR packets' device times, and the INS's GPS week from the LiDAR's date."""
@@ -205,8 +194,9 @@ def _clocks(tally: _Tally, metadata: dict[str, dict[str, str]]) -> tuple[list[De
     warnings: list[str] = []
     lidar_dev = tally.device.get(lf.TOPIC_VELODYNE_PACKETS)
     if lidar_dev:
-        locked = bool(tally.anchors_rx)
-        states = ", ".join(sorted(tally.pps_states)) or "no position packets"
+        anchors = tally.anchors.anchors()
+        locked = anchors.locked
+        states = ", ".join(anchors.pps_states) or "no position packets"
         base = tally.lidar_base()
         clocks.append(
             _clock(

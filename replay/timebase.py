@@ -20,22 +20,16 @@ from recorder import logformat as lf
 from recorder.devicetime import (
     METHOD_ENVELOPE,
     METHOD_HOST,
+    NO_INS_NOTE,
     LidarTimeBase,
     PositionAnchors,
-    iso_utc,
+    coverage_note,
     lidar_time_base,
     position_anchors,
 )
 from replay.reader import InsSamples, NoInsError, ReplayInputError, iter_messages, read_ins
 
 _NS = 1_000_000_000
-#: LiDAR time outside the INS's range beyond this is said (s): a sensor starting a moment later is not.
-COVERAGE_SLACK_S = 1.0
-#: Without INS the replay still decodes and logs every rotation; this says how to get trees.
-NO_INS_NOTE = (
-    "no INS in this drive: rotations are logged uncorrected and no tree is processed; "
-    "to add an attitude source, import again with --ins-csv INS.csv (docs/log-format.md, INS CSV)"
-)
 
 
 @dataclass(frozen=True)
@@ -116,14 +110,3 @@ def drive_times(path: str | Path, *, recover: bool = False) -> DriveTimes:
         if note:
             notes.append(note)
     return DriveTimes(base, ins, lidar_range, tuple(notes))
-
-
-def coverage_note(lidar_ns: tuple[int, int], ins_ns: tuple[int, int]) -> str | None:
-    """One line when the INS's time range does not cover the LiDAR's (None when it does)."""
-    l0, l1 = lidar_ns
-    i0, i1 = ins_ns
-    slack = round(COVERAGE_SLACK_S * _NS)
-    if i0 <= l0 + slack and i1 >= l1 - slack:
-        return None
-    what = "does not overlap" if i1 < l0 or i0 > l1 else "does not cover"
-    return f"INS time {iso_utc(i0)} .. {iso_utc(i1)} {what} LiDAR time {iso_utc(l0)} .. {iso_utc(l1)}"

@@ -16,10 +16,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import dpkt
+import numpy as np
 from tqdm import tqdm
 
 from recorder import logformat as lf
 from recorder import metadata as md
+from recorder.devicetime import NO_INS_NOTE, AnchorCollector, coverage_note
 from recorder.errors import RecorderError
 from recorder.imports.ins_csv import InsCsvRow, read_ins_csv
 from recorder.writer import DriveWriter
@@ -59,6 +61,8 @@ class PcapImportReport:
     product_id: int | None = None
     return_mode: str = ""
     notes: list[str] = field(default_factory=list)
+    time_notes: list[str] = field(default_factory=list)
+    """No INS, or an INS whose time range does not cover the LiDAR's (ISO UTC ranges)."""
 
 
 @dataclass(frozen=True)
@@ -192,6 +196,8 @@ def import_pcap(
     )
     bar = tqdm(total=pcap.stat().st_size, unit="B", unit_scale=True, desc=pcap.name, disable=not progress)
     ins_i = 0
+    lidar_stamps: list[tuple[int, int]] = []  # (receive ns, top-of-hour us): the first and the last packet
+    anchors = AnchorCollector()
     other_ports: dict[int, int] = {}
     tally = FrameTally()
     with DriveWriter(out, metadata=metadata, compression=compression) as w:
@@ -208,8 +214,12 @@ def import_pcap(
                     report.malformed += 1
                 elif lidar:
                     report.lidar_packets += 1
+                    lidar_stamps[min(len(lidar_stamps), 1) :] = [
+                        (d.time_ns, lf.vlp16_top_of_hour_us(d.payload))
+                    ]
                 else:
                     report.position_packets += 1
+                    anchors.add(d.time_ns, d.payload)
             else:
                 report.other_packets += 1
                 other_ports[d.dport] = other_ports.get(d.dport, 0) + 1
@@ -218,6 +228,7 @@ def import_pcap(
         report.ins_solutions = len(ins_rows)
     bar.close()
     report.rotations = w.rotations_written
+    report.time_notes = _time_notes(lidar_stamps, anchors, ins_rows)
     if other_ports:
         seen = ", ".join(f"{port} ({n})" for port, n in sorted(other_ports.items()))
         report.notes.append(
@@ -231,3 +242,20 @@ def import_pcap(
     if w.write_errors:
         report.notes.append(f"write errors: {w.write_errors} ({w.last_error})")
     return report
+
+
+def _time_notes(
+    lidar_stamps: list[tuple[int, int]], anchors: AnchorCollector, ins_rows: list[InsCsvRow]
+) -> list[str]:
+    """No INS, or an INS whose device time does not cover the LiDAR's: one line each."""
+    if not ins_rows:
+        return [NO_INS_NOTE]
+    if not lidar_stamps:
+        return []
+    rx = np.array([t for t, _ in lidar_stamps], dtype=np.int64)
+    toh = np.array([u for _, u in lidar_stamps], dtype=np.int64)
+    base = anchors.base()  # GPS time when locked; a free-running clock says nothing: the capture clock
+    lidar = base.resolve(toh, rx) if base.locked else rx
+    ins = [r.solution.device_time_ns for r in ins_rows]
+    note = coverage_note((int(lidar.min()), int(lidar.max())), (min(ins), max(ins)))
+    return [] if note is None else [note]
