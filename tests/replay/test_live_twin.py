@@ -1,0 +1,146 @@
+"""A live recording on a loaded host replays like its simulated twin.
+
+The simulator streams a short drive over loopback UDP (the real ``canopycorr simulate`` process)
+into the in-process live recorder while two busy loops hold both cores; the live file's replay
+must give the trees of the simulator's own file of the same drive, on device time (the drive's
+GPS time, not the host's clock), with the same values. The 30 s judgement at 1x is
+``python -m benchmarks live_twin``.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from recorder.sim import SimConfig, write_drive
+from recorder.sources.endpoints import parse_endpoint
+from recorder.sources.session import RecordConfig, RecordingSession
+from replay.engine import ReplayConfig, run_replay
+from replay.results import results_table
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+SITE, SEED, SECONDS = "site2", 4, 6.0
+BUSY_LOOP = "while True: pass"
+
+
+class BusyCores:
+    """Processes that spin on the CPU from :meth:`start`; :meth:`stop` ends them (the fixture too)."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.procs: list[subprocess.Popen[bytes]] = []
+
+    def start(self) -> None:
+        self.procs = [subprocess.Popen([sys.executable, "-c", BUSY_LOOP]) for _ in range(self.n)]
+
+    def stop(self) -> None:
+        for p in self.procs:
+            if p.poll() is None:
+                p.kill()
+        for p in self.procs:
+            p.wait(timeout=10)
+
+
+@pytest.fixture
+def busy_cores() -> Iterator[BusyCores]:
+    """Both cores loaded (once started), as on a field laptop running a viewer; always ended."""
+    busy = BusyCores(2)
+    try:
+        yield busy
+    finally:
+        busy.stop()
+
+
+def _read_stderr(proc: subprocess.Popen[str], lines: list[str], started: threading.Event) -> None:
+    """Collect the simulator's stderr; set ``started`` at its start line (or when it ends)."""
+    assert proc.stderr is not None
+    for line in proc.stderr:
+        lines.append(line)
+        if "canopycorr simulate: streaming starts" in line:
+            started.set()
+    started.set()
+
+
+def _replay(path: Path, spacing_m: float):
+    config = ReplayConfig(models=("rigid",), distances_m=(2.44,), workers=0, nominal_spacing_m=spacing_m)
+    out = run_replay(path, config)
+    return results_table(out.outcomes), out.stats
+
+
+def test_a_live_recording_on_a_loaded_host_replays_like_its_simulated_twin(tmp_path, busy_cores):
+    config = SimConfig(site=SITE, duration_s=SECONDS, seed=SEED)
+    live = tmp_path / "live.mcap"
+    rec = RecordConfig(
+        live,
+        lidar=parse_endpoint("udp://127.0.0.1:0"),
+        position=parse_endpoint("udp://127.0.0.1:0"),
+        ins=parse_endpoint("udp://127.0.0.1:0"),
+    )
+    session = RecordingSession(rec)
+    assert session.lidar is not None and session.position is not None and session.ins is not None
+    runner = threading.Thread(target=session.run)
+    runner.start()
+    sim = None
+    try:
+        cmd = [
+            sys.executable, "-m", "replay", "simulate", "--site", SITE, "--duration", str(SECONDS),
+            "--seed", str(SEED), "--rate", "1",
+            "--stream-lidar", f"udp://127.0.0.1:{session.lidar.port}",
+            "--stream-position", f"udp://127.0.0.1:{session.position.port}",
+            "--stream-ins", f"udp://127.0.0.1:{session.ins.udp_port}",
+        ]  # fmt: skip
+        env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
+        sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        started = threading.Event()
+        err_lines: list[str] = []
+        reader = threading.Thread(target=_read_stderr, args=(sim, err_lines, started), daemon=True)
+        reader.start()
+        twin = write_drive(config, tmp_path / "sim.mcap")  # while the simulator precomputes its drive
+        # the drive is precomputed unloaded; the cores are busy from the first packet on
+        assert started.wait(timeout=120), "".join(err_lines)
+        busy_cores.start()
+        out = sim.communicate(timeout=60)[0]
+        reader.join(timeout=10)
+        err = "".join(err_lines)
+        assert sim.returncode == 0, err
+        sent = re.search(r"sent \{'lidar': (\d+)", out)
+        assert sent is not None, out
+        deadline = time.monotonic() + 10  # let the receivers take in the last datagrams
+        while session.lidar.received < int(sent.group(1)) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.2)
+    finally:
+        if sim is not None and sim.poll() is None:
+            sim.kill()
+            sim.wait(timeout=10)
+        session.stop()
+        runner.join(timeout=30)
+    busy_cores.stop()  # loaded while streaming and recording; the replays need no load
+    paced = re.search(r"in ([\d.]+) s \(drive ([\d.]+) s", out)
+    assert paced is not None, out
+    assert float(paced.group(1)) < float(paced.group(2)) + 1.0  # real time under load
+    assert session.lidar.received == int(sent.group(1))
+    assert session.lidar.kernel_dropped == 0 and session.position.kernel_dropped == 0
+
+    spacing = config.spacing_m
+    want, want_stats = _replay(twin, spacing)
+    got, got_stats = _replay(live, spacing)
+    assert want.height >= 2 and got_stats.trees_processed == want_stats.trees_processed
+    assert got["tree_id"].to_list() == want["tree_id"].to_list()
+    t_ref = got["t_ref"].to_numpy()
+    assert np.all(np.abs(t_ref - want["t_ref"].to_numpy()) < 1e-3)
+    start_s = config.start_utc_ns / 1e9  # device time: the drive's GPS time, not the host's clock
+    assert np.all((t_ref > start_s) & (t_ref < start_s + SECONDS))
+    for col in ("d_roll_deg", "d_pitch_deg", "d_yaw_deg"):
+        assert np.abs(got[col].to_numpy() - want[col].to_numpy()).max() < 0.05, col
+    for col in ("mean_abs_dx_m", "mean_abs_dy_m", "mean_abs_dz_m"):
+        assert np.abs(got[col].to_numpy() - want[col].to_numpy()).max() < 0.005, col
