@@ -42,6 +42,9 @@ class Hits:
 
 
 Components = tuple[FloatArray, FloatArray, FloatArray]
+#: Extra bracketed Newton steps for the few rays (far, grazing, over a curved slope) not yet on the
+#: ground after two: bisection halves a 150 m bracket to 1e-5 m in under 24 steps.
+GROUND_SLOW_STEPS = 24
 
 
 def _ground(orchard: Orchard, o: Components, d: Components, max_range: float, group: int) -> FloatArray:
@@ -68,27 +71,31 @@ def _ground(orchard: Orchard, o: Components, d: Components, max_range: float, gr
     idx, tt = idx[keep], tt[keep]
     ax, ay, az = ox[idx], oy[idx], oz[idx]
     bx, by, bz = dx[idx], dy[idx], dz[idx]
+    # Safeguarded Newton: [lo, hi] brackets the crossing (above the ground at lo, below at hi);
+    # a step leaving the bracket bisects it instead, so a curved slope cannot make it cycle.
+    lo = np.zeros_like(tt)
+    hi = np.full_like(tt, max_range * 1.5)
     f = np.zeros_like(tt)
     for _ in range(2):
         h, dhs, dhl = terrain.height_and_slope(ax + tt * bx, ay + tt * by)
         f = az + tt * bz - h
         fp = np.minimum(bz - dhs * bx - dhl * by, -1e-6)
-        tt = np.minimum(np.maximum(tt - f / fp, 0.0), max_range * 1.5)
+        tt = _bracketed_step(tt, f, fp, lo, hi)
     slow = np.nonzero(np.abs(f) >= 1e-5)[0]
-    # far, grazing rays: a few more Newton steps for those only, on compacted copies
-    sx, sy, sz, ex, ey, ez, ts = (v[slow] for v in (ax, ay, az, bx, by, bz, tt))
-    for _ in range(4):
+    # far, grazing rays: more steps for those only, on compacted copies
+    sx, sy, sz, ex, ey, ez, ts, ls, hs_ = (v[slow] for v in (ax, ay, az, bx, by, bz, tt, lo, hi))
+    for _ in range(GROUND_SLOW_STEPS):
         if len(slow) == 0:
             break
         h, dhs, dhl = terrain.height_and_slope(sx + ts * ex, sy + ts * ey)
         fs = sz + ts * ez - h
         fp = np.minimum(ez - dhs * ex - dhl * ey, -1e-6)
-        ts = np.minimum(np.maximum(ts - fs / fp, 0.0), max_range * 1.5)
+        step = _bracketed_step(ts, fs, fp, ls, hs_)
         f[slow] = fs
-        tt[slow] = ts
+        tt[slow] = step
         go_on = np.abs(fs) >= 1e-5
         slow = slow[go_on]
-        sx, sy, sz, ex, ey, ez, ts = (v[go_on] for v in (sx, sy, sz, ex, ey, ez, ts))
+        sx, sy, sz, ex, ey, ez, ts, ls, hs_ = (v[go_on] for v in (sx, sy, sz, ex, ey, ez, step, ls, hs_))
     good = (np.abs(f) < 2e-4) & (tt > 0)
     out = np.full(n, np.inf)
     gi, tg = idx[good], tt[good]
@@ -98,6 +105,17 @@ def _ground(orchard: Orchard, o: Components, d: Components, max_range: float, gr
         tg = tg - np.minimum(gh / np.maximum(-bz[good], 0.05), 0.5)
     out[gi] = tg
     return out
+
+
+def _bracketed_step(
+    t: FloatArray, f: FloatArray, fp: FloatArray, lo: FloatArray, hi: FloatArray
+) -> FloatArray:
+    """One Newton step on ``f(t) = 0`` kept inside the bracket, which it narrows in place."""
+    above = f > 0
+    np.copyto(lo, t, where=above)
+    np.copyto(hi, t, where=~above)
+    nt = t - f / fp
+    return np.where((nt > lo) & (nt < hi), nt, 0.5 * (lo + hi))
 
 
 def _take(c: Components, idx: NDArray[np.int64]) -> Components:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from recorder.sim import SimConfig, SimulatedDrive
@@ -24,6 +24,8 @@ def drive() -> SimulatedDrive:
     azimuth=st.floats(0.0, 2 * np.pi),
     depression=st.floats(0.5, 1.5),
 )
+# Newton from the tangent plane cycled between 0 and 33.7 m over this curved slope (a miss)
+@example(s=11.0, lat=1.0, height=3.0, azimuth=3.0, depression=0.5)
 def test_ground_hits_lie_on_the_height_field(
     drive: SimulatedDrive, s: float, lat: float, height: float, azimuth: float, depression: float
 ) -> None:
