@@ -24,7 +24,7 @@ from canopycorr.frames import BODY_FRAME, INS_FRAME, LIDAR_FRAME, WORLD_FRAME, a
 from recorder.cdr import NS_PER_S, STAMP, U32, CdrReader, CdrWriter, LogFormatError
 from recorder.records import InsSolution
 
-LOG_FORMAT_VERSION = "1.0"
+LOG_FORMAT_VERSION = "1.1"
 """Version of this format; bumped on any change to topics, message definitions or metadata keys."""
 
 PROFILE = "ros2"

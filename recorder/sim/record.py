@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import math
 import os
 from pathlib import Path
 
@@ -80,7 +81,8 @@ def write_drive(config: SimConfig, path: str | os.PathLike[str], *, progress: bo
         bar = tqdm(total=round(config.duration_s, 1), unit="s", desc=f"simulate {config.site}", leave=False)
     k_truth = 0
     last_shown = 0.0
-    with DriveWriter(out, metadata=drive_metadata(drive)) as writer:
+    # chunks close by size only, never by wall time: the same config writes the same bytes on a busy host
+    with DriveWriter(out, metadata=drive_metadata(drive), flush_interval_s=math.inf) as writer:
         for ev in drive.events():
             while k_truth < len(t_truth_ns) and t_truth_ns[k_truth] <= ev.host_time_ns:
                 writer.write_truth_pose(int(t_truth_ns[k_truth]), rot[k_truth], pos[k_truth])

@@ -181,9 +181,18 @@ def _without_solutions(src: Path, out: Path) -> Path:
         meta = drive.metadata()
         meta.pop(lf.METADATA_CLOSE, None)
         with DriveWriter(out, metadata=meta, fsync=False) as w:
-            for m in drive.messages([lf.TOPIC_VELODYNE_PACKETS, lf.TOPIC_INS_RAW, lf.TOPIC_TRUTH_POSE]):
+            # the position packets stay: they carry the LiDAR's GPS time (without them it free-runs)
+            topics = [
+                lf.TOPIC_VELODYNE_PACKETS,
+                lf.TOPIC_VELODYNE_POSITION,
+                lf.TOPIC_INS_RAW,
+                lf.TOPIC_TRUTH_POSE,
+            ]
+            for m in drive.messages(topics):
                 msg = m.decode()
-                if m.topic == lf.TOPIC_VELODYNE_PACKETS:
+                if m.topic == lf.TOPIC_VELODYNE_POSITION:
+                    w.write_position_packet(msg.receive_ns, msg.data, msg.stamp_ns)
+                elif m.topic == lf.TOPIC_VELODYNE_PACKETS:
                     w.write_velodyne_scan(
                         m.log_time_ns, msg.stamp_ns, msg.packet_stamps_ns.tolist(), msg.packets
                     )
