@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import re
+import signal
 import subprocess
 import sys
 import tempfile
@@ -23,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from recorder.sim import SimConfig, write_drive
+from recorder.sim.stream import follow_stderr
 from replay.engine import ReplayConfig, run_replay
 from replay.results import results_table
 
@@ -35,15 +37,6 @@ def _cli(*args: str) -> list[str]:
     return [sys.executable, "-m", "replay", *args]
 
 
-def _wait_for_start(proc: subprocess.Popen[str], lines: list[str], started: threading.Event) -> None:
-    assert proc.stderr is not None
-    for line in proc.stderr:
-        lines.append(line)
-        if "streaming starts" in line:
-            started.set()
-    started.set()
-
-
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--site", default="site2")
@@ -54,9 +47,14 @@ def main() -> None:
     config = SimConfig(site=a.site, duration_s=a.duration, seed=a.seed)
     with tempfile.TemporaryDirectory() as tmp:
         twin, live = Path(tmp) / "sim.mcap", Path(tmp) / "live.mcap"
-        t0 = time.monotonic()
-        write_drive(config, twin)
-        print(f"simulator file: {a.duration:g} s of {a.site} written in {time.monotonic() - t0:.1f} s")
+        sources = [f"--{k}=udp://127.0.0.1:{port}" for k, port in PORTS.items()]
+        # the recorder listens first, as in the field; the simulator precomputes meanwhile
+        rec = subprocess.Popen(
+            _cli("record", "--out", str(live), *sources, "--ins-protocol", "inertiallabs", "--quiet"),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
         streams = [f"--stream-{k}=udp://127.0.0.1:{port}" for k, port in PORTS.items()]
         sim = subprocess.Popen(
             _cli(
@@ -68,19 +66,15 @@ def main() -> None:
         )
         lines: list[str] = []
         started = threading.Event()
-        reader = threading.Thread(target=_wait_for_start, args=(sim, lines, started), daemon=True)
+        reader = threading.Thread(target=follow_stderr, args=(sim, lines, started), daemon=True)
         reader.start()
-        rec = None
         busy: list[subprocess.Popen[bytes]] = []
+        rec_out = ""
         try:
+            t0 = time.monotonic()
+            write_drive(config, twin)
+            print(f"simulator file: {a.duration:g} s of {a.site} written in {time.monotonic() - t0:.1f} s")
             started.wait(timeout=600)
-            sources = [f"--{k}=udp://127.0.0.1:{port}" for k, port in PORTS.items()]
-            rec = subprocess.Popen(
-                _cli("record", "--out", str(live), *sources, "--ins-protocol", "inertiallabs", "--quiet"),
-                stdout=subprocess.DEVNULL,
-                stderr=subprocess.PIPE,
-                text=True,
-            )
             busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(a.busy)]
             out = sim.communicate(timeout=a.duration + 120)[0]
             reader.join(timeout=10)
@@ -92,13 +86,13 @@ def main() -> None:
             if sim.poll() is None:
                 sim.kill()
                 sim.wait()
-            if rec is not None:
-                rec.terminate()  # a clean close on SIGTERM
-                try:
-                    rec.wait(timeout=60)
-                except subprocess.TimeoutExpired:
-                    rec.kill()
-                    rec.wait()
+            rec.send_signal(signal.SIGINT)  # a clean close, as Ctrl-C
+            try:
+                rec_out = rec.communicate(timeout=60)[0]
+            except subprocess.TimeoutExpired:
+                rec.kill()
+                rec_out = rec.communicate()[0]
+        print("recorder:", " | ".join(rec_out.strip().splitlines()[-4:]))
         print("".join(line for line in lines if "canopycorr simulate" in line).strip())
         print(out.strip())
         paced = re.search(r"in ([\d.]+) s \(drive ([\d.]+) s", out)

@@ -20,7 +20,15 @@ from recorder.sim.config import (
 )
 from recorder.sim.drive import KIND_INS, KIND_LIDAR, KIND_POSITION, SimulatedDrive
 from recorder.sim.record import write_drive
-from recorder.sim.stream import PtyTarget, StreamTargetError, Target, open_target, status_line, stream_events
+from recorder.sim.stream import (
+    START_LINE,
+    PtyTarget,
+    StreamTargetError,
+    Target,
+    open_target,
+    status_line,
+    stream_events,
+)
 
 PREFIX = "canopycorr simulate: "
 EXIT_OK = 0
@@ -136,7 +144,7 @@ def _stream(config: SimConfig, streams: dict[str, str | None], rate: float) -> i
             print(f"\n{PREFIX}interrupted", file=sys.stderr)
             return EXIT_OK
         print(
-            f"{PREFIX}streaming starts: {len(events)} packets, {config.duration_s:g} s of drive at "
+            f"{PREFIX}{START_LINE}: {len(events)} packets, {config.duration_s:g} s of drive at "
             f"{rate:g}x (prepared in {time.monotonic() - t0:.1f} s)",
             file=sys.stderr,
             flush=True,

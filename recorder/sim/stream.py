@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import socket
+import subprocess
 import sys
 import threading
 import time
@@ -92,6 +93,9 @@ def open_target(spec: str) -> Target:
     """``udp://HOST:PORT`` or ``pty``."""
     return PtyTarget() if spec == PTY else UdpTarget(spec)
 
+
+#: The line (on stderr) that says the first packet is going out now.
+START_LINE = "streaming starts"
 
 #: Falling further behind the schedule than this (s) is warned about, once per lapse.
 BEHIND_WARN_S = 0.1
@@ -178,3 +182,14 @@ def status_line(text: str) -> None:
     """A live status line on stderr."""
     sys.stderr.write("\r" + text)
     sys.stderr.flush()
+
+
+def follow_stderr(proc: subprocess.Popen[str], lines: list[str], started: threading.Event) -> None:
+    """Collect a ``canopycorr simulate`` process's stderr into ``lines``; set ``started`` at its
+    :data:`START_LINE` (or when it ends), so a supervisor starts its recorder or load then."""
+    assert proc.stderr is not None
+    for line in proc.stderr:
+        lines.append(line)
+        if START_LINE in line:
+            started.set()
+    started.set()

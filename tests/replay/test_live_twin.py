@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 
 from recorder.sim import SimConfig, write_drive
+from recorder.sim.stream import follow_stderr
 from recorder.sources.endpoints import parse_endpoint
 from recorder.sources.session import RecordConfig, RecordingSession
 from replay.engine import ReplayConfig, run_replay
@@ -60,16 +61,6 @@ def busy_cores() -> Iterator[BusyCores]:
         busy.stop()
 
 
-def _read_stderr(proc: subprocess.Popen[str], lines: list[str], started: threading.Event) -> None:
-    """Collect the simulator's stderr; set ``started`` at its start line (or when it ends)."""
-    assert proc.stderr is not None
-    for line in proc.stderr:
-        lines.append(line)
-        if "canopycorr simulate: streaming starts" in line:
-            started.set()
-    started.set()
-
-
 def _replay(path: Path, spacing_m: float):
     config = ReplayConfig(models=("rigid",), distances_m=(2.44,), workers=0, nominal_spacing_m=spacing_m)
     out = run_replay(path, config)
@@ -102,7 +93,7 @@ def test_a_live_recording_on_a_loaded_host_replays_like_its_simulated_twin(tmp_p
         sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         started = threading.Event()
         err_lines: list[str] = []
-        reader = threading.Thread(target=_read_stderr, args=(sim, err_lines, started), daemon=True)
+        reader = threading.Thread(target=follow_stderr, args=(sim, err_lines, started), daemon=True)
         reader.start()
         twin = write_drive(config, tmp_path / "sim.mcap")  # while the simulator precomputes its drive
         # the drive is precomputed unloaded; the cores are busy from the first packet on
