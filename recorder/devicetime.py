@@ -10,7 +10,8 @@ The host clock only orders messages (and maps a sensor that has no GPS time of i
 * VLP-16 free-running (no PPS, no ``$GPRMC``): its stamps are resolved near the receive time and
   shifted by the *lower envelope* of ``receive - device`` (receive delays only ever add), then from
   the host clock to UTC by the upper envelope of the INS's ``device - receive``. The estimate's
-  uncertainty (the spread of the fastest 5 % of deliveries) is reported and warned about.
+  uncertainty (the spread of the fastest 5 % of deliveries; the links' fixed latencies cannot be
+  seen from the host) is reported and warned about.
 * INS: GPS week + ms of week (Inertial Labs), date + time (NMEA). A bare ms-of-week (OPVT carries
   no week) takes its week from the VLP-16's ``$GPRMC`` date when the drive has one, else the week
   nearest the receive time (the host clock may then be up to 3.5 days off).
