@@ -101,8 +101,8 @@ def drive_times(path: str | Path, *, recover: bool = False) -> DriveTimes:
             notes.append(
                 f"VLP-16 clock not GPS-locked (PPS {states}): its stamps are mapped through the "
                 f"{'host clock and the INS' if base.method == METHOD_ENVELOPE else 'host clock alone'} "
-                f"(offset {base.free_offset_ns / _NS:+.3f} s; delivery spread {base.uncertainty_s * 1e3:.2f} ms, "
-                "plus the links' unknown fixed latencies)"
+                f"(offset {base.free_offset_ns / _NS:+.3f} s; delivery spread "
+                f"{base.uncertainty_s * 1e3:.2f} ms, plus the links' unknown fixed latencies)"
             )
     if ins is None:
         notes.append(NO_INS_NOTE)
