@@ -6,7 +6,7 @@ The one home of these constants; everything that writes or reads a drive names t
 
 from __future__ import annotations
 
-LOG_FORMAT_VERSION = "1.0"
+LOG_FORMAT_VERSION = "1.1"
 """Version of this format; bumped on any change to topics, message definitions or metadata keys."""
 
 PROFILE = "ros2"
