@@ -5,6 +5,11 @@ count, span, rate, and gaps (intervals longer than ``gap_factor`` times the medi
 sensor streams, measured on the devices' own stamps, as receive times on a network come in bursts,
 with the number of messages the gaps hide). Clock offsets are measured from the data:
 header/publish time (device, UTC) minus receive time.
+
+Integrity: a file whose summary, chunks or data section fail their CRCs is reported, never called
+closed cleanly. When a plain read meets a damaged chunk, the file is read again record by record
+(recover mode), which skips each damaged chunk or record and lists it with its offset and the time
+span lost. A recover pass that finds no message at all is an error.
 """
 
 from __future__ import annotations
@@ -17,7 +22,7 @@ import numpy as np
 
 from recorder import logformat as lf
 from recorder.clock import vlp16_device_time_ns
-from recorder.reading import DriveMessage, DriveReadError, open_drive
+from recorder.reading import DamagedDriveError, Drive, DriveMessage, DriveReadError, open_drive
 
 _DEVICE_STAMPED = {lf.TOPIC_VELODYNE_POSITION, lf.TOPIC_INS_SOLUTION, lf.TOPIC_INS_IMU, lf.TOPIC_INS_FIX}
 """Topics whose gaps and rates are measured on device time (receive times are bursty on a network)."""
@@ -55,6 +60,15 @@ class DriveInfo:
     streams: tuple[StreamInfo, ...]
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     last_stats: lf.RecorderStats | None = None
+    damage: tuple[str, ...] = ()
+    """One line per damaged chunk or record (offset, why, time span lost), in file order."""
+    data_crc_ok: bool | None = None
+    """The data-section CRC check: None when the file stores none."""
+
+    @property
+    def intact(self) -> bool:
+        """Summary present and nothing damaged."""
+        return self.closed_cleanly and not self.damage and self.data_crc_ok is not False
 
     @property
     def duration_s(self) -> float:
@@ -122,18 +136,31 @@ def drive_info(path: str | Path, *, gap_factor: float = 3.0, recover: bool | Non
     counts: dict[str, int] = {}
     spans: dict[str, list[int]] = {}
     last_stats: lf.RecorderStats | None = None
-    with open_drive(path, recover=recover) as d:
-        schemas = d.topics()
-        metadata = d.metadata()
-        closed = d.has_summary
-        for m in d.messages():
-            try:
-                last_stats = _tally(m, counts, spans, times, offsets) or last_stats
-            except lf.LogFormatError as e:
-                raise DriveReadError(
-                    f"{path}: {m.topic} message at log time {m.log_time_ns} ns (sequence {m.sequence}): {e}"
-                ) from None
-        stopped = d.report.stopped_reason if d.recover else "footer"
+    damage: list[str] = []
+    try:
+        with open_drive(path, recover=recover) as d:
+            schemas, metadata, last_stats, crc_ok = _read_all(d, counts, spans, times, offsets)
+    except DamagedDriveError as e:
+        if recover is False:
+            raise
+        damage.append(f"plain read: {str(e).removeprefix(f'{path}: ')}")
+        times, offsets, counts, spans = {}, {}, {}, {}
+        d = open_drive(path, recover=True)
+        with d:
+            schemas, metadata, last_stats, crc_ok = _read_all(d, counts, spans, times, offsets)
+    closed = d.has_summary
+    stopped = d.report.stopped_reason if d.recover else "footer"
+    if d.recover:
+        damage = [x.describe() for x in d.report.damage]
+        if d.summary_problem is not None:
+            damage.insert(0, d.summary_problem)
+        if d.report.orphans:
+            damage.append(f"{d.report.orphans} messages of channels whose channel record was lost (skipped)")
+        if not counts:
+            raise DriveReadError(
+                f"no readable messages recovered from {path} ({len(damage)} damaged stretches; "
+                f"stopped: {stopped})"
+            )
     streams = []
     start = end = 0
     all_first = []
@@ -162,18 +189,59 @@ def drive_info(path: str | Path, *, gap_factor: float = 3.0, recover: bool | Non
     if all_first:
         start, end = min(all_first), max(all_last)
     return DriveInfo(
-        path, path.stat().st_size, closed, stopped, start, end, tuple(streams), metadata, last_stats
+        path,
+        path.stat().st_size,
+        closed,
+        stopped,
+        start,
+        end,
+        tuple(streams),
+        metadata,
+        last_stats,
+        tuple(damage),
+        crc_ok,
     )
+
+
+def _read_all(
+    d: Drive,
+    counts: dict[str, int],
+    spans: dict[str, list[int]],
+    times: dict[str, list[int]],
+    offsets: dict[str, list[int]],
+) -> tuple[dict[str, str], dict[str, dict[str, str]], lf.RecorderStats | None, bool | None]:
+    """(topics, metadata, last recorder stats, data CRC check) of one pass over every message."""
+    schemas = d.topics()
+    metadata = d.metadata()
+    last_stats = None
+    for m in d.messages():
+        try:
+            last_stats = _tally(m, counts, spans, times, offsets) or last_stats
+        except lf.LogFormatError as e:
+            raise DriveReadError(
+                f"{d.path}: {m.topic} message at log time {m.log_time_ns} ns (sequence {m.sequence}): {e}"
+            ) from None
+    return schemas, metadata, last_stats, d.data_crc_ok()
 
 
 def format_info(info: DriveInfo) -> str:
     """A human-readable report."""
+    if info.intact:
+        closed = "yes (summary present)"
+    elif info.closed_cleanly:
+        closed = "summary present, but the file is DAMAGED (below)"
+    else:
+        closed = f"NO, read in recover mode; stopped at: {info.read_stopped}"
     lines = [
         f"{info.path}  ({info.size_bytes / 1e6:.1f} MB)",
-        f"  closed cleanly: {'yes (summary present)' if info.closed_cleanly else 'NO, read in recover mode'}"
-        + ("" if info.closed_cleanly else f"; stopped at: {info.read_stopped}"),
+        f"  closed cleanly: {closed}",
         f"  duration: {info.duration_s:.3f} s",
     ]
+    if info.damage or info.data_crc_ok is False:
+        lines.append(f"  DAMAGED: {len(info.damage)} chunk(s)/record(s) skipped")
+        lines += [f"    {line}" for line in info.damage]
+        if info.data_crc_ok is False and not info.damage:  # the CRC covers the chunks too
+            lines.append("    data-section CRC mismatch: bytes outside the chunks (metadata, indexes) differ")
     rec = info.metadata.get(lf.METADATA_RECORDING, {})
     if rec:
         lines.append(

@@ -2,16 +2,24 @@
 
 A drive closed cleanly has an MCAP summary: it is read with the seeking reader (chunk indexes,
 time-range seeks). A drive that lost its summary (``kill -9``, power cut, disk full) is read in
-*recover* mode: records are streamed from the start until the file ends (``EndOfFile``), keeping
-every complete chunk. Either way messages come out in log-time order with bounded memory: the
-seeking reader merges chunks by their time ranges, recover mode sorts within a sliding window.
+*recover* mode: records are streamed from the start until the file ends, keeping every complete
+chunk. Either way messages come out in log-time order with bounded memory: the seeking reader
+merges chunks by their time ranges, recover mode sorts within a sliding window.
+
+Damage: every chunk's CRC is checked before its messages are used, and the summary's CRC before
+the summary is trusted. The seeking reader stops at the first damaged chunk with a
+:class:`DamagedDriveError` naming its offset; recover mode (:mod:`recorder.salvage`) skips it,
+lists it in ``report.damage`` with the time span lost, and reads on from the next record that
+checks out. A summary that is damaged is never used: plain reading refuses the file, recover mode
+reads it record by record.
 """
 
 from __future__ import annotations
 
 import heapq
-import io
+import os
 import struct
+import zlib
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,19 +29,64 @@ from typing import IO, Any
 from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
 from mcap.records import Channel, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.summary import Summary
 from mcap.writer import Writer
 
 from recorder import logformat as lf
 from recorder.clock import vlp16_device_time_ns
 from recorder.errors import RecorderError
+from recorder.salvage import MCAP_MAGIC, Damage, RecordScanner, data_section_crc_ok
 from recorder.writer import COMPRESSIONS
 
-MCAP_MAGIC = b"\x89MCAP0\r\n"
+#: Errors the mcap library, its codecs and struct raise on damaged bytes.
+_DAMAGE_ERRORS = (McapError, struct.error, ValueError, KeyError, IndexError, OverflowError, EOFError)
+_FOOTER = struct.Struct("<BQQQI")  # opcode, length, summary start, summary offset start, summary crc
+_DATA_END = struct.Struct("<BQI")  # opcode, length, data-section crc
 
 
 class DriveReadError(RecorderError):
     """A file that cannot be read as a drive (names the file and what is wrong)."""
+
+
+class DamagedDriveError(DriveReadError):
+    """A drive with a damaged chunk or record, named by its offset (recover mode skips it)."""
+
+
+def _footer(f: IO[bytes], size: int) -> tuple[int, int] | None:
+    """(summary start, summary crc) from the footer; None when the file ends in no footer."""
+    tail = _FOOTER.size + len(MCAP_MAGIC)
+    if size < len(MCAP_MAGIC) + tail:
+        return None
+    f.seek(size - tail)
+    raw = f.read(tail)
+    op, length, start, _offsets, crc = _FOOTER.unpack_from(raw)
+    if raw[-len(MCAP_MAGIC) :] != MCAP_MAGIC or op != 0x02 or length != 20:
+        return None  # not closed cleanly
+    return start, crc
+
+
+def read_summary(f: IO[bytes], size: int) -> tuple[Summary | None, str | None]:
+    """(summary, problem) of an open drive: the summary when present and its CRC matches; else
+    None and, when it is there but damaged, a line saying where and what."""
+    footer = _footer(f, size)
+    if footer is None or footer[0] == 0:
+        return None, None
+    start, crc = footer
+    footer_at = size - _FOOTER.size - len(MCAP_MAGIC)
+    if not len(MCAP_MAGIC) <= start <= footer_at:
+        return None, f"the footer at offset {footer_at} is damaged (summary offset {start} outside the file)"
+    if crc != 0:
+        f.seek(start)
+        got = zlib.crc32(f.read(footer_at + _FOOTER.size - 4 - start))
+        if got != crc:
+            return None, f"the summary at offset {start} is damaged (CRC mismatch)"
+    try:
+        f.seek(0)
+        return SeekingReader(f).get_summary(), None
+    except _DAMAGE_ERRORS as e:
+        return None, f"the summary at offset {start} is damaged ({type(e).__name__}: {e})"
+    finally:
+        f.seek(0)
 
 
 @dataclass(frozen=True)
@@ -69,25 +122,13 @@ class RecoverReport:
     out_of_order: int = 0
     records: int = field(default=0)
     bytes_read: int = 0
-
-
-def _cut_off_reason(error: Exception, report: RecoverReport) -> str:
-    """Why a streamed read stopped early, naming the offset of the last complete record."""
-    kind = "truncated record" if isinstance(error, struct.error) else type(error).__name__
-    detail = f" ({error})" if str(error) else ""
-    return (
-        f"{kind}{detail}: the file ends or breaks after offset {report.bytes_read} "
-        f"of {report.bytes_total} bytes (the last complete record)"
-    )
-
-
-def _has_summary(f: IO[bytes]) -> bool:
-    try:
-        return SeekingReader(f).get_summary() is not None
-    except (McapError, struct.error, ValueError, OSError, EOFError):
-        return False
-    finally:
-        f.seek(0, io.SEEK_SET)
+    damage: list[Damage] = field(default_factory=list)
+    """Damaged chunks and records skipped, in file order."""
+    orphans: int = 0
+    """Messages whose channel record was lost (skipped)."""
+    data_end_offset: int | None = None
+    """Offset of the DataEnd record and the data-section CRC it stores (0: none stored)."""
+    data_crc: int = 0
 
 
 class Drive:
@@ -110,14 +151,22 @@ class Drive:
             if MCAP_MAGIC.startswith(magic):
                 raise DriveReadError(f"{self.path}: cut off after {len(magic)} bytes, inside the MCAP magic")
             raise DriveReadError(f"{self.path}: not an MCAP file (magic {magic!r} at offset 0)")
-        self.has_summary = _has_summary(self._file)
+        self._size = os.fstat(self._file.fileno()).st_size
+        self._summary, self.summary_problem = read_summary(self._file, self._size)
+        self.has_summary = self._summary is not None
         self.recover = (not self.has_summary) if recover is None else recover
         if not self.has_summary and not self.recover:
             self._file.close()
+            if self.summary_problem is not None:
+                raise DamagedDriveError(
+                    f"{self.path}: {self.summary_problem}; use --recover to read it record by record"
+                )
             raise DriveReadError(f"{self.path}: no summary (not closed cleanly); read it in recover mode")
         self._reorder_window_ns = int(reorder_window_s * 1e9)
         self.report = RecoverReport()
-        self._seeking = SeekingReader(self._file) if not self.recover else None
+        self._seeking = SeekingReader(self._file, validate_crcs=True) if not self.recover else None
+        if self._seeking is not None:
+            self._seeking._summary = self._summary  # the CRC-checked summary, read once
 
     def __enter__(self) -> Drive:
         return self
@@ -132,33 +181,78 @@ class Drive:
 
     # --- streaming (recover mode) ------------------------------------------------------------------
     def _stream_records(self, *, emit_chunks: bool = False) -> Iterator[Any]:
-        """All records from the start until the file ends or a record is cut off."""
+        """Schemas, channels, messages and metadata from the start until the footer or the file's
+        end, CRC-checked, damaged stretches skipped (``emit_chunks``: chunks not decompressed)."""
         f = open(self.path, "rb")  # noqa: SIM115 - closed below
+        scanner = RecordScanner(f, self._size, decode_chunks=not emit_chunks)
+        self.report = RecoverReport(bytes_total=self._size, damage=scanner.report.damage)
         try:
-            reader = StreamReader(f, emit_chunks=emit_chunks, record_size_limit=1 << 31)
-            self.report = RecoverReport(bytes_total=self.path.stat().st_size)
-            try:
-                for rec in reader.records:
-                    self.report.records += 1
-                    self.report.bytes_read = f.tell()
-                    yield rec
-                self.report.stopped_reason = "footer"
-            except (McapError, struct.error, EOFError, ValueError) as e:
-                self.report.stopped_reason = _cut_off_reason(e, self.report)
+            for rec in scanner.records():
+                self.report.records = scanner.report.records
+                self.report.bytes_read = scanner.report.bytes_read
+                yield rec
         finally:
+            self.report.bytes_read = scanner.report.bytes_read
+            self.report.stopped_reason = scanner.report.stopped_reason
+            self.report.data_end_offset = scanner.report.data_end_offset
+            self.report.data_crc = scanner.report.data_crc
             f.close()
+
+    def _damaged(self, error: Exception) -> DamagedDriveError:
+        """The error for a read of the seeking reader that failed on damaged bytes: the first
+        damaged chunk or record a scan of the file finds, named by its offset."""
+        with open(self.path, "rb") as f:
+            scanner = RecordScanner(f, self._size)
+            for _ in scanner.records():
+                if scanner.report.damage:
+                    break
+        if scanner.report.damage:
+            where = scanner.report.damage[0].where()
+        else:
+            where = f"the file is damaged ({type(error).__name__}: {error})"
+        return DamagedDriveError(f"{self.path}: {where}; use --recover to skip it")
+
+    def data_crc_ok(self) -> bool | None:
+        """Whether the data-section CRC (when the writer stored one) matches: it also covers the
+        header, metadata and message-index records, which have no CRC of their own. None when no
+        CRC is stored or no DataEnd record was found (recover mode: after a full pass)."""
+        at = self.report.data_end_offset
+        footer = _footer(self._file, self._size)
+        if self._summary is not None and footer is not None:
+            at = footer[0] - _DATA_END.size  # the DataEnd record lies right before the summary
+        if at is None or at < len(MCAP_MAGIC):
+            return None
+        with open(self.path, "rb") as f:
+            f.seek(at)
+            raw = f.read(_DATA_END.size)
+            if len(raw) < _DATA_END.size:
+                return None
+            op, length, crc = _DATA_END.unpack(raw)
+            if op != 0x0F or length != 4:
+                return None
+            return data_section_crc_ok(f, at, crc)
+
+    def known_channels(self) -> tuple[dict[int, str], dict[int, tuple[str, str]]]:
+        """Schema names and (topic, schema) of the channels the CRC-checked summary lists (empty
+        without one): recover mode knows the channels even when the chunk defining them is lost."""
+        if self._summary is None:
+            return {}, {}
+        schemas = {i: sc.name for i, sc in self._summary.schemas.items()}
+        channels = self._summary.channels
+        return schemas, {i: (c.topic, schemas.get(c.schema_id, "")) for i, c in channels.items()}
 
     # --- summary-level facts -----------------------------------------------------------------------
     def topics(self) -> dict[str, str]:
         """topic -> schema name for every channel in the file."""
         if self._seeking is not None:
-            s = self._seeking.get_summary()
+            s = self._summary
             assert s is not None
             return {
-                c.topic: (s.schemas[c.schema_id].name if c.schema_id else "") for c in s.channels.values()
+                c.topic: (s.schemas[c.schema_id].name if c.schema_id in s.schemas else "")
+                for c in s.channels.values()
             }
-        schemas: dict[int, str] = {}
-        out: dict[str, str] = {}
+        schemas, known = self.known_channels()
+        out = {topic: schema for topic, schema in known.values()}
         for rec in self._stream_records():
             if isinstance(rec, Schema):
                 schemas[rec.id] = rec.name
@@ -174,15 +268,19 @@ class Drive:
             records = self._seeking.iter_metadata()
         else:
             records = (r for r in self._stream_records(emit_chunks=True) if isinstance(r, Metadata))
-        for m in records:
-            out.setdefault(m.name, {}).update(m.metadata)
+        try:
+            for m in records:
+                out.setdefault(m.name, {}).update(m.metadata)
+        except Exception as e:  # the mcap library's errors on damaged bytes
+            raise self._damaged(e) from None
         return out
 
     def message_counts(self) -> dict[str, int]:
         """Messages per topic (from the summary statistics, or counted in recover mode)."""
         if self._seeking is not None:
-            s = self._seeking.get_summary()
-            assert s is not None and s.statistics is not None
+            s = self._summary
+            if s is None or s.statistics is None:
+                raise DriveReadError(f"{self.path}: the summary holds no statistics")
             by_id = s.statistics.channel_message_counts
             return {c.topic: int(by_id.get(cid, 0)) for cid, c in s.channels.items()}
         counts: dict[str, int] = {}
@@ -201,12 +299,19 @@ class Drive:
         """Messages of ``topics`` (all when None), ``start_ns <= log_time < end_ns``, in log-time order."""
         wanted = set(topics) if topics is not None else None
         if self._seeking is not None:
-            for schema, channel, msg in self._seeking.iter_messages(
+            messages = self._seeking.iter_messages(
                 topics=sorted(wanted) if wanted is not None else None,
                 starting_at=start_ns,
                 ending_before=end_ns,
                 log_time_order=True,
-            ):
+            )
+            while True:
+                try:
+                    schema, channel, msg = next(messages)
+                except StopIteration:
+                    return
+                except Exception as e:  # the mcap library's and its codecs' errors on damaged bytes
+                    raise self._damaged(e) from None
                 yield DriveMessage(
                     channel.topic,
                     schema.name if schema is not None else "",
@@ -215,14 +320,12 @@ class Drive:
                     msg.sequence,
                     msg.data,
                 )
-            return
         yield from self._recover_messages(wanted, start_ns, end_ns)
 
     def _recover_messages(
         self, wanted: set[str] | None, start_ns: int | None, end_ns: int | None
     ) -> Iterator[DriveMessage]:
-        schemas: dict[int, str] = {}
-        channels: dict[int, tuple[str, str]] = {}
+        schemas, channels = self.known_channels()
         heap: list[tuple[int, int, DriveMessage]] = []
         counter = 0
         last_out = -1
@@ -233,7 +336,10 @@ class Drive:
             elif isinstance(rec, Channel):
                 channels[rec.id] = (rec.topic, schemas.get(rec.schema_id, ""))
             elif isinstance(rec, Message):
-                topic, schema = channels.get(rec.channel_id, ("", ""))
+                if rec.channel_id not in channels:
+                    self.report.orphans += 1
+                    continue
+                topic, schema = channels[rec.channel_id]
                 if wanted is not None and topic not in wanted:
                     continue
                 t = rec.log_time
@@ -274,6 +380,32 @@ def open_drive(path: str | Path, *, recover: bool | None = None, reorder_window_
     return Drive(path, recover=recover, reorder_window_s=reorder_window_s)
 
 
+def check_integrity(path: str | Path, *, recover: bool) -> tuple[str, ...]:
+    """What is damaged in a drive, checked before it is read as data.
+
+    Plain (``recover=False``): a data-section CRC that does not match (it also covers the metadata
+    and index records, which have no CRC of their own) is a :class:`DamagedDriveError`; damaged
+    chunks are found as they are read. Recover: one line per damaged chunk or record a full pass
+    skips (offset, why, time span lost), and the data-section CRC's verdict when it fails.
+    """
+    with open_drive(path, recover=recover if recover else None) as drive:
+        if not drive.recover:
+            if drive.data_crc_ok() is False:
+                raise DamagedDriveError(
+                    f"{drive.path}: data-section CRC mismatch (header, metadata or index bytes "
+                    "differ from what was written); use --recover to read what checks out"
+                )
+            return ()
+        for _ in drive._stream_records():
+            pass
+        lines = [d.describe() for d in drive.report.damage]
+        if drive.summary_problem is not None:
+            lines.insert(0, drive.summary_problem)
+        if not lines and drive.data_crc_ok() is False:  # the CRC covers the chunks too
+            lines.append("data-section CRC mismatch: header, metadata or index bytes differ")
+        return tuple(lines)
+
+
 def iter_decoded(
     path: str | Path,
     topics: Iterable[str],
@@ -298,7 +430,7 @@ def repair_drive(src: str | Path, dst: str | Path, *, compression: str = "zstd")
         raise DriveReadError(f"{src}: repair needs a different output file")
     counts: dict[str, int] = {}
     with open_drive(src, recover=True) as drive, open(dst, "wb") as f:
-        w = Writer(f, compression=COMPRESSIONS[compression])
+        w = Writer(f, compression=COMPRESSIONS[compression], enable_data_crcs=True)
         w.start(profile=lf.PROFILE, library="canopycorr repair")
         schema_ids: dict[int, int] = {}
         channel_ids: dict[int, int] = {}

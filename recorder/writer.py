@@ -84,7 +84,9 @@ class DriveWriter:
         self._max_scan_packets = max_scan_packets  # bounds memory if the azimuth never wraps
         self._lidar_frame_id = lidar_frame_id
         self._file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 - closed in close()
-        self._mcap = Writer(self._file, chunk_size=chunk_size, compression=COMPRESSIONS[compression])
+        self._mcap = Writer(
+            self._file, chunk_size=chunk_size, compression=COMPRESSIONS[compression], enable_data_crcs=True
+        )
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._sequence: dict[str, int] = {}

@@ -173,6 +173,8 @@ class CheckResult:
     drifts: list[Drift]
     rows: int
     updated: bool
+    damaged: tuple[str, ...] = ()
+    """Damaged chunks/records a recover-mode replay skipped (offset, time span lost)."""
 
 
 def check_drive(
@@ -219,5 +221,5 @@ def check_drive(
             table, cfg, n_scans=out.stats.scans, n_points=out.stats.points, drive=drive_info
         )
         gpath.write_text(json.dumps(doc, indent=1, sort_keys=False) + "\n")
-        return CheckResult([], table.height, True)
-    return CheckResult(compare(golden, table, totals), table.height, False)
+        return CheckResult([], table.height, True, out.stats.damaged)
+    return CheckResult(compare(golden, table, totals), table.height, False, out.stats.damaged)

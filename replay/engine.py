@@ -168,6 +168,7 @@ class ReplayStats:
     worker_cpu_s: float = 0.0
     worker_rss_mb: tuple[float, ...] = ()  # the busiest worker's resident memory every few trees
     trees_in_main: int = 0  # trees run by the main process itself (the pool's queue was full)
+    damaged: tuple[str, ...] = ()  # damaged chunks/records skipped in recover mode (offset, span lost)
 
 
 @dataclass(frozen=True, eq=False)
@@ -590,6 +591,9 @@ def run_replay(
     finally:
         if pool is not None:
             pool.close()
+    if config.recover and n_scans == 0:
+        damaged = f"; {len(info.damage)} damaged chunk(s)/record(s) skipped" if info.damage else ""
+        raise ReplayInputError(f"no readable LiDAR data recovered from {path}{damaged}")
     outcomes.sort(key=lambda o: (o.result.tree_id, o.result.model, o.result.distance_m))
     if sink is not None:
         sink.end(outcomes)
@@ -605,6 +609,7 @@ def run_replay(
         worker_cpu_s=worker_cpu,
         worker_rss_mb=worker_rss,
         trees_in_main=in_main if pool is not None else 0,
+        damaged=info.damage,
     )
     return ReplayOutput(outcomes, stats, info, timeline)
 

@@ -8,6 +8,13 @@ chunk: this reader decompresses the chunks that hold the wanted channels and cut
 messages. :func:`iter_indexed` yields them one by one; :func:`iter_indexed_rows` hands them on as
 byte rows per chunk, topic and payload length, for decoding many at once. Files without a summary
 (or without indexes) go through :mod:`recorder.reading`.
+
+Integrity: the summary is used only when its CRC matches (:func:`recorder.reading.read_summary`);
+every chunk's CRC is checked after decompressing it; each indexed message must be a message
+record of its channel with the log time the index gives, and a whole pass must find as many
+messages per channel as the summary statistics count. Anything else is a
+:class:`recorder.reading.DamagedDriveError` naming the file and the chunk's offset (``--recover``
+skips damaged chunks), never a message read from damaged bytes.
 """
 
 from __future__ import annotations
@@ -22,11 +29,15 @@ from pathlib import Path
 
 import numpy as np
 from mcap.data_stream import ReadDataStream
-from mcap.exceptions import McapError
-from mcap.reader import SeekingReader
 from mcap.records import Chunk, ChunkIndex, MessageIndex
+from mcap.summary import Summary
 from numpy.lib.stride_tricks import as_strided
 from numpy.typing import NDArray
+
+from recorder.reading import DamagedDriveError, read_summary
+from recorder.salvage import BadRecord, ChunkHead, chunk_data
+
+_DAMAGE = (struct.error, ValueError, KeyError, IndexError, OverflowError, EOFError)
 
 _OP_MESSAGE = 0x05
 _OP_CHUNK = 0x06
@@ -41,53 +52,103 @@ def iter_indexed(path: str | Path, topics: Iterable[str]) -> Iterator[tuple[str,
     found = _indexed_summary(path, topics)
     if found is None:
         return None
-    chunk_indexes, wanted = found
-    return _iter(Path(path), chunk_indexes, wanted)
+    chunk_indexes, wanted, expected = found
+    return _counted(Path(path), _iter(Path(path), chunk_indexes, wanted), wanted, expected)
 
 
 def _indexed_summary(
     path: str | Path, topics: Iterable[str]
-) -> tuple[list[ChunkIndex], dict[int, str]] | None:
-    """The chunk indexes and the wanted channels (id -> topic) of a file with message indexes;
-    None when it has no summary, no chunk indexes or chunks without their message indexes."""
+) -> tuple[list[ChunkIndex], dict[int, str], dict[int, int] | None] | None:
+    """The chunk indexes, the wanted channels (id -> topic) and their message counts from the
+    statistics, of a file with message indexes; None when it has no summary, no chunk indexes or
+    chunks without their message indexes. A damaged summary is a :class:`DamagedDriveError`."""
     try:
         with Path(path).open("rb") as f:
-            summary = SeekingReader(f).get_summary()
-    except (McapError, struct.error, ValueError, OSError, EOFError):
+            summary, problem = read_summary(f, os.fstat(f.fileno()).st_size)
+    except OSError:
         return None
+    if problem is not None:
+        raise DamagedDriveError(f"{path}: {problem}; use --recover to read it record by record")
     if summary is None or not summary.chunk_indexes:
         return None
     wanted = {cid: ch.topic for cid, ch in summary.channels.items() if ch.topic in set(topics)}
     if any(not ci.message_index_offsets and ci.message_index_length for ci in summary.chunk_indexes):
         return None
-    return summary.chunk_indexes, wanted
+    return summary.chunk_indexes, wanted, _expected_counts(summary, wanted)
+
+
+def _expected_counts(summary: Summary, wanted: dict[int, str]) -> dict[int, int] | None:
+    stats = summary.statistics
+    if stats is None:
+        return None
+    return {cid: int(stats.channel_message_counts.get(cid, 0)) for cid in wanted}
+
+
+def _check_counts(
+    path: Path, got: dict[int, int], wanted: dict[int, str], expected: dict[int, int] | None
+) -> None:
+    """A finished pass must have found every message the statistics count (a damaged message index
+    would drop or repeat some)."""
+    if expected is None:
+        return
+    for cid, n in expected.items():
+        if got.get(cid, 0) != n:
+            raise DamagedDriveError(
+                f"{path}: the message indexes of {wanted[cid]} give {got.get(cid, 0)} messages, the "
+                f"summary statistics {n} (a damaged index); use --recover to read the chunks themselves"
+            )
+
+
+def _counted(
+    path: Path,
+    messages: Iterator[tuple[str, int, bytes, int]],
+    wanted: dict[int, str],
+    expected: dict[int, int] | None,
+) -> Iterator[tuple[str, int, bytes]]:
+    got: dict[int, int] = {}
+    for topic, t, data, cid in messages:
+        got[cid] = got.get(cid, 0) + 1
+        yield topic, t, data
+    _check_counts(path, got, wanted, expected)
 
 
 def _iter(
     path: Path, chunk_indexes: list[ChunkIndex], wanted: dict[int, str]
-) -> Iterator[tuple[str, int, bytes]]:
+) -> Iterator[tuple[str, int, bytes, int]]:
     with path.open("rb") as f:
         for ci in chunk_indexes:
             offsets = {cid: off for cid, off in ci.message_index_offsets.items() if cid in wanted}
             if not offsets:
                 continue
-            entries: list[tuple[int, int, int]] = []
-            for cid, off in offsets.items():
-                f.seek(off + 1 + 8)  # skip the MessageIndex record's opcode and length
-                index = MessageIndex.read(ReadDataStream(f))
-                entries.extend((t, o, cid) for t, o in index.records)
-            f.seek(ci.chunk_start_offset + 1 + 8)
-            chunk = Chunk.read(ReadDataStream(f))
-            data = memoryview(_decompress(chunk, path))
-            entries.sort()
-            for log_time, offset, cid in entries:
-                opcode, length, channel_id, _seq, _log, _pub = _HEAD.unpack_from(data, offset)
-                if opcode != _OP_MESSAGE or channel_id != cid:
-                    raise McapError(
-                        f"{path}: message index of channel {cid} points at offset {offset} wrongly"
-                    )
-                start = offset + _HEAD.size
-                yield wanted[cid], log_time, bytes(data[start : offset + 9 + length])
+            at = ci.chunk_start_offset
+            try:
+                entries: list[tuple[int, int, int]] = []
+                for cid, off in offsets.items():
+                    f.seek(off + 1 + 8)  # skip the MessageIndex record's opcode and length
+                    index = MessageIndex.read(ReadDataStream(f))
+                    entries.extend((t, o, cid) for t, o in index.records)
+                f.seek(at + 1 + 8)
+                chunk = Chunk.read(ReadDataStream(f))
+                data = memoryview(_decompress(chunk, path, at))
+                entries.sort()
+                out = []
+                for log_time, offset, cid in entries:
+                    opcode, length, channel_id, _seq, log, _pub = _HEAD.unpack_from(data, offset)
+                    end = offset + 9 + length
+                    if opcode != _OP_MESSAGE or channel_id != cid or log != log_time or end > len(data):
+                        raise DamagedDriveError(
+                            f"{path}: message index of channel {cid} points at offset {offset} wrongly "
+                            f"(chunk at offset {at}); use --recover to read the chunks themselves"
+                        )
+                    out.append((wanted[cid], log_time, bytes(data[offset + _HEAD.size : end]), cid))
+            except DamagedDriveError:
+                raise
+            except _DAMAGE as exc:
+                raise DamagedDriveError(
+                    f"{path}: chunk at offset {at} or its message indexes are damaged "
+                    f"({type(exc).__name__}: {exc}); use --recover to skip it"
+                ) from None
+            yield from out
 
 
 @dataclass(frozen=True, eq=False)
@@ -142,11 +203,24 @@ def iter_indexed_rows(
     found = _indexed_summary(path, topics)
     if found is None:
         return None
-    chunk_indexes, wanted = found
+    chunk_indexes, wanted, expected = found
     if not all(_index_after_chunk(ci) for ci in chunk_indexes):
         return None
     n_threads = max(1, min(2, os.cpu_count() or 1)) if threads is None else max(1, threads)
-    return _iter_rows(Path(path), chunk_indexes, wanted, n_threads)
+    rows = _iter_rows(Path(path), chunk_indexes, wanted, n_threads)
+    return _rows_counted(Path(path), rows, wanted, expected)
+
+
+def _rows_counted(
+    path: Path, chunks: Iterator[ChunkRows], wanted: dict[int, str], expected: dict[int, int] | None
+) -> Iterator[ChunkRows]:
+    by_topic = {topic: cid for cid, topic in wanted.items()}
+    got: dict[int, int] = {}
+    for chunk in chunks:
+        for topic, n in chunk.counts.items():
+            got[by_topic[topic]] = got.get(by_topic[topic], 0) + n
+        yield chunk
+    _check_counts(path, got, wanted, expected)
 
 
 def _index_after_chunk(ci: ChunkIndex) -> bool:
@@ -159,7 +233,7 @@ def _index_after_chunk(ci: ChunkIndex) -> bool:
 def _parse_index(blob: memoryview, at: int, cid: int, offset: int, path: Path) -> NDArray[np.void]:
     """The (log time, offset) entries of the MessageIndex record at ``blob[at:]`` (file ``offset``)."""
     if at < 0 or at + _INDEX_HEAD.size > len(blob):
-        raise McapError(f"{path}: message index of channel {cid} at offset {offset} is truncated")
+        raise DamagedDriveError(f"{path}: message index of channel {cid} at offset {offset} is truncated")
     opcode, _length, channel, n_bytes = _INDEX_HEAD.unpack_from(blob, at)
     body = blob[at + _INDEX_HEAD.size : at + _INDEX_HEAD.size + n_bytes]
     if (
@@ -168,7 +242,7 @@ def _parse_index(blob: memoryview, at: int, cid: int, offset: int, path: Path) -
         or len(body) != n_bytes
         or n_bytes % _INDEX_ENTRY.itemsize
     ):
-        raise McapError(f"{path}: message index of channel {cid} at offset {offset} is not one")
+        raise DamagedDriveError(f"{path}: message index of channel {cid} at offset {offset} is not one")
     return np.frombuffer(bytes(body), dtype=_INDEX_ENTRY)  # a copy: no view of the file kept
 
 
@@ -206,34 +280,43 @@ def _load_rows(
     wanted: dict[int, str],
 ) -> ChunkRows:
     start = ci.chunk_start_offset
-    view = memoryview(os.pread(fd, ci.chunk_length + ci.message_index_length, start))
-    if len(view) < ci.chunk_length:
-        raise McapError(f"{path}: chunk at offset {start} runs past the end of the file")
-    compression, records, size = _chunk_records(view, ci, path)
-    indexes = {cid: _parse_index(view, off - start, cid, off, path) for cid, off in offsets.items()}
-    return _chunk_rows(path, _decompress_records(compression, records, size, path), indexes, wanted)
-
-
-def _chunk_records(view: memoryview, ci: ChunkIndex, path: Path) -> tuple[str, memoryview, int]:
-    """(compression, compressed records, uncompressed size) of the Chunk record at ``view[0:]``,
-    without copying the records (the fields as the MCAP specification lays them out)."""
     try:
-        opcode, _length, _start, _end, size, _crc, n_name = _CHUNK_HEAD.unpack_from(view, 0)
+        view = memoryview(os.pread(fd, ci.chunk_length + ci.message_index_length, start))
+        if len(view) < ci.chunk_length:
+            raise DamagedDriveError(f"{path}: chunk at offset {start} runs past the end of the file")
+        head, records = _chunk_records(view, ci, path)
+        indexes = {cid: _parse_index(view, off - start, cid, off, path) for cid, off in offsets.items()}
+        return _chunk_rows(path, _checked(head, records, path, start), indexes, wanted, start)
+    except DamagedDriveError:
+        raise
+    except (*_DAMAGE, MemoryError) as exc:
+        raise DamagedDriveError(
+            f"{path}: chunk at offset {start} or its message indexes are damaged "
+            f"({type(exc).__name__}: {exc}); use --recover to skip it"
+        ) from None
+
+
+def _chunk_records(view: memoryview, ci: ChunkIndex, path: Path) -> tuple[ChunkHead, memoryview]:
+    """(fields, compressed records) of the Chunk record at ``view[0:]``, without copying the
+    records (the fields as the MCAP specification lays them out)."""
+    try:
+        opcode, _length, t0, t1, size, crc, n_name = _CHUNK_HEAD.unpack_from(view, 0)
         compression = bytes(view[_CHUNK_HEAD.size : _CHUNK_HEAD.size + n_name]).decode()
         at = _CHUNK_HEAD.size + n_name
         (n_records,) = _U64.unpack_from(view, at)
     except (struct.error, UnicodeDecodeError) as exc:
-        raise McapError(f"{path}: chunk at offset {ci.chunk_start_offset} is truncated ({exc})") from exc
+        at = ci.chunk_start_offset
+        raise DamagedDriveError(f"{path}: chunk at offset {at} is truncated ({exc})") from exc
     records = view[at + 8 : at + 8 + n_records]
     if opcode != _OP_CHUNK or len(records) != n_records or at + 8 + n_records > ci.chunk_length:
-        raise McapError(
+        raise DamagedDriveError(
             f"{path}: no chunk record of {ci.chunk_length} bytes at offset {ci.chunk_start_offset}"
         )
-    return compression, records, size
+    return ChunkHead(t0, t1, size, crc, compression, at + 8, n_records), records
 
 
 def _chunk_rows(
-    path: Path, raw: bytes, indexes: dict[int, NDArray[np.void]], wanted: dict[int, str]
+    path: Path, raw: bytes, indexes: dict[int, NDArray[np.void]], wanted: dict[int, str], at: int
 ) -> ChunkRows:
     data = np.frombuffer(raw, dtype=np.uint8)
     counts: dict[str, int] = {}
@@ -248,16 +331,18 @@ def _chunk_rows(
             continue
         bad = (offset < 0) | (offset + _HEAD.size > data.size)
         if bad.any():
-            raise McapError(
+            raise DamagedDriveError(
                 f"{path}: message index of channel {cid} points at offset {int(offset[bad][0])} wrongly"
             )
         head = _rows_at(data, offset, _HEAD.size).view(_HEAD_DTYPE)[:, 0]
         bad = (head["opcode"] != _OP_MESSAGE) | (head["channel"] != cid)
+        bad |= head["log"].astype(np.int64) != log_time
         length = head["length"].astype(np.int64) - _HEAD_AFTER_LENGTH
         bad |= (length < 0) | (offset + _HEAD.size + length > data.size)
         if bad.any():
-            raise McapError(
-                f"{path}: message index of channel {cid} points at offset {int(offset[bad][0])} wrongly"
+            raise DamagedDriveError(
+                f"{path}: message index of channel {cid} points at offset {int(offset[bad][0])} wrongly "
+                f"(chunk at offset {at}); use --recover to read the chunks themselves"
             )
         start = offset + _HEAD.size
         rank = np.arange(offset.size, dtype=np.int64)
@@ -279,19 +364,24 @@ def _rows_at(data: NDArray[np.uint8], starts: NDArray[np.int64], width: int) -> 
     return windows[starts]
 
 
-def _decompress(chunk: Chunk, path: Path) -> bytes:
-    return _decompress_records(chunk.compression, chunk.data, chunk.uncompressed_size, path)
+def _decompress(chunk: Chunk, path: Path, at: int) -> bytes:
+    head = ChunkHead(
+        chunk.message_start_time,
+        chunk.message_end_time,
+        chunk.uncompressed_size,
+        chunk.uncompressed_crc,
+        chunk.compression,
+        0,
+        len(chunk.data),
+    )
+    return _checked(head, chunk.data, path, at)
 
 
-def _decompress_records(compression: str, data: bytes | memoryview, size: int, path: Path) -> bytes:
-    if compression == "zstd":
-        import zstandard
-
-        return bytes(zstandard.decompress(data, size))
-    if compression == "lz4":
-        import lz4.frame
-
-        return bytes(lz4.frame.decompress(data))
-    if compression == "":
-        return bytes(data)
-    raise McapError(f"{path}: chunk compression {compression!r} is not supported")
+def _checked(head: ChunkHead, data: bytes | memoryview, path: Path, at: int) -> bytes:
+    """The chunk's decompressed records, their size and CRC checked (:mod:`recorder.salvage`)."""
+    try:
+        return chunk_data(head, data)
+    except BadRecord as bad:
+        raise DamagedDriveError(
+            f"{path}: chunk at offset {at} is damaged ({bad.reason}); use --recover to skip it"
+        ) from None

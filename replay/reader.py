@@ -26,7 +26,7 @@ from canopycorr.errors import CanopycorrError
 from canopycorr.frames import BODY_FRAME, LIDAR_FRAME, Transform, study_mount
 from canopycorr.timeline import InsTimeline
 from recorder import logformat as lf
-from recorder.reading import DriveReadError, open_drive
+from recorder.reading import DriveReadError, check_integrity, open_drive
 from recorder.records import InsSolution
 from replay.errors import ReplayError
 from replay.indexed import iter_indexed, iter_indexed_rows
@@ -109,6 +109,8 @@ class DriveInfo:
     site: str | None
     nozzle_distances_m: tuple[float, ...] | None
     simulated: bool
+    damage: tuple[str, ...] = ()
+    """Damaged chunks and records a recover-mode read skips (offset, why, time span lost)."""
 
 
 class RawMessage(NamedTuple):
@@ -146,7 +148,10 @@ def iter_messages(
 
 
 def read_drive_info(path: str | Path, *, recover: bool = False) -> DriveInfo:
-    """Metadata of the drive: mount extrinsic, LiDAR model, site, distances, whether simulated."""
+    """Metadata of the drive: mount extrinsic, LiDAR model, site, distances, whether simulated,
+    and its damage (:func:`recorder.reading.check_integrity`: plain mode refuses a file whose
+    data-section CRC fails, recover mode lists what it will skip)."""
+    damage = check_integrity(path, recover=recover)
     with open_drive(path, recover=recover) as drive:
         meta = drive.metadata()
     mount_rec = meta.get(lf.METADATA_MOUNT, {})
@@ -169,7 +174,7 @@ def read_drive_info(path: str | Path, *, recover: bool = False) -> DriveInfo:
     model = meta.get(lf.METADATA_LIDAR, {}).get(lf.KEY_MODEL) or None
     site = meta.get(lf.METADATA_RECORDING, {}).get(lf.KEY_SITE) or None
     simulated = lf.METADATA_TRUTH in meta or lf.METADATA_SIMULATION in meta
-    return DriveInfo(meta, mount, model, site, distances, simulated)
+    return DriveInfo(meta, mount, model, site, distances, simulated, damage)
 
 
 def is_decoder_model(name: str) -> bool:

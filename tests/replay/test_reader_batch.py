@@ -7,12 +7,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from mcap.exceptions import McapError
 from mcap.writer import CompressionType, Writer
 from replay_fixtures import sim_drive
 from scipy.spatial.transform import Rotation
 
 from recorder import logformat as lf
+from recorder.reading import DamagedDriveError
 from recorder.records import InsSolution
 from replay.indexed import iter_indexed, iter_indexed_rows
 from replay.reader import (
@@ -107,13 +107,18 @@ def test_indexed_rows_hold_the_messages_iter_indexed_yields(sim_cache: Path) -> 
 
 
 def _write(
-    path: Path, ins: list[bytes], poses: list[bytes], *, compression: CompressionType = CompressionType.ZSTD
+    path: Path,
+    ins: list[bytes],
+    poses: list[bytes],
+    *,
+    compression: CompressionType = CompressionType.ZSTD,
+    crcs: bool = True,
 ) -> list[tuple[str, int]]:
     """A small MCAP file of /ins/solution and /truth/pose payloads as given (several chunks, with
     message indexes); returns (topic, log time) of every message in order."""
     written = []
     with path.open("wb") as f:
-        w = Writer(f, chunk_size=2048, compression=compression)
+        w = Writer(f, chunk_size=2048, compression=compression, enable_crcs=crcs)
         w.start(profile=lf.PROFILE, library="test")
         ids = {}
         for topic, schema in (
@@ -202,10 +207,17 @@ def test_no_ins_and_no_truth(tmp_path: Path) -> None:
     assert read_truth(path) is None
 
 
-def test_index_pointing_at_no_message_is_refused_as_one_by_one(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("crcs", "found"), [(False, "points at offset"), (True, r"is damaged \(CRC mismatch\)")]
+)
+def test_index_pointing_at_no_message_is_refused_as_one_by_one(
+    tmp_path: Path, crcs: bool, found: str
+) -> None:
+    """Without chunk CRCs the index check finds it; with them (every recorder file) the CRC does
+    first. Either way the project's own error, the same from both readers."""
     ins = _ins_payloads(30)
     path = tmp_path / "bad-index.mcap"
-    _write(path, ins, _pose_payloads(30), compression=CompressionType.NONE)
+    _write(path, ins, _pose_payloads(30), compression=CompressionType.NONE, crcs=crcs)
     raw = bytearray(path.read_bytes())
     at = raw.index(ins[11]) - 31  # the Message record's opcode (payload after a 31-byte head)
     assert raw[at] == 0x05
@@ -213,8 +225,9 @@ def test_index_pointing_at_no_message_is_refused_as_one_by_one(tmp_path: Path) -
     path.write_bytes(bytes(raw))
     one_by_one = iter_indexed(path, [lf.TOPIC_INS_SOLUTION])
     assert one_by_one is not None
-    with pytest.raises(McapError, match="points at offset") as expected:
+    with pytest.raises(DamagedDriveError, match=found) as expected:
         list(one_by_one)
-    with pytest.raises(McapError) as got:
+    with pytest.raises(DamagedDriveError) as got:
         read_ins(path)
     assert str(got.value) == str(expected.value)
+    assert "chunk at offset" in str(got.value) and "--recover" in str(got.value)
