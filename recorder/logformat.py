@@ -711,10 +711,13 @@ def check_vlp16_data_packet(packet: bytes) -> str | None:
 
 
 def check_vlp16_position_packet(packet: bytes) -> str | None:
-    """Why ``packet`` is not a VLP-16 position packet (size), or None if it is."""
+    """Why ``packet`` is not a VLP-16 position packet (size, fields, NMEA sentence and checksum:
+    :func:`recorder.protocols.position.position_packet_problem`), or None if it is."""
     if len(packet) != VLP16_POSITION_SIZE:
         return f"size {len(packet)} bytes, expected {VLP16_POSITION_SIZE}"
-    return None
+    from recorder.protocols.position import position_packet_problem
+
+    return position_packet_problem(packet)
 
 
 # --- batch decoding (many messages of one topic at once) --------------------------------------------

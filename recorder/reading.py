@@ -198,9 +198,9 @@ class Drive:
             self.report.data_crc = scanner.report.data_crc
             f.close()
 
-    def _damaged(self, error: Exception) -> DamagedDriveError:
-        """The error for a read of the seeking reader that failed on damaged bytes: the first
-        damaged chunk or record a scan of the file finds, named by its offset."""
+    def _damaged(self, error: Exception | str) -> DamagedDriveError:
+        """The error for a read that failed on damaged bytes (or a failed check, ``error`` then
+        saying which): the first damaged chunk or record a scan of the file finds, by offset."""
         with open(self.path, "rb") as f:
             scanner = RecordScanner(f, self._size)
             for _ in scanner.records():
@@ -208,6 +208,8 @@ class Drive:
                     break
         if scanner.report.damage:
             where = scanner.report.damage[0].where()
+        elif isinstance(error, str):
+            where = error
         else:
             where = f"the file is damaged ({type(error).__name__}: {error})"
         return DamagedDriveError(f"{self.path}: {where}; use --recover to skip it")
@@ -391,9 +393,9 @@ def check_integrity(path: str | Path, *, recover: bool) -> tuple[str, ...]:
     with open_drive(path, recover=recover if recover else None) as drive:
         if not drive.recover:
             if drive.data_crc_ok() is False:
-                raise DamagedDriveError(
-                    f"{drive.path}: data-section CRC mismatch (header, metadata or index bytes "
-                    "differ from what was written); use --recover to read what checks out"
+                raise drive._damaged(
+                    "data-section CRC mismatch (header, metadata or index bytes differ from what was "
+                    "written; every chunk checks out)"
                 )
             return ()
         for _ in drive._stream_records():

@@ -218,7 +218,7 @@ class RecordScanner:
         pos = len(MCAP_MAGIC)
         while True:
             if pos + 9 > self._size:
-                self.report.stopped_reason = _cut_off(pos, self._size, "record head")
+                self.report.stopped_reason = _cut_off(pos, self._size, "truncated record (its head)")
                 return
             try:
                 records, nxt, done = self._record_at(pos, trusted=True)
@@ -236,7 +236,8 @@ class RecordScanner:
                     continue
                 resume = self._skip_to(pos)
                 if resume is None:
-                    self.report.stopped_reason = _cut_off(pos, self._size, f"{bad.what} ({bad.reason})")
+                    kind = f"EndOfFile ({bad.what}: {bad.reason})"
+                    self.report.stopped_reason = _cut_off(pos, self._size, kind)
                     return
                 self.report.damage.append(Damage(pos, resume, bad.what, bad.reason, after))
                 self._open_damage = len(self.report.damage) - 1
@@ -375,11 +376,9 @@ class RecordScanner:
         return None
 
 
-def _cut_off(pos: int, size: int, what: str) -> str:
-    return (
-        f"truncated {what}: the file ends or breaks after offset {pos} of {size} bytes "
-        "(the last complete record)"
-    )
+def _cut_off(pos: int, size: int, kind: str) -> str:
+    """Why a read stopped early (the names the mcap library's stream reader gave these cases)."""
+    return f"{kind}: the file ends or breaks after offset {pos} of {size} bytes (the last complete record)"
 
 
 def data_section_crc_ok(f: IO[bytes], data_end_offset: int, stored: int) -> bool | None:

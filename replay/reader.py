@@ -536,7 +536,7 @@ def build_timeline(
             min_step_m=min_step_m,
         )
     except CanopycorrError as exc:
-        raise ReplayInputError(f"INS timeline: {exc}") from exc
+        raise ReplayInputError(f"INS timeline ({samples.source}): {exc}") from exc
 
 
 #: Truth poses decoded at a time when the file has no message indexes (5 s at 200 Hz).
@@ -584,12 +584,28 @@ def _decode_poses(
 ) -> lf.PoseArrays:
     """Equal-length byte rows or any payloads, decoded at once; a bad one named by its log time."""
     try:
-        if isinstance(rows, list):
-            return lf.decode_pose_stamped_batch(rows)
-        return lf.decode_pose_stamped_rows(rows)
+        poses = (
+            lf.decode_pose_stamped_batch(rows)
+            if isinstance(rows, list)
+            else lf.decode_pose_stamped_rows(rows)
+        )
     except lf.BatchDecodeError as exc:
         t = int(log_times[exc.index])
         raise ReplayInputError(f"{path}: {lf.TOPIC_TRUTH_POSE} at log time {t} ns: {exc.error}") from exc
+    # checked here, before scipy sees them: a zero or non-finite quaternion is no rotation
+    q = poses.quaternion_xyzw
+    norm = np.linalg.norm(q, axis=1) if q.size else np.zeros(0)
+    bad = ~(np.isfinite(q).all(axis=1) & (np.abs(norm - 1.0) <= 1e-3)) | ~np.isfinite(poses.translation).all(
+        axis=1
+    )
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise ReplayInputError(
+            f"{path}: {lf.TOPIC_TRUTH_POSE} at log time {int(log_times[i])} ns: pose.orientation "
+            f"{q[i].tolist()} is not a unit quaternion (norm {norm[i]:.6g}) or pose.position "
+            f"{poses.translation[i].tolist()} is not finite"
+        )
+    return poses
 
 
 def read_truth(path: str | Path, *, recover: bool = False) -> TruthTrack | None:

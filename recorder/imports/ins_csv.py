@@ -62,14 +62,27 @@ def _float(row: dict[str, str], col: str, where: str, *, required: bool) -> floa
         raise InsCsvError(f"{where}: column {col!r} holds {raw!r}, not a number") from None
 
 
+#: What the log format's integer fields hold (docs/log-format.md): GPS milliseconds of a week
+#: (-1: not sent), the device status code (int32), device time in ns (int64).
+_INT_RANGES = {
+    "gps_ms_of_week": (-1, 7 * 86_400_000 - 1),
+    "status": (-(2**31), 2**31 - 1),
+    "time_utc_ns": (-(2**63), 2**63 - 1),
+}
+
+
 def _int(row: dict[str, str], col: str, where: str, default: int) -> int:
     raw = (row.get(col) or "").strip()
     if not raw:
         return default
     try:
-        return int(raw)
+        value = int(raw)
     except ValueError:
         raise InsCsvError(f"{where}: column {col!r} holds {raw!r}, not an integer") from None
+    lo, hi = _INT_RANGES[col]
+    if not lo <= value <= hi:
+        raise InsCsvError(f"{where}: column {col!r} holds {value}, outside [{lo}, {hi}]")
+    return value
 
 
 _RANGES = {

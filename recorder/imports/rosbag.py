@@ -97,6 +97,9 @@ def _deserialised(reader: AnyReader, conns: list[Any], bag: Path) -> Iterator[tu
     except (AnyReaderError, SerdeError, sqlite3.Error, OSError, ValueError, KeyError) as e:
         where = f"message {index}" + (f" ({topic})" if topic else "")
         raise BagError(f"{bag}: {where} cannot be read ({type(e).__name__}: {e})") from None
+    except Exception as e:
+        where = f"message {index}" + (f" ({topic})" if topic else "")
+        raise BagError(f"{bag}: {where} cannot be read ({type(e).__name__}: {e})") from None
 
 
 def import_rosbag(
@@ -116,8 +119,8 @@ def import_rosbag(
     try:
         reader = AnyReader([bag], default_typestore=_typestore())
         reader.open()
-    except (AnyReaderError, OSError) as e:
-        raise BagError(f"{bag}: cannot open as a ROS 2 bag ({e})") from None
+    except Exception as e:  # rosbags raises what its parsers meet on a damaged or cut-off bag
+        raise BagError(f"{bag}: cannot open as a ROS 2 bag ({type(e).__name__}: {e})") from None
     try:
         conns = [c for c in reader.connections if c.msgtype in (MSGTYPE_SCAN, MSGTYPE_IMU, MSGTYPE_FIX)]
         report.topics = {c.topic: c.msgtype for c in conns}

@@ -85,6 +85,32 @@ def encode_position_packet(packet: PositionPacket) -> bytes:
     return bytes(buf)
 
 
+def position_packet_problem(payload: bytes | bytearray | memoryview) -> str | None:
+    """Why ``payload`` is no VLP-16 position packet (size, fields, NMEA), or None if it is one.
+
+    The NMEA field must be NUL-padded ASCII holding one sentence whose checksum matches, or be
+    empty: a VLP-16 with no GPS receiver attached sends position packets with an all-NUL field
+    (every position packet of both real captures in the test data).
+    """
+    from recorder.protocols.nmea import split_sentence
+
+    try:
+        packet = decode_position_packet(payload)
+    except ProtocolError as exc:
+        return str(exc).removeprefix("position packet: ")
+    field = bytes(payload[NMEA_OFFSET : NMEA_OFFSET + NMEA_FIELD_SIZE])
+    end = field.find(b"\0")
+    if end >= 0 and field[end:].strip(b"\0"):
+        return f"offset {NMEA_OFFSET + end}: bytes after the NMEA sentence's NUL padding"
+    if not packet.nmea:
+        return None
+    try:
+        split_sentence(packet.nmea)
+    except ProtocolError as exc:
+        return f"offset {NMEA_OFFSET}: {exc}"
+    return None
+
+
 def decode_position_packet(payload: bytes | bytearray | memoryview) -> PositionPacket:
     """Parse a 512-byte payload; raises :class:`ProtocolError` on a wrong size or bad field."""
     if len(payload) != POSITION_PACKET_SIZE:

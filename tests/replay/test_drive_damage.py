@@ -118,7 +118,7 @@ def test_a_flipped_metadata_length_loses_nothing_in_recover_mode(drive: Path, tm
         assert [x.offset for x in d.report.damage] == [offset]
     assert messages(bad, recover=True) == messages(drive, recover=True)
     # the data-section CRC covers what has no CRC of its own: plain reading refuses the file
-    with pytest.raises(DamagedDriveError, match="data-section CRC mismatch"):
+    with pytest.raises(DamagedDriveError, match=rf"metadata record at offset {offset} is damaged.*--recover"):
         read_drive_info(bad)
 
 
@@ -126,7 +126,9 @@ def test_a_changed_metadata_value_is_caught_by_the_data_section_crc(drive: Path,
     raw = drive.read_bytes()
     at = raw.index(lf.LOG_FORMAT_VERSION.encode(), 0, chunks(drive)[0][0])
     bad = damaged(drive, tmp_path / "value.mcap", at, xor=0x01)
-    with pytest.raises(DamagedDriveError, match="data-section CRC mismatch.*--recover"):
+    with pytest.raises(
+        DamagedDriveError, match=r"data-section CRC mismatch.*every chunk checks out.*--recover"
+    ):
         check_integrity(bad, recover=False)
     info = drive_info(bad)
     assert info.data_crc_ok is False and not info.intact and "DAMAGED" in format_info(info)
