@@ -4,7 +4,7 @@
 with 64; seeded), each run through the ``canopycorr`` command in this process. A run ends in a
 clean error (exit 2, one line), ok, drift (check's exit 1) or a traceback (an exception escaping
 the command). An ok or drift run whose output differs from the intact file's without naming the
-damage is counted as *silent*.
+damage is counted as *silent*; the others as "same as intact" or "damage reported".
 
     python -m benchmarks.fuzz_drive [--copies 50] [--seed 0] [--duration 30] [--keep DIR]
 """
@@ -89,7 +89,7 @@ def fuzz(
             ):
                 outcome = f"{outcome} SILENT"
             tally[command][outcome] += 1
-            if outcome != "ok" or verbose:
+            if not outcome.startswith("ok") or "SILENT" in outcome or verbose:
                 last = (text.strip().splitlines() or [""])[-1][:200]
                 print(f"  copy {i} ({n} bytes) {command}: {outcome}: {last}", flush=True)
         bad.unlink()
@@ -105,7 +105,15 @@ def main_(argv: list[str] | None = None) -> None:
     args = p.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         tally = fuzz(args.copies, args.seed, args.duration, Path(tmp), verbose=args.verbose)
-    kinds = ["clean error", "ok", "drift", "ok SILENT", "drift SILENT", "traceback"]
+    kinds = [
+        "clean error",
+        "ok, same as intact",
+        "ok, damage reported",
+        "drift, damage reported",
+        "ok SILENT",
+        "drift SILENT",
+        "traceback",
+    ]
     print(f"| command | runs | {' | '.join(kinds)} |")
     print("|---|---|" + "---|" * len(kinds))
     for command, c in tally.items():

@@ -17,6 +17,7 @@ reads it record by record.
 from __future__ import annotations
 
 import heapq
+import itertools
 import os
 import struct
 import zlib
@@ -390,7 +391,7 @@ def check_integrity(path: str | Path, *, recover: bool) -> tuple[str, ...]:
     chunks are found as they are read. Recover: one line per damaged chunk or record a full pass
     skips (offset, why, time span lost), and the data-section CRC's verdict when it fails.
     """
-    with open_drive(path, recover=recover if recover else None) as drive:
+    with open_drive(path, recover=recover) as drive:
         if not drive.recover:
             if drive.data_crc_ok() is False:
                 raise drive._damaged(
@@ -425,7 +426,8 @@ def repair_drive(src: str | Path, dst: str | Path, *, compression: str = "zstd")
     """Rewrite every complete record of a drive that lost its summary into a new, indexed file.
 
     Tools without a recover mode (rosbags, ROS 2) then read it. Schemas, channels, messages (in
-    file order, times untouched) and metadata records are copied. Returns messages per topic.
+    file order, times untouched) and metadata records are copied; damaged chunks and records are
+    skipped (as recover mode does) and listed in the repair record. Returns messages per topic.
     """
     src, dst = Path(src), Path(dst)
     if src.resolve() == dst.resolve():
@@ -437,10 +439,14 @@ def repair_drive(src: str | Path, dst: str | Path, *, compression: str = "zstd")
         schema_ids: dict[int, int] = {}
         channel_ids: dict[int, int] = {}
         topics: dict[int, str] = {}
-        for rec in drive._stream_records():
-            if isinstance(rec, Schema):
+        known = drive._summary  # a CRC-checked summary defines channels a lost chunk held
+        records: Iterable[Any] = drive._stream_records()
+        if known is not None:
+            records = itertools.chain(known.schemas.values(), known.channels.values(), records)
+        for rec in records:
+            if isinstance(rec, Schema) and rec.id not in schema_ids:
                 schema_ids[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
-            elif isinstance(rec, Channel):
+            elif isinstance(rec, Channel) and rec.id not in channel_ids:
                 channel_ids[rec.id] = w.register_channel(
                     rec.topic, rec.message_encoding, schema_ids.get(rec.schema_id, 0), rec.metadata
                 )
@@ -453,10 +459,11 @@ def repair_drive(src: str | Path, dst: str | Path, *, compression: str = "zstd")
                 counts[topic] = counts.get(topic, 0) + 1
             elif isinstance(rec, Metadata):
                 w.add_metadata(rec.name, dict(rec.metadata))
-        w.add_metadata(
-            lf.METADATA_REPAIR,
-            {lf.KEY_REPAIR_SOURCE: src.name, lf.KEY_REPAIR_STOPPED: drive.report.stopped_reason},
-        )
+        stopped = drive.report.stopped_reason
+        if drive.report.damage:
+            skipped = "; ".join(d.describe() for d in drive.report.damage)
+            stopped += f"; {len(drive.report.damage)} damaged chunk(s)/record(s) skipped: {skipped}"
+        w.add_metadata(lf.METADATA_REPAIR, {lf.KEY_REPAIR_SOURCE: src.name, lf.KEY_REPAIR_STOPPED: stopped})
         w.finish()
     return counts
 

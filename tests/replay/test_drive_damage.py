@@ -12,7 +12,7 @@ from replay_fixtures import sim_drive
 
 from recorder import logformat as lf
 from recorder.info import drive_info, format_info
-from recorder.reading import DamagedDriveError, DriveReadError, check_integrity, open_drive
+from recorder.reading import DamagedDriveError, DriveReadError, check_integrity, open_drive, repair_drive
 from recorder.salvage import MCAP_MAGIC
 from replay.engine import ReplayConfig, run_replay
 from replay.reader import ReplayInputError, iter_scans, read_drive_info, read_ins
@@ -158,3 +158,18 @@ def test_recover_that_finds_nothing_fails(drive: Path, tmp_path: Path) -> None:
     garbage.write_bytes(MCAP_MAGIC + bytes(np.random.default_rng(3).integers(0, 256, 5000, dtype=np.uint8)))
     with pytest.raises(DriveReadError, match="no readable messages recovered from"):
         drive_info(garbage, recover=True)
+
+
+def test_repair_skips_a_lost_first_chunk_and_says_so(drive: Path, tmp_path: Path) -> None:
+    """The first chunk defines every channel: its loss still leaves the others' messages."""
+    offset, length, _, end = chunks(drive)[0]
+    bad = damaged(drive, tmp_path / "first.mcap", offset + length // 2)
+    fixed = tmp_path / "fixed.mcap"
+    counts = repair_drive(bad, fixed)
+    intact = messages(drive, recover=False)
+    got = messages(fixed, recover=False)
+    assert set(got) <= set(intact) and sum(counts.values()) == len(got)
+    assert set(got) >= {m for m in intact if m[1] > end} and len(got) < len(intact)
+    with open_drive(fixed) as d:
+        stopped = d.metadata()[lf.METADATA_REPAIR][lf.KEY_REPAIR_STOPPED]
+    assert stopped.startswith("footer; 1 damaged chunk(s)/record(s) skipped") and str(offset) in stopped
