@@ -115,7 +115,7 @@ def _check(args: argparse.Namespace) -> int:
     workers = default_workers() if args.workers is None else args.workers
     result = check_drive(args.drive, args.golden, update=args.update, recover=args.recover, workers=workers)
     for line in result.damaged:
-        print(f"{args.drive}: DAMAGED, skipped: {line}", file=sys.stderr)
+        print(f"{args.drive}: DAMAGED: {line}", file=sys.stderr)
     if result.updated:
         print(f"wrote {args.golden} ({result.rows} rows)")
         return EXIT_OK

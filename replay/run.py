@@ -31,7 +31,7 @@ class ReplayFiles:
             f"{s.scans} scans, {s.points} points, INS from {s.ins_source}; "
             f"{s.trees_processed} of {s.trees_found} trees processed, {self.table.height} result rows"
         ]
-        lines += [f"  DAMAGED, skipped: {line}" for line in s.damaged]
+        lines += [f"  DAMAGED: {line}" for line in s.damaged]
         lines += [f"  skipped: {reason}" for reason in s.skipped[:10]]
         if len(s.skipped) > 10:
             lines.append(f"  ... {len(s.skipped) - 10} more skipped")

@@ -57,13 +57,19 @@ def chunks(path: Path) -> list[tuple[int, int, int, int]]:
     return out
 
 
+def full_chunk(path: Path, rank: int = 0) -> tuple[int, int, int, int]:
+    """The ``rank``-th largest chunk after the first: one that holds every topic (the recorder
+    also closes small chunks when it flushes, whose contents depend on the machine's load)."""
+    return sorted(chunks(path)[1:], key=lambda c: -c[1])[rank]
+
+
 def messages(path: Path, recover: bool) -> list[tuple[str, int, bytes]]:
     with open_drive(path, recover=recover) as d:
         return sorted((m.topic, m.log_time_ns, m.data) for m in d.messages())
 
 
 def test_a_flipped_byte_in_a_chunk_is_never_read_as_data(drive: Path, tmp_path: Path) -> None:
-    offset, length, start, end = chunks(drive)[2]
+    offset, length, start, end = full_chunk(drive)
     bad = damaged(drive, tmp_path / "bad.mcap", offset + length // 2)
     with pytest.raises(DamagedDriveError, match=rf"chunk at offset {offset} is damaged \(CRC mismatch\)"):
         messages(bad, recover=False)
@@ -88,7 +94,7 @@ def test_a_flipped_byte_in_a_chunk_is_never_read_as_data(drive: Path, tmp_path: 
 
 
 def test_info_reports_the_damaged_chunk_and_never_calls_the_file_clean(drive: Path, tmp_path: Path) -> None:
-    offset, length, _, _ = chunks(drive)[1]
+    offset, length, _, _ = full_chunk(drive, 1)
     bad = damaged(drive, tmp_path / "bad.mcap", offset + length - 5)
     for recover in (None, True):
         info = drive_info(bad, recover=recover)
@@ -173,3 +179,23 @@ def test_repair_skips_a_lost_first_chunk_and_says_so(drive: Path, tmp_path: Path
     with open_drive(fixed) as d:
         stopped = d.metadata()[lf.METADATA_REPAIR][lf.KEY_REPAIR_STOPPED]
     assert stopped.startswith("footer; 1 damaged chunk(s)/record(s) skipped") and str(offset) in stopped
+
+
+def test_cli_names_the_damage_in_one_line(
+    drive: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from replay.cli import main
+
+    offset, length, _, _ = full_chunk(drive, 1)
+    bad = damaged(drive, tmp_path / "bad.mcap", offset + length // 3)
+    assert main(["replay", str(bad), "--quiet", "--workers", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"chunk at offset {offset} is damaged (CRC mismatch)" in err[0]
+    assert main(["info", str(bad)]) == 0
+    out = capsys.readouterr().out
+    assert "closed cleanly: yes" not in out and f"chunk at offset {offset} is damaged" in out
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(drive.read_bytes()[: chunks(drive)[0][0] + 50])
+    assert main(["replay", str(cut), "--quiet", "--workers", "0", "--recover"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no readable LiDAR data recovered from" in err[0]

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 from replay_fixtures import sim_drive
+from test_drive_damage import full_chunk
 
 from canopycorr.errors import CanopycorrError
 from recorder.info import drive_info
@@ -95,13 +96,16 @@ def test_damaged_copies_fail_cleanly_or_say_so(drive: Path, tmp_path: Path) -> N
 def test_check_and_replay_of_a_damaged_copy(drive: Path, tmp_path: Path) -> None:
     """The whole replay: plain stops with the chunk's offset, recover lists what it skipped."""
     raw = bytearray(drive.read_bytes())
-    raw[len(raw) // 3] ^= 0x10
+    offset, length, _, _ = full_chunk(drive)
+    raw[offset + length // 3] ^= 0x10
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(bytes(raw))
     golden = tmp_path / "golden.json"
     config = ReplayConfig(workers=0)
-    with pytest.raises(CanopycorrError, match=r"chunk at offset \d+ is damaged \(CRC mismatch\).*--recover"):
+    with pytest.raises(
+        CanopycorrError, match=rf"chunk at offset {offset} is damaged \(CRC mismatch\).*--recover"
+    ):
         check_drive(bad, golden, update=True, config=config)
     out = run_replay(bad, ReplayConfig(workers=0, recover=True))
-    assert len(out.stats.damaged) == 1 and "CRC mismatch" in out.stats.damaged[0]
+    assert len(out.stats.damaged) == 1 and f"chunk at offset {offset} is damaged (CRC" in out.stats.damaged[0]
     assert out.stats.scans > 0
