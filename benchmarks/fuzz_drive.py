@@ -82,12 +82,13 @@ def fuzz(
         fmt["d"] = str(bad)
         for command, argv in COMMANDS.items():
             outcome, _code, text = run([a.format(**fmt) for a in argv])
-            if (
-                outcome in ("ok", "drift")
-                and "DAMAGED" not in text
-                and _essence(command, text, bad) != intact[command]
-            ):
-                outcome = f"{outcome} SILENT"
+            if outcome in ("ok", "drift"):
+                if "DAMAGED" in text:
+                    outcome = f"{outcome}, damage reported"
+                elif _essence(command, text, bad) != intact[command]:
+                    outcome = f"{outcome} SILENT"
+                else:
+                    outcome = f"{outcome}, same as intact"
             tally[command][outcome] += 1
             if not outcome.startswith("ok") or "SILENT" in outcome or verbose:
                 last = (text.strip().splitlines() or [""])[-1][:200]
@@ -110,6 +111,7 @@ def main_(argv: list[str] | None = None) -> None:
         "ok, same as intact",
         "ok, damage reported",
         "drift, damage reported",
+        "drift, same as intact",
         "ok SILENT",
         "drift SILENT",
         "traceback",
