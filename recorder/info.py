@@ -8,6 +8,11 @@ come in bursts; raw byte chunks (``/ins/raw``) have no cadence of their own and 
 Per device: the clock's lock state, how its stamps were resolved (``recorder.devicetime``) and the
 offset device minus host, from the fastest deliveries (receive delays only ever add). A warning
 line names devices that disagree and clocks that jump.
+
+Integrity: a file whose summary, chunks or data section fail their CRCs is reported, never called
+closed cleanly. When a plain read meets a damaged chunk, the file is read again record by record
+(recover mode), which skips each damaged chunk or record and lists it with its offset and the time
+span lost. A recover pass that finds no message at all is an error.
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ from recorder.devicetime import (
     position_device_time,
     resolve_ms_of_week_array,
 )
-from recorder.reading import DriveMessage, DriveReadError, open_drive
+from recorder.reading import DamagedDriveError, Drive, DriveMessage, DriveReadError, open_drive
 
 _DEVICE_STAMPED = {lf.TOPIC_VELODYNE_POSITION, lf.TOPIC_INS_SOLUTION, lf.TOPIC_INS_IMU, lf.TOPIC_INS_FIX}
 """Topics whose gaps and rates are measured on device time (receive times are bursty on a network)."""
@@ -93,6 +98,15 @@ class DriveInfo:
     last_stats: lf.RecorderStats | None = None
     clocks: tuple[DeviceClock, ...] = ()
     warnings: tuple[str, ...] = ()
+    damage: tuple[str, ...] = ()
+    """One line per damaged chunk or record (offset, why, time span lost), in file order."""
+    data_crc_ok: bool | None = None
+    """The data-section CRC check: None when the file stores none."""
+
+    @property
+    def intact(self) -> bool:
+        """Summary present and nothing damaged."""
+        return self.closed_cleanly and not self.damage and self.data_crc_ok is not False
 
     @property
     def duration_s(self) -> float:
@@ -243,19 +257,31 @@ def drive_info(path: str | Path, *, gap_factor: float = 3.0, recover: bool | Non
     """Read a whole drive once and summarise it (bounded memory: two int64 per packet/message)."""
     path = Path(path)
     tally = _Tally()
-    last_stats: lf.RecorderStats | None = None
-    with open_drive(path, recover=recover) as d:
-        schemas = d.topics()
-        metadata = d.metadata()
-        closed = d.has_summary
-        for m in d.messages():
-            try:
-                last_stats = tally.add(m) or last_stats
-            except lf.LogFormatError as e:
-                raise DriveReadError(
-                    f"{path}: {m.topic} message at log time {m.log_time_ns} ns (sequence {m.sequence}): {e}"
-                ) from None
-        stopped = d.report.stopped_reason if d.recover else "footer"
+    damage: list[str] = []
+    try:
+        with open_drive(path, recover=recover) as d:
+            schemas, metadata, last_stats, crc_ok = _read_all(d, tally)
+    except DamagedDriveError as e:
+        if recover is False:
+            raise
+        damage.append(f"plain read: {str(e).removeprefix(f'{path}: ')}")
+        tally = _Tally()
+        d = open_drive(path, recover=True)
+        with d:
+            schemas, metadata, last_stats, crc_ok = _read_all(d, tally)
+    closed = d.has_summary
+    stopped = d.report.stopped_reason if d.recover else "footer"
+    if d.recover:
+        damage = [x.describe() for x in d.report.damage]
+        if d.summary_problem is not None:
+            damage.insert(0, d.summary_problem)
+        if d.report.orphans:
+            damage.append(f"{d.report.orphans} messages of channels whose channel record was lost (skipped)")
+        if not tally.counts:
+            raise DriveReadError(
+                f"no readable messages recovered from {path} ({len(damage)} damaged stretches; "
+                f"stopped: {stopped})"
+            )
     tally.device_times()
     streams = []
     start = end = 0
@@ -302,17 +328,46 @@ def drive_info(path: str | Path, *, gap_factor: float = 3.0, recover: bool | Non
         last_stats,
         tuple(clocks),
         tuple(warnings),
+        tuple(damage),
+        crc_ok,
     )
+
+
+def _read_all(
+    d: Drive, tally: _Tally
+) -> tuple[dict[str, str], dict[str, dict[str, str]], lf.RecorderStats | None, bool | None]:
+    """(topics, metadata, last recorder stats, data CRC check) of one pass over every message."""
+    schemas = d.topics()
+    metadata = d.metadata()
+    last_stats = None
+    for m in d.messages():
+        try:
+            last_stats = tally.add(m) or last_stats
+        except lf.LogFormatError as e:
+            raise DriveReadError(
+                f"{d.path}: {m.topic} message at log time {m.log_time_ns} ns (sequence {m.sequence}): {e}"
+            ) from None
+    return schemas, metadata, last_stats, d.data_crc_ok()
 
 
 def format_info(info: DriveInfo) -> str:
     """A human-readable report."""
+    if info.intact:
+        closed = "yes (summary present)"
+    elif info.closed_cleanly:
+        closed = "summary present, but the file is DAMAGED (below)"
+    else:
+        closed = f"NO, read in recover mode; stopped at: {info.read_stopped}"
     lines = [
         f"{info.path}  ({info.size_bytes / 1e6:.1f} MB)",
-        f"  closed cleanly: {'yes (summary present)' if info.closed_cleanly else 'NO, read in recover mode'}"
-        + ("" if info.closed_cleanly else f"; stopped at: {info.read_stopped}"),
+        f"  closed cleanly: {closed}",
         f"  duration: {info.duration_s:.3f} s",
     ]
+    if info.damage or info.data_crc_ok is False:
+        lines.append(f"  DAMAGED: {len(info.damage)} chunk(s)/record(s) skipped")
+        lines += [f"    {line}" for line in info.damage]
+        if info.data_crc_ok is False and not info.damage:  # the CRC covers the chunks too
+            lines.append("    data-section CRC mismatch: bytes outside the chunks (metadata, indexes) differ")
     rec = info.metadata.get(lf.METADATA_RECORDING, {})
     if rec:
         lines.append(

@@ -28,7 +28,7 @@ from canopycorr.frames import BODY_FRAME, LIDAR_FRAME, Transform, study_mount
 from canopycorr.timeline import InsTimeline
 from recorder import logformat as lf
 from recorder.devicetime import LidarTimeBase, resolve_ms_of_week_array
-from recorder.reading import DriveReadError, open_drive
+from recorder.reading import DriveReadError, check_integrity, open_drive
 from recorder.records import InsSolution
 from replay.errors import ReplayError
 from replay.indexed import iter_indexed, iter_indexed_rows
@@ -111,6 +111,8 @@ class DriveInfo:
     site: str | None
     nozzle_distances_m: tuple[float, ...] | None
     simulated: bool
+    damage: tuple[str, ...] = ()
+    """Damaged chunks and records a recover-mode read skips (offset, why, time span lost)."""
 
 
 class RawMessage(NamedTuple):
@@ -148,7 +150,10 @@ def iter_messages(
 
 
 def read_drive_info(path: str | Path, *, recover: bool = False) -> DriveInfo:
-    """Metadata of the drive: mount extrinsic, LiDAR model, site, distances, whether simulated."""
+    """Metadata of the drive: mount extrinsic, LiDAR model, site, distances, whether simulated,
+    and its damage (:func:`recorder.reading.check_integrity`: plain mode refuses a file whose
+    data-section CRC fails, recover mode lists what it will skip)."""
+    damage = check_integrity(path, recover=recover)
     with open_drive(path, recover=recover) as drive:
         meta = drive.metadata()
     mount_rec = meta.get(lf.METADATA_MOUNT, {})
@@ -171,7 +176,7 @@ def read_drive_info(path: str | Path, *, recover: bool = False) -> DriveInfo:
     model = meta.get(lf.METADATA_LIDAR, {}).get(lf.KEY_MODEL) or None
     site = meta.get(lf.METADATA_RECORDING, {}).get(lf.KEY_SITE) or None
     simulated = lf.METADATA_TRUTH in meta or lf.METADATA_SIMULATION in meta
-    return DriveInfo(meta, mount, model, site, distances, simulated)
+    return DriveInfo(meta, mount, model, site, distances, simulated, damage)
 
 
 def is_decoder_model(name: str) -> bool:
@@ -571,7 +576,7 @@ def build_timeline(
             min_step_m=min_step_m,
         )
     except CanopycorrError as exc:
-        raise ReplayInputError(f"INS timeline: {exc}") from exc
+        raise ReplayInputError(f"INS timeline ({samples.source}): {exc}") from exc
 
 
 #: Truth poses decoded at a time when the file has no message indexes (5 s at 200 Hz).
@@ -619,12 +624,28 @@ def _decode_poses(
 ) -> lf.PoseArrays:
     """Equal-length byte rows or any payloads, decoded at once; a bad one named by its log time."""
     try:
-        if isinstance(rows, list):
-            return lf.decode_pose_stamped_batch(rows)
-        return lf.decode_pose_stamped_rows(rows)
+        poses = (
+            lf.decode_pose_stamped_batch(rows)
+            if isinstance(rows, list)
+            else lf.decode_pose_stamped_rows(rows)
+        )
     except lf.BatchDecodeError as exc:
         t = int(log_times[exc.index])
         raise ReplayInputError(f"{path}: {lf.TOPIC_TRUTH_POSE} at log time {t} ns: {exc.error}") from exc
+    # checked here, before scipy sees them: a zero or non-finite quaternion is no rotation
+    q = poses.quaternion_xyzw
+    norm = np.linalg.norm(q, axis=1) if q.size else np.zeros(0)
+    bad = ~(np.isfinite(q).all(axis=1) & (np.abs(norm - 1.0) <= 1e-3)) | ~np.isfinite(poses.translation).all(
+        axis=1
+    )
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise ReplayInputError(
+            f"{path}: {lf.TOPIC_TRUTH_POSE} at log time {int(log_times[i])} ns: pose.orientation "
+            f"{q[i].tolist()} is not a unit quaternion (norm {norm[i]:.6g}) or pose.position "
+            f"{poses.translation[i].tolist()} is not finite"
+        )
+    return poses
 
 
 def read_truth(path: str | Path, *, recover: bool = False) -> TruthTrack | None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import struct
 
-from recorder.protocols.position import POSITION_PACKET_SIZE
+from recorder.protocols.position import POSITION_PACKET_SIZE, position_packet_problem
 
 DATA_SIZE = 1206
 DATA_PORT = 2368
@@ -62,7 +62,8 @@ def check_data_packet(packet: bytes) -> str | None:
 
 
 def check_position_packet(packet: bytes) -> str | None:
-    """Why ``packet`` is not a VLP-16 position packet (size), or None if it is."""
+    """Why ``packet`` is not a VLP-16 position packet (size, fields, NMEA sentence and checksum:
+    :func:`recorder.protocols.position.position_packet_problem`), or None if it is."""
     if len(packet) != POSITION_SIZE:
         return f"size {len(packet)} bytes, expected {POSITION_SIZE}"
-    return None
+    return position_packet_problem(packet)
