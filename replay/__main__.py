@@ -1,5 +1,5 @@
 """``python -m replay`` is the ``canopycorr`` command."""
 
-from replay.cli import main
+from replay.cli import entry
 
-raise SystemExit(main())
+entry()

@@ -15,6 +15,7 @@ from typing import Any
 
 import polars as pl
 
+from recorder.atomic import write_text
 from replay.engine import ReplayConfig, run_replay
 from replay.errors import ReplayError
 from replay.reader import TimeRange
@@ -214,10 +215,9 @@ def check_drive(
     table = results_table(out.outcomes)
     totals = {"scans": out.stats.scans, "points": out.stats.points, "rows": table.height}
     if update:
-        gpath.parent.mkdir(parents=True, exist_ok=True)
         doc = golden_document(
             table, cfg, n_scans=out.stats.scans, n_points=out.stats.points, drive=drive_info
         )
-        gpath.write_text(json.dumps(doc, indent=1, sort_keys=False) + "\n")
+        write_text(gpath, json.dumps(doc, indent=1, sort_keys=False) + "\n")  # complete or untouched
         return CheckResult([], table.height, True)
     return CheckResult(compare(golden, table, totals), table.height, False)

@@ -1,21 +1,24 @@
 """The ``canopycorr`` command: replay, check and demo here; record/import/info and simulate mounted.
 
 A thin layer over the library: parse, call, print. Bad input ends in one line naming the problem
-(exit 2), never a traceback.
+(exit 2), never a traceback; every error is caught once (:func:`recorder.cli.run_command`) with
+the prefix ``canopycorr COMMAND:``. The stop handlers go in first (:mod:`recorder.stopping`), and
+building the parser imports nothing heavy: each subcommand loads the libraries it needs, so
+``canopycorr --help`` answers at once. SIGINT ends a command with exit code 130, SIGTERM with 143,
+one line and no traceback, its unfinished outputs removed.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 from collections.abc import Sequence
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from canopycorr.correction import MODEL_NAMES
-from canopycorr.errors import CanopycorrError
+from recorder.cli import HelpFormatter, add_version, exit_quickly, run_command
+from recorder.cli import register as register_recorder
+from recorder.stopping import STOP
 
 EXIT_OK = 0
 EXIT_DRIFT = 1
@@ -38,6 +41,8 @@ def _distances(text: str) -> tuple[float, ...]:
 
 
 def _models(text: str) -> tuple[str, ...]:
+    from canopycorr.correction import MODEL_NAMES
+
     if text == "all":
         return tuple(MODEL_NAMES)
     models = tuple(m.strip() for m in text.split(",") if m.strip())
@@ -51,14 +56,29 @@ def _models(text: str) -> tuple[str, ...]:
 
 def _add_replay_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
-        "--model", type=_models, default=("paper",), help="paper (default), so3, rigid, a list or all"
+        "--model",
+        type=_models,
+        default=("paper",),
+        help="correction model: paper, so3, rigid, a comma-separated list or all",
     )
-    p.add_argument("--distances", type=_distances, default=(2.44, 4.88, 7.32), help="sensor-to-nozzle metres")
-    p.add_argument("--start", type=float, default=None, metavar="S", help="seconds after the first scan")
-    p.add_argument("--end", type=float, default=None, metavar="S", help="seconds after the first scan")
+    p.add_argument(
+        "--distances",
+        type=_distances,
+        default=(2.44, 4.88, 7.32),
+        metavar="M,M,...",
+        help="sensor-to-nozzle distances, metres",
+    )
+    p.add_argument(
+        "--start", type=float, default=None, metavar="S", help="start S seconds after the first scan"
+    )
+    p.add_argument("--end", type=float, default=None, metavar="S", help="end S seconds after the first scan")
     p.add_argument("--recover", action="store_true", help="read a file that lost its summary")
     p.add_argument("--deskew", action="store_true", help="move every point to the reference time")
-    p.add_argument("--lidar-model", default=None, help="override the sensor model (e.g. VLP16)")
+    p.add_argument(
+        "--lidar-model",
+        default=None,
+        help="override the sensor model, e.g. VLP16 (default: the recorded one)",
+    )
     p.add_argument(
         "--boundary-thin",
         type=float,
@@ -91,9 +111,17 @@ def _config(args: argparse.Namespace) -> Any:
     )
 
 
+NO_OUTPUT_WARNING = (
+    "canopycorr replay: warning: no output asked for (--rrd, --spawn, --connect, --results, "
+    "--summary): nothing will be written"
+)
+
+
 def _replay(args: argparse.Namespace) -> int:
     from replay.run import replay_drive
 
+    outputs = (args.rrd, args.connect, args.results, args.summary)
+    silent = not args.spawn and all(o is None for o in outputs)
     outputs = replay_drive(
         Path(args.drive),
         _config(args),
@@ -103,6 +131,7 @@ def _replay(args: argparse.Namespace) -> int:
         results=args.results,
         summary=args.summary,
         progress=not args.quiet,
+        on_ready=(lambda: print(NO_OUTPUT_WARNING, file=sys.stderr)) if silent else None,
     )
     print(outputs.report())
     return EXIT_OK
@@ -132,22 +161,53 @@ def _demo(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def build_parser() -> argparse.ArgumentParser:
+SIMULATE_HELP = "simulate an orchard drive: VLP-16 + INS bytes and ground truth, to MCAP or live"
+
+
+def _simulate_on_demand(args: argparse.Namespace) -> int:
+    """``simulate`` when the parser was built without it: parse again with the simulator's own."""
+    return int(main(["simulate", *args.rest]))
+
+
+def _mount_simulate(sub: argparse._SubParsersAction, *, full: bool) -> None:
+    """The simulator's subcommand: its own parser (heavy imports) only when it is the command."""
+    if full:
+        try:
+            from recorder.sim import cli as sim_cli
+        except ImportError:
+            return
+        sim_cli.register(sub)
+        return
+    p = sub.add_parser("simulate", help=SIMULATE_HELP, add_help=False)
+    p.add_argument("rest", nargs=argparse.REMAINDER)
+    p.set_defaults(func=_simulate_on_demand)
+
+
+def _command_of(argv: Sequence[str] | None) -> str | None:
+    """The subcommand named in ``argv`` (the first word that is no option), if any."""
+    words = list(sys.argv[1:] if argv is None else argv)
+    return next((w for w in words if not w.startswith("-")), None)
+
+
+def build_parser(argv: Sequence[str] | None = ()) -> argparse.ArgumentParser:
+    """The ``canopycorr`` parser; the simulator's options are read only when ``argv`` asks for
+    ``simulate`` (its module pulls in the whole simulator)."""
     parser = argparse.ArgumentParser(
-        prog="canopycorr", description="LiDAR canopy correction for orchard sprayers on uneven terrain."
+        prog="canopycorr",
+        description="LiDAR canopy correction for orchard sprayers on uneven terrain.",
+        formatter_class=HelpFormatter,
     )
+    add_version(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for module in ("recorder.cli", "recorder.sim.cli"):
-        try:
-            mounted = importlib.import_module(module)
-        except ImportError:
-            continue
-        register = getattr(mounted, "register", None)
-        if register is not None:
-            register(sub)
+    register_recorder(sub)
+    _mount_simulate(sub, full=_command_of(argv) == "simulate")
 
-    p = sub.add_parser("replay", help="replay a drive: corrected canopies to Rerun and results tables")
+    p = sub.add_parser(
+        "replay",
+        help="replay a drive: corrected canopies to Rerun and results tables",
+        formatter_class=HelpFormatter,
+    )
     p.add_argument("drive", help="DRIVE.mcap")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--rrd", default=None, help="write the Rerun recording to this .rrd")
@@ -159,34 +219,44 @@ def build_parser() -> argparse.ArgumentParser:
     _add_replay_options(p)
     p.set_defaults(func=_replay)
 
-    c = sub.add_parser("check", help="replay headless and compare with a golden file")
+    c = sub.add_parser(
+        "check", help="replay headless and compare with a golden file", formatter_class=HelpFormatter
+    )
     c.add_argument("drive", help="DRIVE.mcap")
     c.add_argument("--golden", required=True, help="GOLDEN.json")
     c.add_argument("--update", action="store_true", help="rewrite the golden file from this replay")
     c.add_argument("--recover", action="store_true", help="read a file that lost its summary")
-    c.add_argument("--workers", type=int, default=None, help="tree worker processes")
+    c.add_argument("--workers", type=int, default=None, help="tree worker processes (default: cores - 1)")
     c.set_defaults(func=_check)
 
-    d = sub.add_parser("demo", help="simulate a short site3 drive, replay it, write everything to --out")
+    d = sub.add_parser(
+        "demo",
+        help="simulate a short site3 drive, replay it, write everything to --out",
+        formatter_class=HelpFormatter,
+    )
     d.add_argument("--out", required=True, help="output folder")
     d.add_argument("--site", default=DEMO_SITE, help=argparse.SUPPRESS)
-    d.add_argument("--duration", type=float, default=DEMO_DURATION_S, help="seconds of drive")
+    d.add_argument("--duration", type=float, default=DEMO_DURATION_S, metavar="S", help="seconds of drive")
     d.add_argument("--seed", type=int, default=DEMO_SEED, help="simulation seed")
     d.set_defaults(func=_demo)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(list(argv) if argv is not None else None)
+    """The ``canopycorr`` entry: stop handlers first, then parse (light), then the command."""
+    STOP.reset()
+    STOP.install()
     try:
-        return int(args.func(args))
-    except KeyboardInterrupt:
-        print("canopycorr: interrupted", file=sys.stderr)
-        return 130
-    except (ValueError, OSError, CanopycorrError) as exc:  # every input error of the toolkit is a ValueError
-        print(f"canopycorr {args.command}: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        args = build_parser(argv).parse_args(list(argv) if argv is not None else None)
+        return run_command(args)
+    finally:
+        STOP.uninstall()
 
 
-__all__ = ["build_parser", "main", "replace"]
+def entry() -> None:
+    """The installed ``canopycorr`` script: :func:`main`, then a quick exit (see
+    :func:`recorder.cli.exit_quickly`)."""
+    exit_quickly(main())
+
+
+__all__ = ["build_parser", "entry", "main"]

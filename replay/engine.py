@@ -33,6 +33,7 @@ from canopycorr.ground import Roi
 from canopycorr.pipeline import STUDY_DISTANCES_M, PipelineConfig, TreeFrame, TreeResult, process_tree
 from canopycorr.timeline import VLP16_FIRING_SEQUENCE_S, InsTimeline
 from canopycorr.trees import find_trees
+from recorder.stopping import STOP
 from replay.memory import release_free_memory
 from replay.reader import (
     DriveInfo,
@@ -520,13 +521,6 @@ def run_replay(
 
     pool = None
     truth = None
-    if timeline is not None and not in_process:
-        from replay.decode_worker import context
-        from replay.tree_worker import TreePool, TreeSetup
-
-        pool = TreePool(TreeSetup(timeline, pconf), config.workers, context())
-    if simulated:
-        truth = TruthWindow(path, recover=config.recover)  # read once, here, for every tree
     outcomes: list[TreeOutcome] = []
     skipped: list[str] = []
     processed = 0
@@ -562,6 +556,13 @@ def run_replay(
     worker_peak = worker_cpu = 0.0
     worker_rss: tuple[float, ...] = ()
     try:
+        if timeline is not None and not in_process:
+            from replay.decode_worker import context
+            from replay.tree_worker import TreePool, TreeSetup
+
+            pool = TreePool(TreeSetup(timeline, pconf), config.workers, context())
+        if simulated:
+            truth = TruthWindow(path, recover=config.recover)  # read once, here, for every tree
         for scan in _scans(path, config, start_ns, end_ns, info.lidar_model):
             n_scans += 1
             if n_scans % RELEASE_EVERY_SCANS == 0:
@@ -589,7 +590,8 @@ def run_replay(
             worker_rss = max(pool.reports, key=lambda r: r.jobs).rss_mb if pool.reports else ()
     finally:
         if pool is not None:
-            pool.close()
+            with STOP.shielded("the tree worker processes"):
+                pool.close()
     outcomes.sort(key=lambda o: (o.result.tree_id, o.result.model, o.result.distance_m))
     if sink is not None:
         sink.end(outcomes)

@@ -7,6 +7,7 @@ Point clouds go one ``log`` call per scan; poses and scalars are buffered and se
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import shutil
@@ -64,6 +65,19 @@ _RingsRow = tuple[float, float, list[NDArray[np.float64]]]  # clock time, row po
 
 class ViewerError(ReplayError):
     """No Rerun viewer to spawn, or it would not start (a ValueError: the CLI prints one line)."""
+
+
+class RecordingWriteError(ReplayError):
+    """The SDK could not write the recording (e.g. a full disk); the message is its one-line reason."""
+
+
+def flush(rec: rr.RecordingStream) -> None:
+    """Wait for the sink; its failure (the file writer gave up) as one :class:`RecordingWriteError`."""
+    try:
+        rec.flush()
+    except RuntimeError as exc:
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise RecordingWriteError(reason) from None
 
 
 def viewer_executable() -> Path:
@@ -212,7 +226,7 @@ class RerunLogger:
         if self._since_flush >= FLUSH_POINTS:
             # Wait for the sink now and then: logging is asynchronous, and a sink slower than the
             # replay would otherwise queue the backlog in memory, growing with the drive.
-            self.rec.flush()
+            flush(self.rec)
             self._since_flush = 0
 
     def tree(self, row_position_m: float, outcomes: list[TreeOutcome], timeline: InsTimeline) -> None:
@@ -346,8 +360,12 @@ class RerunLogger:
             table
         )
         rec.log(paths.RESULTS, rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
-        rec.flush()
+        flush(rec)
 
     def close(self) -> None:
-        self.rec.flush()
-        self.rec.disconnect()
+        """Flush and end the recording (disconnected even when the flush failed)."""
+        try:
+            flush(self.rec)
+        finally:
+            with contextlib.suppress(RuntimeError):  # the flush's error, if any, is the one to report
+                self.rec.disconnect()

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import polars as pl
 
+from recorder.atomic import OutputError, atomic_outputs, write_text
 from replay.engine import TreeOutcome
 
 #: Column order of the results table; the golden check compares these.
@@ -87,13 +88,23 @@ def results_table(outcomes: Sequence[TreeOutcome]) -> pl.DataFrame:
     return table.sort(["tree_id", "model", "distance_m"])
 
 
+def _written(write: Callable[[], object], target: Path) -> None:
+    """Run one writer; its failure (a full disk, an I/O error) as one line naming ``target``."""
+    try:
+        write()
+    except (OSError, pl.exceptions.PolarsError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise OutputError(f"{target}: {reason.strip().splitlines()[0] if reason.strip() else exc}") from None
+
+
 def write_results(table: pl.DataFrame, parquet_path: str | Path) -> tuple[Path, Path]:
-    """Write ``X.parquet`` and the same table as ``X.csv`` beside it."""
+    """Write ``X.parquet`` and the same table as ``X.csv`` beside it: both complete, or neither
+    (temporary names renamed together, :mod:`recorder.atomic`)."""
     pq = Path(parquet_path)
-    pq.parent.mkdir(parents=True, exist_ok=True)
     csv = pq.with_suffix(".csv")
-    table.write_parquet(pq)
-    table.write_csv(csv)
+    with atomic_outputs(pq, csv, make_parents=True) as (tmp_pq, tmp_csv):
+        _written(lambda: table.write_parquet(tmp_pq), pq)
+        _written(lambda: table.write_csv(tmp_csv), csv)
     return pq, csv
 
 
@@ -130,10 +141,9 @@ def summarize(table: pl.DataFrame) -> dict[str, Any]:
 
 
 def write_summary(summary: dict[str, Any], path: str | Path) -> Path:
+    """The summary as JSON, complete or not at all (:mod:`recorder.atomic`)."""
     out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
-    return out
+    return write_text(out, json.dumps(summary, indent=2, sort_keys=True) + "\n")
 
 
 def markdown_table(table: pl.DataFrame, max_rows: int = 200) -> str:

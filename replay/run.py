@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -9,6 +10,8 @@ from typing import Any
 import polars as pl
 from tqdm import tqdm
 
+from recorder.atomic import OutputError, atomic_outputs
+from recorder.stopping import STOP
 from replay.engine import ReplayConfig, ReplayOutput, default_workers, run_replay
 from replay.reader import lidar_message_count
 from replay.results import results_table, summarize, write_results, write_summary
@@ -52,31 +55,28 @@ def replay_drive(
     results: str | Path | None = None,
     summary: str | Path | None = None,
     progress: bool = True,
+    on_ready: Callable[[], None] | None = None,
 ) -> ReplayFiles:
-    """Replay with the Rerun logger when a sink is asked for, then write the tables."""
-    from replay.rerun_log import RerunLogger, open_recording
+    """Replay with the Rerun logger when a sink is asked for, then write the tables.
 
+    Every file output is complete or absent: the ``.rrd`` is written under a temporary name and
+    renamed once the recording is flushed (:mod:`recorder.atomic`), the tables likewise.
+    ``on_ready`` is called once the drive is known to be readable, before the replay starts.
+    """
     total = lidar_message_count(drive, recover=config.recover)  # bad input fails before any output
-    logger = None
-    if rrd is not None or spawn or connect is not None:
-        logger = RerunLogger(
-            open_recording(rrd=rrd, spawn=spawn, connect=connect, distances_m=config.distances_m)
+    if on_ready is not None:
+        on_ready()
+    with atomic_outputs(*([rrd] if rrd is not None else []), make_parents=True) as rrd_temps:
+        out = _replay_logged(
+            drive,
+            config,
+            rrd_temp=rrd_temps[0] if rrd_temps else None,
+            rrd=Path(rrd) if rrd is not None else None,
+            spawn=spawn,
+            connect=connect,
+            total=total,
+            progress=progress,
         )
-    bar = None
-    if progress:
-        bar = tqdm(total=total, unit="scan", desc=f"replay {drive.name}", dynamic_ncols=True)
-
-    def tick(_n: int, _points: int) -> None:
-        if bar is not None:
-            bar.update(1)
-
-    try:
-        out = run_replay(drive, config, logger, progress=tick)
-    finally:
-        if bar is not None:
-            bar.close()
-        if logger is not None:
-            logger.close()
     table = results_table(out.outcomes)
     summ = summarize(table)
     summ["drive"] = drive.name
@@ -91,6 +91,57 @@ def replay_drive(
     written = write_results(table, results) if results is not None else None
     spath = write_summary(summ, summary) if summary is not None else None
     return ReplayFiles(out, table, summ, Path(rrd) if rrd is not None else None, written, spath)
+
+
+def _replay_logged(
+    drive: Path,
+    config: ReplayConfig,
+    *,
+    rrd_temp: Path | None,
+    rrd: Path | None,
+    spawn: bool,
+    connect: str | None,
+    total: int,
+    progress: bool,
+) -> ReplayOutput:
+    """The replay with its Rerun sink (to ``rrd_temp``, a viewer, or none) and progress bar."""
+    from replay.rerun_log import RecordingWriteError, RerunLogger, open_recording
+
+    logger = None
+    if rrd_temp is not None or spawn or connect is not None:
+        logger = RerunLogger(
+            open_recording(rrd=rrd_temp, spawn=spawn, connect=connect, distances_m=config.distances_m)
+        )
+    bar = None
+    if progress:
+        bar = tqdm(total=total, unit="scan", desc=f"replay {drive.name}", dynamic_ncols=True)
+
+    def tick(_n: int, _points: int) -> None:
+        if bar is not None:
+            bar.update(1)
+
+    failed = True
+    try:
+        out = run_replay(drive, config, logger, progress=tick)
+        failed = False
+    except RecordingWriteError as exc:
+        raise _not_written(rrd, exc) from None
+    finally:
+        if bar is not None:
+            bar.close()
+        if logger is not None:
+            with STOP.shielded(str(rrd) if rrd is not None else "the Rerun recording"):
+                try:
+                    logger.close()
+                except RecordingWriteError as exc:
+                    if not failed:  # else the replay's own error is the one to report
+                        raise _not_written(rrd, exc) from None
+    return out
+
+
+def _not_written(rrd: Path | None, exc: Exception) -> OutputError:
+    """The SDK's failure to write the recording (a full disk) as one line naming the file."""
+    return OutputError(f"{rrd or 'the Rerun recording'}: not written completely ({exc})")
 
 
 def per_tree_table(table: pl.DataFrame) -> str:

@@ -16,9 +16,12 @@ raised in the main process.
 
 from __future__ import annotations
 
+import os
 import queue
 import resource
+import signal
 import threading
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from multiprocessing.context import BaseContext
@@ -36,6 +39,8 @@ JOBS_QUEUED_PER_WORKER = 8
 #: A worker notes its resident memory every this many trees (the report shows it stays flat).
 RSS_EVERY_JOBS = 25
 _POLL_S = 0.5
+#: Closing waits this long for a worker to end after SIGTERM, then kills it.
+_JOIN_S = 2.0
 
 
 class TreeProcessError(ReplayError):
@@ -60,7 +65,24 @@ class TreeSetup:
     pipeline: PipelineConfig
 
 
-def _serve(setup: TreeSetup, inbox: Any, outbox: Any) -> None:
+def _watch_parent(parent_pid: int) -> None:
+    """End this worker when the main process is gone (it may not have closed the pool: SIGKILL),
+    instead of waiting forever on a pipe whose other end this worker holds too."""
+    while True:
+        time.sleep(_POLL_S)
+        try:
+            os.kill(parent_pid, 0)
+        except ProcessLookupError:
+            os._exit(1)
+        except PermissionError:  # another user's process under the same pid: ours is gone
+            os._exit(1)
+
+
+def _serve(setup: TreeSetup, inbox: Any, outbox: Any, parent_pid: int) -> None:
+    # Ctrl-C reaches the whole process group: the main process coordinates the stop (it ends
+    # the workers when it closes the pool), so a worker never dies half-way through a put.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(target=_watch_parent, args=(parent_pid,), name="parent-watch", daemon=True).start()
     try:
         # Rebuilding the timeline from its pickle leaves freed temporaries of a few times its size
         # (its interpolator): handed back, so the worker's memory is what it holds.
@@ -91,7 +113,7 @@ class TreePool:
         self._inbox = ctx.Queue(maxsize=JOBS_QUEUED_PER_WORKER * workers)
         self._outbox = ctx.Queue()
         self._procs = [
-            ctx.Process(target=_serve, args=(setup, self._inbox, self._outbox), daemon=True)  # type: ignore[attr-defined]
+            ctx.Process(target=_serve, args=(setup, self._inbox, self._outbox, os.getpid()), daemon=True)  # type: ignore[attr-defined]
             for _ in range(workers)
         ]
         # Started from a thread: the fork server may still be importing, and the reader need not wait.
@@ -157,17 +179,24 @@ class TreePool:
             proc.join()
 
     def close(self) -> None:
-        self._starter.join()
-        for proc in self._procs:
-            if proc.pid is None:  # never started (the start itself failed)
-                continue
+        """End every worker within a bounded time (terminate, then kill) and release the queues,
+        whatever state they are in: after a failure or a stop signal as after :meth:`finish`."""
+        self._starter.join(timeout=_JOIN_S * 5)  # a start in progress ends with the fork server's
+        started = [p for p in self._procs if p.pid is not None]
+        for proc in started:
             if proc.is_alive():
                 proc.terminate()
-            proc.join()
-        # No worker reads the queue any more. Jobs still buffered for it (after a failure) must
-        # not keep this process from exiting: its feeder thread would wait on the pipe forever.
-        self._inbox.cancel_join_thread()
-        self._inbox.close()
+        deadline = time.monotonic() + _JOIN_S
+        for proc in started:
+            proc.join(timeout=max(0.0, deadline - time.monotonic()))
+            if proc.is_alive():
+                proc.kill()
+                proc.join(timeout=_JOIN_S)
+        # No worker reads the queues any more. Jobs still buffered for them (after a failure or a
+        # stop) must not keep this process from exiting: a feeder thread would wait on the pipe.
+        for q in (self._inbox, self._outbox):
+            q.cancel_join_thread()
+            q.close()
 
     @property
     def peak_mb(self) -> float:
@@ -189,7 +218,8 @@ class TreePool:
         raise TreeProcessError(f"tree worker: {payload}")
 
     def _check_alive(self) -> None:
-        self._starter.join()
+        if self._starter.is_alive():  # still starting (the fork server imports): nothing to check yet
+            return
         for proc in self._procs:
             if proc.pid is None:
                 raise TreeProcessError("a tree worker could not be started")

@@ -59,6 +59,7 @@ class PcapImportReport:
     product_id: int | None = None
     return_mode: str = ""
     notes: list[str] = field(default_factory=list)
+    write_error: str | None = None  # the writer's first error (it stopped writing there)
 
 
 @dataclass(frozen=True)
@@ -230,4 +231,5 @@ def import_pcap(
         )
     if w.write_errors:
         report.notes.append(f"write errors: {w.write_errors} ({w.last_error})")
+        report.write_error = w.last_error or "write error"
     return report

@@ -30,7 +30,11 @@ from recorder.writer import DEVICE_INS, DEVICE_LIDAR, DriveWriter
 STREAM_LIDAR = "lidar"
 STREAM_POSITION = "position"
 STREAM_INS = "ins"
-_LIDAR, _POSITION, _INS_RAW, _INS_SOL = range(4)
+_LIDAR, _POSITION, _INS_RAW, _INS_SOL, _WAKE = range(5)
+#: Put into the queue by :meth:`RecordingSession.stop`: the writer loop wakes at once. A timed
+#: ``SimpleQueue.get`` alone can wait forever once a signal interrupted it past its deadline
+#: (CPython recomputes a negative timeout as "no timeout"), so a stop must never rely on it.
+_WAKE_ITEM = (_WAKE, 0, None)
 
 
 @dataclass(frozen=True)
@@ -166,8 +170,10 @@ class RecordingSession:
 
     # --- control -----------------------------------------------------------------------------------
     def stop(self) -> None:
-        """Ask :meth:`run` to finish (safe from a signal handler or another thread)."""
+        """Ask :meth:`run` to finish and wake it now (safe from a signal handler or another thread:
+        ``SimpleQueue.put`` is reentrant)."""
         self._stop.set()
+        self._queue.put(_WAKE_ITEM)
 
     @property
     def stopping(self) -> bool:
@@ -187,13 +193,15 @@ class RecordingSession:
         get = self._queue.get_nowait
         n = 0
         try:
-            item = self._queue.get(timeout=block_s)
+            item = self._queue.get(timeout=block_s) if block_s > 0 else get()
         except queue.Empty:
             return 0
         while True:
             kind, t, payload = item
-            n += 1
-            if kind in (_LIDAR, _POSITION):
+            n += kind != _WAKE  # a wake-up item only ends the wait
+            if kind == _WAKE:
+                pass
+            elif kind in (_LIDAR, _POSITION):
                 assert isinstance(payload, bytes)
                 lidar = kind == _LIDAR
                 counter = c_lidar if lidar else c_pos
@@ -292,6 +300,11 @@ class RecordingSession:
                 src.start()
         last_stats_mono = start_mono
         deadline = start_mono + self.config.duration_s if self.config.duration_s else None
+        timer = None
+        if self.config.duration_s:  # the duration wakes the loop like any other stop
+            timer = threading.Timer(self.config.duration_s, self.stop)
+            timer.daemon = True
+            timer.start()
         try:
             while not self._stop.is_set():
                 self._drain(0.05)
@@ -304,6 +317,8 @@ class RecordingSession:
                 if deadline is not None and now_mono >= deadline:
                     break
         finally:
+            if timer is not None:
+                timer.cancel()
             self._close_sources()
             while self._drain(0.0):
                 pass

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import shutil
 import socket
 import struct
@@ -30,7 +31,8 @@ def one_error_line(capsys: pytest.CaptureFixture[str], rc: int, *needles: str) -
     lines = err.strip().splitlines()
     assert rc == 2, err
     assert len(lines) == 1, err
-    assert lines[0].startswith("canopycorr: error: ") and "Traceback" not in err
+    # one prefix for every command: "canopycorr COMMAND: "
+    assert re.match(r"canopycorr (record|import|info): \S", lines[0]) and "Traceback" not in err
     for needle in needles:
         assert needle in lines[0], (needle, lines[0])
     return lines[0]

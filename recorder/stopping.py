@@ -1,0 +1,155 @@
+"""Stop requests (Ctrl-C, SIGTERM) for every long command: installed first, acted on at once.
+
+The ``canopycorr`` entry installs :data:`STOP` before it imports anything slow, so a signal in the
+first seconds is never lost nor a raw traceback. Until a command says how it stops, a signal is
+only remembered. A command then either *raises* (:meth:`StopSignals.raise_on_stop`: the replay and
+the imports unwind through their ``finally`` blocks, which close workers and remove temporaries)
+or gets *callbacks* (:meth:`StopSignals.on_stop`: the live recorder wakes its writer loop and
+closes the file itself). Only the first signal acts; a later one says what is still being closed,
+and if closing then takes longer than :data:`ABANDON_AFTER_S`, the process ends without waiting
+(a live recording stays recoverable with ``canopycorr info --repair``).
+
+Pure standard library: importing it costs nothing.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager, suppress
+from types import FrameType
+
+#: Exit codes: 128 + the signal number, as a shell reports a process the signal ended.
+EXIT_SIGINT = 128 + signal.SIGINT
+EXIT_SIGTERM = 128 + signal.SIGTERM
+#: After a second stop signal, closing may take this long before the process ends regardless.
+ABANDON_AFTER_S = 10.0
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class Interrupted(KeyboardInterrupt):
+    """Raised in the main thread by a stop signal (a KeyboardInterrupt, so ``finally`` runs)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+    @property
+    def exit_code(self) -> int:
+        return exit_code(self.signum)
+
+
+def exit_code(signum: int) -> int:
+    """130 for SIGINT, 143 for SIGTERM."""
+    return 128 + int(signum)
+
+
+class StopSignals:
+    """The process's stop-signal handler: remembers, raises or calls back; later signals report."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None  # the first stop signal received
+        self._raise = False
+        self._raised = False
+        self._callbacks: list[Callable[[], None]] = []
+        self._closing = ""  # what is being closed, said on a second signal
+        self._installed = False
+        self._previous: dict[int, object] = {}
+        self._shield = False
+        self._watchdog: threading.Timer | None = None
+        self.before_abandon: list[Callable[[], None]] = []  # e.g. remove temporaries
+
+    # --- set-up --------------------------------------------------------------------------------
+    def install(self) -> None:
+        """Handle SIGINT and SIGTERM from now on (main thread only; idempotent)."""
+        if threading.current_thread() is not threading.main_thread() or self._installed:
+            return
+        self._previous = {s: signal.signal(s, self._handle) for s in STOP_SIGNALS}
+        self._installed = True
+
+    def uninstall(self) -> None:
+        """Put the handlers back that :meth:`install` replaced (an in-process caller, e.g. tests)."""
+        if not self._installed or threading.current_thread() is not threading.main_thread():
+            return
+        for s, h in self._previous.items():
+            signal.signal(s, h)  # type: ignore[arg-type]
+        self._installed = False
+
+    def reset(self) -> None:
+        """Forget any signal and mode (a fresh command in the same process, e.g. in tests)."""
+        self.signum = None
+        self._raise = self._raised = self._shield = False
+        self._callbacks = []
+        self._closing = ""
+
+    @property
+    def requested(self) -> bool:
+        return self.signum is not None
+
+    def raise_on_stop(self) -> None:
+        """From now on a stop signal raises :class:`Interrupted`; at once if one came already."""
+        self._raise = True
+        if self.signum is not None and not self._raised:
+            self._raised = True
+            raise Interrupted(self.signum)
+
+    def on_stop(self, callback: Callable[[], None]) -> None:
+        """Call ``callback`` on a stop signal (from the handler: it must be reentrant-safe)."""
+        self._callbacks.append(callback)
+        if self.signum is not None:
+            callback()
+
+    def closing(self, what: str) -> None:
+        """Say what is being closed now (shown if another signal comes)."""
+        self._closing = what
+
+    @contextmanager
+    def shielded(self, what: str) -> Iterator[None]:
+        """Closing ``what``: a stop signal now is held back and raised when the block ends, so a
+        cleanup (ending workers, finishing a file) is never cut short half-way."""
+        was, said = self._shield, self._closing
+        self._shield, self._closing = True, what
+        try:
+            yield
+        finally:
+            self._shield, self._closing = was, said
+            if not was and self._raise and self.signum is not None and not self._raised:
+                self._raised = True
+                raise Interrupted(self.signum)
+
+    # --- the handler ---------------------------------------------------------------------------
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        if self.signum is not None:  # a second signal: closing goes on, within a bound
+            self._report_still_closing()
+            return
+        self.signum = signum
+        for cb in self._callbacks:
+            cb()
+        if self._raise and not self._raised and not self._shield:
+            self._raised = True
+            raise Interrupted(signum)
+
+    def _report_still_closing(self) -> None:
+        what = self._closing or "the open files"
+        with suppress(OSError, ValueError):
+            os.write(
+                sys.stderr.fileno(),
+                f"canopycorr: still stopping: closing {what}; ends within {ABANDON_AFTER_S:g} s\n".encode(),
+            )
+        if self._watchdog is None:
+            self._watchdog = threading.Timer(ABANDON_AFTER_S, self._abandon)
+            self._watchdog.daemon = True
+            self._watchdog.start()
+
+    def _abandon(self) -> None:
+        for cb in self.before_abandon:
+            with suppress(Exception):  # ending regardless
+                cb()
+        os._exit(exit_code(self.signum or signal.SIGINT))
+
+
+#: The one instance of the process.
+STOP = StopSignals()
