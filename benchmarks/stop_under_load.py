@@ -182,13 +182,13 @@ def stop_trial(
             p.wait(timeout=10)
     outcomes = []
     for k, out in enumerate(outs):
-        t_sig, signum = sent[k]
+        t_sig, sent_signum = sent[k]
         exit_s = ended[k] - t_sig if k in ended else None
         clean, note = closed_cleanly(out, PACKETS_EACH) if k in ended else (False, "hung: killed")
         outcomes.append(
             StopOutcome(
                 out,
-                signal.Signals(signum).name,
+                signal.Signals(sent_signum).name,
                 t_sig - silent_from,
                 exit_s,
                 procs[k].returncode if k in ended else None,
@@ -233,7 +233,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"  exited within {EXIT_LIMIT_S:g} s: {within}/{len(outcomes)}")
     print(f"  closed cleanly (summary, close record, all {PACKETS_EACH} packets): {clean}/{len(outcomes)}")
     if exits:
-        print(f"  exit after the signal: median {sorted(exits)[len(exits) // 2]:.2f} s, max {max(exits):.2f} s")
+        print(
+            f"  exit after the signal: median {sorted(exits)[len(exits) // 2]:.2f} s, max {max(exits):.2f} s"
+        )
     for o in outcomes:
         if not o.ok:
             print(f"  NOT OK: {o.out.name} {o.signal} after {o.silent_s:.2f} s silent: {o}")

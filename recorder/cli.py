@@ -7,9 +7,12 @@ Each returns a process exit code; bad input prints one line naming the problem.
 from __future__ import annotations
 
 import argparse
-import gc
+import atexit
+import contextlib
+import os
 import signal
 import sys
+import threading
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any, NoReturn
@@ -331,11 +334,18 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def exit_quickly(code: int) -> NoReturn:
-    """End the process with ``code`` once every file is closed: the objects are moved out of the
-    collector's reach first, so the interpreter's shutdown no longer walks them all (0.5-0.8 s
-    with numpy, scipy and the readers loaded; 0.03-0.09 s so). Exit handlers still run."""
-    gc.freeze()
-    raise SystemExit(code)
+    """End the process with ``code`` once the command has closed its files, without the
+    interpreter's teardown (0.5-0.8 s of freeing every object with numpy, scipy and the readers
+    loaded): other threads joined, exit handlers run (multiprocessing's, the Rerun SDK's),
+    standard streams flushed, then ``os._exit``."""
+    for t in threading.enumerate():
+        if t is not threading.main_thread() and not t.daemon:
+            t.join()
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, ValueError):
+            stream.flush()
+    os._exit(code)
 
 
 if __name__ == "__main__":

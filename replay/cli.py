@@ -11,6 +11,7 @@ one line and no traceback, its unfinished outputs removed.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -120,9 +121,11 @@ NO_OUTPUT_WARNING = (
 def _replay(args: argparse.Namespace) -> int:
     from replay.run import replay_drive
 
-    outputs = (args.rrd, args.connect, args.results, args.summary)
-    silent = not args.spawn and all(o is None for o in outputs)
-    outputs = replay_drive(
+    if args.rrd is not None:
+        # The SDK's own log lines about a failing file sink would repeat the one-line error.
+        os.environ.setdefault("RUST_LOG", "off")
+    silent = not args.spawn and all(o is None for o in (args.rrd, args.connect, args.results, args.summary))
+    files = replay_drive(
         Path(args.drive),
         _config(args),
         rrd=args.rrd,
@@ -133,7 +136,7 @@ def _replay(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         on_ready=(lambda: print(NO_OUTPUT_WARNING, file=sys.stderr)) if silent else None,
     )
-    print(outputs.report())
+    print(files.report())
     return EXIT_OK
 
 

@@ -101,7 +101,7 @@ def _replay_logged(
     rrd: Path | None,
     spawn: bool,
     connect: str | None,
-    total: int,
+    total: int | None,
     progress: bool,
 ) -> ReplayOutput:
     """The replay with its Rerun sink (to ``rrd_temp``, a viewer, or none) and progress bar."""

@@ -16,6 +16,7 @@ raised in the main process.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import queue
 import resource
@@ -104,6 +105,17 @@ def _serve(setup: TreeSetup, inbox: Any, outbox: Any, parent_pid: int) -> None:
         outbox.put(("error", f"{type(exc).__name__}: {exc}"))
 
 
+def _end_fork_server() -> None:
+    """Kill this process's multiprocessing fork server, if it runs (the next pool starts another:
+    ``ForkServer.ensure_running`` notices a dead one)."""
+    from multiprocessing import forkserver
+
+    pid = getattr(getattr(forkserver, "_forkserver", None), "_forkserver_pid", None)
+    if pid is not None:
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGKILL)
+
+
 class TreePool:
     """Client side: start the workers, feed them tree jobs, collect outcomes as they come."""
 
@@ -117,13 +129,21 @@ class TreePool:
             for _ in range(workers)
         ]
         # Started from a thread: the fork server may still be importing, and the reader need not wait.
+        self._closing = threading.Event()
         self._starter = threading.Thread(target=self._start, name="tree-pool-start", daemon=True)
         self._starter.start()
         self.reports: list[TreeWorkerReport] = []
 
     def _start(self) -> None:
         for proc in self._procs:
-            proc.start()
+            if self._closing.is_set():  # closed while the fork server was still importing
+                return
+            try:
+                proc.start()
+            except (OSError, EOFError):
+                if self._closing.is_set():  # the fork server was ended by close(): expected
+                    return
+                raise
 
     def offer(self, job: TreeJob) -> bool:
         """Queue a tree job if there is room now; whether it was."""
@@ -181,7 +201,14 @@ class TreePool:
     def close(self) -> None:
         """End every worker within a bounded time (terminate, then kill) and release the queues,
         whatever state they are in: after a failure or a stop signal as after :meth:`finish`."""
-        self._starter.join(timeout=_JOIN_S * 5)  # a start in progress ends with the fork server's
+        # A start in progress waits for the fork server's imports (seconds under load). Rather
+        # than wait, or leave a worker to be forked after this process is gone (it would fail to
+        # unpickle its queues, with a traceback), the fork server is ended: no worker is forked.
+        self._closing.set()
+        self._starter.join(timeout=_POLL_S)
+        if self._starter.is_alive():
+            _end_fork_server()
+            self._starter.join(timeout=_JOIN_S)
         started = [p for p in self._procs if p.pid is not None]
         for proc in started:
             if proc.is_alive():

@@ -142,7 +142,7 @@ pty.close()
 """
 
 
-def test_simulator_streams_real_time_then_a_20x_burst_into_the_recorder(tmp_path, rosbags_check):
+def test_simulator_streams_real_time_then_a_20x_burst_into_the_recorder(tmp_path, rosbags_check, reaped):
     """The simulator's own streamer (UDP for the VLP-16, a pty for the INS) feeds a live session."""
     from recorder.sim import SimConfig, SimulatedDrive
 
@@ -154,12 +154,14 @@ def test_simulator_streams_real_time_then_a_20x_burst_into_the_recorder(tmp_path
         for e in events:
             f.write(struct.pack("<BqI", kinds[e.kind], e.host_time_ns, len(e.payload)) + e.payload)
     env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
-    sender = subprocess.Popen(
-        [sys.executable, "-c", _SIM_SENDER, str(blob), str(split)],
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        text=True,
-        env=env,
+    sender = reaped(
+        subprocess.Popen(
+            [sys.executable, "-c", _SIM_SENDER, str(blob), str(split)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
     )
     assert sender.stdin is not None and sender.stdout is not None
     pty_path = sender.stdout.readline().strip()

@@ -163,26 +163,12 @@ def test_duration_stops_the_session_by_itself(tmp_path):
         assert d.metadata()[lf.METADATA_RECORDING][lf.KEY_SOURCE] == "live"
 
 
-def test_sigterm_finishes_the_file_cleanly(tmp_path):
+def test_sigterm_finishes_the_file_cleanly(tmp_path, reaped):
     out = tmp_path / "sig.mcap"
     env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "recorder.cli",
-            "record",
-            "--out",
-            str(out),
-            "--lidar",
-            "udp://127.0.0.1:0",
-            "--quiet",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-    )
+    cmd = [sys.executable, "-m", "recorder.cli", "record", "--out", str(out), "--lidar", "udp://127.0.0.1:0"]
+    pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True}
+    proc = reaped(subprocess.Popen([*cmd, "--quiet"], **pipes, env=env))
     assert wait_for(lambda: out.exists() and out.stat().st_size > 0, timeout=20)
     time.sleep(1.5)  # at least one stats message
     proc.send_signal(signal.SIGTERM)
@@ -195,7 +181,7 @@ def test_sigterm_finishes_the_file_cleanly(tmp_path):
 
 
 def test_kill_9_of_a_live_recording_keeps_everything_up_to_the_last_flush(
-    tmp_path, free_udp_port, rust_example_pcap
+    tmp_path, free_udp_port, rust_example_pcap, reaped
 ):
     data, _ = load_capture(rust_example_pcap)
     port = free_udp_port
@@ -211,7 +197,7 @@ def test_kill_9_of_a_live_recording_keeps_everything_up_to_the_last_flush(
         "--lidar",
         f"udp://127.0.0.1:{port}",
     ]
-    proc = subprocess.Popen([*cmd, "--no-position", "--quiet"], env=env)
+    proc = reaped(subprocess.Popen([*cmd, "--no-position", "--quiet"], env=env))
     assert wait_for(lambda: out.exists() and out.stat().st_size > 0, timeout=20)
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sent_at: list[float] = []
@@ -290,7 +276,7 @@ def _limit_file_size(limit: int) -> None:
 
 
 def test_disk_full_during_a_live_recording_is_reported_and_the_file_stays_readable(
-    tmp_path, free_udp_port, rust_example_pcap
+    tmp_path, free_udp_port, rust_example_pcap, reaped
 ):
     data, _ = load_capture(rust_example_pcap)
     port = free_udp_port
@@ -298,13 +284,15 @@ def test_disk_full_during_a_live_recording_is_reported_and_the_file_stays_readab
     limit = 60_000
     env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
     cmd = [sys.executable, "-m", "recorder.cli", "record", "--out", str(out)]
-    proc = subprocess.Popen(
-        [*cmd, "--lidar", f"udp://127.0.0.1:{port}", "--no-position", "--quiet", "--compression", "none"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=env,
-        preexec_fn=lambda: _limit_file_size(limit),
+    proc = reaped(
+        subprocess.Popen(
+            [*cmd, "--lidar", f"udp://127.0.0.1:{port}", "--no-position", "--quiet", "--compression", "none"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+            preexec_fn=lambda: _limit_file_size(limit),
+        )
     )
     assert wait_for(lambda: out.exists() and out.stat().st_size > 0, timeout=20)
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

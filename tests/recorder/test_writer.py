@@ -167,11 +167,13 @@ _CHILD = textwrap.dedent(
 )
 
 
-def test_kill_9_keeps_everything_up_to_the_last_flush(tmp_path):
+def test_kill_9_keeps_everything_up_to_the_last_flush(tmp_path, reaped):
     path = tmp_path / "killed.mcap"
     env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
-    proc = subprocess.Popen(
-        [sys.executable, "-c", _CHILD, str(path)], stdout=subprocess.PIPE, text=True, env=env
+    proc = reaped(
+        subprocess.Popen(
+            [sys.executable, "-c", _CHILD, str(path)], stdout=subprocess.PIPE, text=True, env=env
+        )
     )
     assert proc.stdout is not None
     flushed = []

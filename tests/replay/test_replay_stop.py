@@ -1,0 +1,125 @@
+"""A replay stops when told and leaves nothing behind: no process (tree worker, fork server,
+resource tracker), no output that could pass as complete; a full disk is one line naming the file."""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+from replay_fixtures import sim_drive
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+ENV = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
+#: A stopped replay and all its descendants are gone within this (the pool's bounded close: 2 s
+#: for the workers to end after SIGTERM, then killed).
+GONE_WITHIN_S = 15.0
+
+
+def _leftovers(folder: Path, keep: set[str]) -> list[str]:
+    return sorted(p.name for p in folder.iterdir() if p.name not in keep)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("run", range(3))
+def test_a_stopped_replay_leaves_no_process_and_no_output(sim_cache, tmp_path, reaped, run):
+    drive = sim_drive(sim_cache, "site3")
+    rng = random.Random(run)
+    signum = (signal.SIGTERM, signal.SIGINT, signal.SIGTERM)[run]
+    out = tmp_path / "out"
+    out.mkdir()
+    cmd = [sys.executable, "-m", "replay", "replay", str(drive), "--rrd", str(out / "r.rrd")]
+    cmd += [
+        "--results",
+        str(out / "r.parquet"),
+        "--summary",
+        str(out / "s.json"),
+        "--quiet",
+        "--workers",
+        "1",
+    ]
+    proc = reaped(subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV))
+    me = psutil.Process(proc.pid)
+    deadline = time.monotonic() + 120
+    while len(me.children(recursive=True)) < 2:  # the fork server and the resource tracker are up
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.02)
+    time.sleep(rng.uniform(0.0, 1.5))  # while workers start, or run trees
+    family = me.children(recursive=True)
+    assert proc.poll() is None, "the replay ended before it was stopped: use a longer drive"
+    proc.send_signal(signum)
+    _, stderr = proc.communicate(timeout=GONE_WITHIN_S)
+    _gone, alive = psutil.wait_procs(family, timeout=GONE_WITHIN_S)
+    assert not alive, [p.cmdline() for p in alive]
+    assert proc.returncode == 128 + signum  # 130 SIGINT, 143 SIGTERM
+    assert stderr.strip().splitlines() == [
+        f"canopycorr replay: stopped by {signal.Signals(signum).name}; unfinished outputs removed"
+    ]
+    assert _leftovers(out, set()) == []  # no .rrd, no tables, no temporaries
+
+
+_LIMITED = textwrap.dedent(
+    """
+    import resource, signal, sys
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    limit = int(sys.argv[1])
+    resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+    from replay.cli import main
+    sys.exit(main(sys.argv[2:]))
+    """
+)
+
+
+def _limited(limit: int, *args: str) -> subprocess.CompletedProcess[str]:
+    """``canopycorr ARGS`` with every file it writes limited to ``limit`` bytes (a full disk)."""
+    cmd = [sys.executable, "-c", _LIMITED, str(limit), *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=ENV)
+
+
+@pytest.mark.slow
+def test_a_full_disk_under_rrd_is_one_line_and_no_rrd(sim_cache, tmp_path):
+    drive = sim_drive(sim_cache, "site3")
+    rrd = tmp_path / "r.rrd"
+    done = _limited(2_000_000, "replay", str(drive), "--rrd", str(rrd), "--quiet", "--workers", "0")
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode == 2, done.stderr
+    assert len(lines) == 1 and "Traceback" not in done.stderr, done.stderr
+    assert lines[0].startswith(f"canopycorr replay: {rrd}: not written completely")
+    assert _leftovers(tmp_path, set()) == []  # no half-valid .rrd, no temporary
+
+
+def test_a_full_disk_under_results_names_the_file_and_writes_neither_table(tmp_path):
+    import polars as pl
+
+    from replay.results import write_results
+
+    table = pl.DataFrame({"tree_id": list(range(20_000)), "offtarget_pct": [1.5] * 20_000})
+    code = textwrap.dedent(
+        f"""
+        import resource, signal, sys
+        import polars as pl
+        from replay.results import write_results
+        from recorder.atomic import OutputError
+        table = pl.read_parquet({str(tmp_path / "t.parquet")!r})
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (60_000, 60_000))
+        try:
+            write_results(table, {str(tmp_path / "out" / "r.parquet")!r})
+        except OutputError as e:
+            print(e)
+        """
+    )
+    table.write_parquet(tmp_path / "t.parquet")  # about 20 kB; its CSV about 200 kB
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=ENV)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith(f"{tmp_path / 'out' / 'r.csv'}: File too large"), done.stdout
+    assert _leftovers(tmp_path / "out", set()) == []  # the parquet that fitted is not kept alone
+    pq, csv = write_results(table, tmp_path / "ok" / "r.parquet")  # no limit: both
+    assert pl.read_parquet(pq).equals(table) and pl.read_csv(csv).equals(table)
