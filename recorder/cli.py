@@ -230,7 +230,10 @@ def cmd_info(a: argparse.Namespace) -> int:
     info = drive_info(a.drive, recover=True if a.recover else None)
     print(format_info(info))
     if a.repair:
-        counts = repair_drive(a.drive, a.repair)
+        from recorder.atomic import atomic_outputs
+
+        with atomic_outputs(a.repair) as (tmp,):  # a repair cut short leaves no half copy
+            counts = repair_drive(a.drive, tmp)
         print(f"repaired copy with a summary: {a.repair} ({sum(counts.values())} messages)")
     return 0
 
