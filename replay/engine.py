@@ -34,6 +34,7 @@ from canopycorr.pipeline import STUDY_DISTANCES_M, PipelineConfig, TreeFrame, Tr
 from canopycorr.timeline import DEFAULT_MAX_GAP_S, VLP16_FIRING_SEQUENCE_S, InsTimeline
 from canopycorr.trees import find_trees
 from recorder.devicetime import LidarTimeBase
+from recorder.stopping import STOP
 from replay.memory import release_free_memory
 from replay.reader import (
     DriveInfo,
@@ -523,13 +524,6 @@ def run_replay(
 
     pool = None
     truth = None
-    if timeline is not None and not in_process:
-        from replay.decode_worker import context
-        from replay.tree_worker import TreePool, TreeSetup
-
-        pool = TreePool(TreeSetup(timeline, pconf), config.workers, context())
-    if simulated:
-        truth = TruthWindow(path, recover=config.recover)  # read once, here, for every tree
     outcomes: list[TreeOutcome] = []
     skipped: list[str] = []
     processed = 0
@@ -565,6 +559,13 @@ def run_replay(
     worker_peak = worker_cpu = 0.0
     worker_rss: tuple[float, ...] = ()
     try:
+        if timeline is not None and not in_process:
+            from replay.decode_worker import context
+            from replay.tree_worker import TreePool, TreeSetup
+
+            pool = TreePool(TreeSetup(timeline, pconf), config.workers, context())
+        if simulated:
+            truth = TruthWindow(path, recover=config.recover)  # read once, here, for every tree
         for scan in _scans(path, config, start_ns, end_ns, info.lidar_model, times.lidar):
             n_scans += 1
             if n_scans % RELEASE_EVERY_SCANS == 0:
@@ -592,7 +593,8 @@ def run_replay(
             worker_rss = max(pool.reports, key=lambda r: r.jobs).rss_mb if pool.reports else ()
     finally:
         if pool is not None:
-            pool.close()
+            with STOP.shielded("the tree worker processes"):
+                pool.close()
     if config.recover and n_scans == 0:
         damaged = f"; {len(info.damage)} damaged chunk(s)/record(s) skipped" if info.damage else ""
         raise ReplayInputError(f"no readable LiDAR data recovered from {path}{damaged}")

@@ -16,9 +16,13 @@ raised in the main process.
 
 from __future__ import annotations
 
+import contextlib
+import os
 import queue
 import resource
+import signal
 import threading
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from multiprocessing.context import BaseContext
@@ -36,6 +40,8 @@ JOBS_QUEUED_PER_WORKER = 8
 #: A worker notes its resident memory every this many trees (the report shows it stays flat).
 RSS_EVERY_JOBS = 25
 _POLL_S = 0.5
+#: Closing waits this long for a worker to end after SIGTERM, then kills it.
+_JOIN_S = 2.0
 
 
 class TreeProcessError(ReplayError):
@@ -60,7 +66,24 @@ class TreeSetup:
     pipeline: PipelineConfig
 
 
-def _serve(setup: TreeSetup, inbox: Any, outbox: Any) -> None:
+def _watch_parent(parent_pid: int) -> None:
+    """End this worker when the main process is gone (it may not have closed the pool: SIGKILL),
+    instead of waiting forever on a pipe whose other end this worker holds too."""
+    while True:
+        time.sleep(_POLL_S)
+        try:
+            os.kill(parent_pid, 0)
+        except ProcessLookupError:
+            os._exit(1)
+        except PermissionError:  # another user's process under the same pid: ours is gone
+            os._exit(1)
+
+
+def _serve(setup: TreeSetup, inbox: Any, outbox: Any, parent_pid: int) -> None:
+    # Ctrl-C reaches the whole process group: the main process coordinates the stop (it ends
+    # the workers when it closes the pool), so a worker never dies half-way through a put.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(target=_watch_parent, args=(parent_pid,), name="parent-watch", daemon=True).start()
     try:
         # Rebuilding the timeline from its pickle leaves freed temporaries of a few times its size
         # (its interpolator): handed back, so the worker's memory is what it holds.
@@ -82,6 +105,17 @@ def _serve(setup: TreeSetup, inbox: Any, outbox: Any) -> None:
         outbox.put(("error", f"{type(exc).__name__}: {exc}"))
 
 
+def _end_fork_server() -> None:
+    """Kill this process's multiprocessing fork server, if it runs (the next pool starts another:
+    ``ForkServer.ensure_running`` notices a dead one)."""
+    from multiprocessing import forkserver
+
+    pid = getattr(getattr(forkserver, "_forkserver", None), "_forkserver_pid", None)
+    if pid is not None:
+        with contextlib.suppress(OSError):
+            os.kill(pid, signal.SIGKILL)
+
+
 class TreePool:
     """Client side: start the workers, feed them tree jobs, collect outcomes as they come."""
 
@@ -91,17 +125,25 @@ class TreePool:
         self._inbox = ctx.Queue(maxsize=JOBS_QUEUED_PER_WORKER * workers)
         self._outbox = ctx.Queue()
         self._procs = [
-            ctx.Process(target=_serve, args=(setup, self._inbox, self._outbox), daemon=True)  # type: ignore[attr-defined]
+            ctx.Process(target=_serve, args=(setup, self._inbox, self._outbox, os.getpid()), daemon=True)  # type: ignore[attr-defined]
             for _ in range(workers)
         ]
         # Started from a thread: the fork server may still be importing, and the reader need not wait.
+        self._closing = threading.Event()
         self._starter = threading.Thread(target=self._start, name="tree-pool-start", daemon=True)
         self._starter.start()
         self.reports: list[TreeWorkerReport] = []
 
     def _start(self) -> None:
         for proc in self._procs:
-            proc.start()
+            if self._closing.is_set():  # closed while the fork server was still importing
+                return
+            try:
+                proc.start()
+            except (OSError, EOFError):
+                if self._closing.is_set():  # the fork server was ended by close(): expected
+                    return
+                raise
 
     def offer(self, job: TreeJob) -> bool:
         """Queue a tree job if there is room now; whether it was."""
@@ -157,17 +199,31 @@ class TreePool:
             proc.join()
 
     def close(self) -> None:
-        self._starter.join()
-        for proc in self._procs:
-            if proc.pid is None:  # never started (the start itself failed)
-                continue
+        """End every worker within a bounded time (terminate, then kill) and release the queues,
+        whatever state they are in: after a failure or a stop signal as after :meth:`finish`."""
+        # A start in progress waits for the fork server's imports (seconds under load). Rather
+        # than wait, or leave a worker to be forked after this process is gone (it would fail to
+        # unpickle its queues, with a traceback), the fork server is ended: no worker is forked.
+        self._closing.set()
+        self._starter.join(timeout=_POLL_S)
+        if self._starter.is_alive():
+            _end_fork_server()
+            self._starter.join(timeout=_JOIN_S)
+        started = [p for p in self._procs if p.pid is not None]
+        for proc in started:
             if proc.is_alive():
                 proc.terminate()
-            proc.join()
-        # No worker reads the queue any more. Jobs still buffered for it (after a failure) must
-        # not keep this process from exiting: its feeder thread would wait on the pipe forever.
-        self._inbox.cancel_join_thread()
-        self._inbox.close()
+        deadline = time.monotonic() + _JOIN_S
+        for proc in started:
+            proc.join(timeout=max(0.0, deadline - time.monotonic()))
+            if proc.is_alive():
+                proc.kill()
+                proc.join(timeout=_JOIN_S)
+        # No worker reads the queues any more. Jobs still buffered for them (after a failure or a
+        # stop) must not keep this process from exiting: a feeder thread would wait on the pipe.
+        for q in (self._inbox, self._outbox):
+            q.cancel_join_thread()
+            q.close()
 
     @property
     def peak_mb(self) -> float:
@@ -189,7 +245,8 @@ class TreePool:
         raise TreeProcessError(f"tree worker: {payload}")
 
     def _check_alive(self) -> None:
-        self._starter.join()
+        if self._starter.is_alive():  # still starting (the fork server imports): nothing to check yet
+            return
         for proc in self._procs:
             if proc.pid is None:
                 raise TreeProcessError("a tree worker could not be started")

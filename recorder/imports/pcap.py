@@ -63,6 +63,7 @@ class PcapImportReport:
     notes: list[str] = field(default_factory=list)
     time_notes: list[str] = field(default_factory=list)
     """No INS, or an INS whose time range does not cover the LiDAR's (ISO UTC ranges)."""
+    write_error: str | None = None  # the writer's first error (it stopped writing there)
 
 
 @dataclass(frozen=True)
@@ -241,6 +242,7 @@ def import_pcap(
         )
     if w.write_errors:
         report.notes.append(f"write errors: {w.write_errors} ({w.last_error})")
+        report.write_error = w.last_error or "write error"
     return report
 
 

@@ -115,3 +115,10 @@ def test_torn_drive_needs_recover_and_then_replays(tmp_path: Path) -> None:
     stats = json.loads(summ.read_text())["stats"]
     assert 0 < stats["scans"] < 51
     assert 0 < stats["points"] < 700400
+
+
+def test_the_ins_gap_help_shows_the_library_default() -> None:
+    from canopycorr.timeline import DEFAULT_MAX_GAP_S
+    from replay.cli import INS_MAX_GAP_HELP_S
+
+    assert INS_MAX_GAP_HELP_S == DEFAULT_MAX_GAP_S
