@@ -188,14 +188,20 @@ def test_cli_names_the_damage_in_one_line(
 
     offset, length, _, _ = full_chunk(drive, 1)
     bad = damaged(drive, tmp_path / "bad.mcap", offset + length // 3)
-    assert main(["replay", str(bad), "--quiet", "--workers", "0"]) == 2
+    summary = tmp_path / "s.json"
+    assert main(["replay", str(bad), "--quiet", "--workers", "0", "--summary", str(summary)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and f"chunk at offset {offset} is damaged (CRC mismatch)" in err[0]
+    # the flipped byte fails the chunk's CRC or, where it breaks the compressed stream, its decompression
+    assert len(err) == 1 and f"chunk at offset {offset} is damaged (" in err[0]
+    assert "CRC mismatch" in err[0] or "does not decompress" in err[0]
+    assert not summary.exists()
     assert main(["info", str(bad)]) == 0
     out = capsys.readouterr().out
     assert "closed cleanly: yes" not in out and f"chunk at offset {offset} is damaged" in out
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(drive.read_bytes()[: chunks(drive)[0][0] + 50])
-    assert main(["replay", str(cut), "--quiet", "--workers", "0", "--recover"]) == 2
+    assert (
+        main(["replay", str(cut), "--quiet", "--workers", "0", "--recover", "--summary", str(summary)]) == 2
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no readable LiDAR data recovered from" in err[0]
