@@ -52,6 +52,9 @@ MODEL_PAPER = "paper"
 MODEL_SO3 = "so3"
 MODEL_RIGID = "rigid"
 MODEL_NAMES = (MODEL_PAPER, MODEL_SO3, MODEL_RIGID)
+#: The model a replay uses unless told otherwise: the one that follows the canopy on a slope
+#: (rotation and the nozzle's translation); ``paper`` is kept for parity with the study.
+DEFAULT_MODEL = MODEL_RIGID
 
 
 def _finite_angle(value: float, name: str) -> float:

@@ -14,6 +14,7 @@ that size first, about 3x faster but not the same outline (:mod:`canopycorr.boun
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -149,7 +150,9 @@ class TreeResult:
     Attitudes are (roll, pitch, yaw) in degrees; changes are spray minus reference, yaw wrapped.
     ``scanned_points`` are the canopy points (base_link, sensing time); ``corrected_points`` the
     model's prediction of them in the nozzle frame at spraying time. Polygons are (K, 2) x-z
-    vertex rings; both density maps lie on the same grid.
+    vertex rings; both density maps lie on the same grid. ``position_world`` is the canopy
+    points' centroid in the world (ENU metres), placed with the pose at the reference time: where
+    the tree stands.
     """
 
     tree_id: int
@@ -176,6 +179,7 @@ class TreeResult:
     area_intersection_m2: float
     offtarget_pct: float
     ground: PlaneFit = field(repr=False)
+    position_world: tuple[float, float, float] = (math.nan, math.nan, math.nan)
 
 
 def deskew(
@@ -225,6 +229,8 @@ def process_tree(frame: TreeFrame, timeline: Timeline, config: PipelineConfig) -
     readonly(canopy)
     pose_ref = timeline.pose_at(frame.t_ref_s)
     attitude_ref = pose_ref.attitude_deg
+    centroid = pose_ref.world_T_body.apply(canopy.mean(axis=0, keepdims=True))[0]
+    position_world = (float(centroid[0]), float(centroid[1]), float(centroid[2]))
     runs: list[tuple[str, int, float, Pose, FloatArray]] = []
     spray_poses: dict[int, tuple[float, Pose]] = {}
     for k, d in enumerate(config.distances_m):
@@ -274,6 +280,7 @@ def process_tree(frame: TreeFrame, timeline: Timeline, config: PipelineConfig) -
                 area_intersection_m2=area.area_intersection_m2,
                 offtarget_pct=area.offtarget_pct,
                 ground=ground,
+                position_world=position_world,
             )
         )
     return results

@@ -1,24 +1,37 @@
 """Golden regression check: replay a drive headless and compare its results with a golden file.
 
-A golden file is JSON: the replay settings it was made with, the per-column tolerances, and the
-results rows. ``check`` replays with the same settings, matches rows on (tree_id, distance_m,
-model) and reports every value that drifted beyond its tolerance, every missing or extra row.
+A golden file is JSON: the software version, the replay settings it was made with, the drive's
+identity (:mod:`replay.drive_id`), the per-column tolerances and the results rows (times as UTC
+epoch seconds). ``check`` replays with the golden file's settings, or with the options given,
+and reports a settings difference before comparing any value (values made with other settings
+differ for that reason, not by drift); then it matches rows on (tree_id, distance_m, model) and
+reports every value that drifted beyond its tolerance, every missing or extra row. A results
+file written earlier can be checked in place of a replay (its parquet metadata holds its
+settings).
 """
 
 from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import polars as pl
 
+from replay.drive_id import drive_identity, same_drive
 from replay.engine import ReplayConfig, run_replay
 from replay.errors import ReplayError
-from replay.reader import TimeRange
-from replay.results import COLUMNS, KEY_COLUMNS, results_table
+from replay.results import COLUMNS, KEY_COLUMNS, METADATA_KEY, epoch_seconds, read_results, results_table
+from replay.settings import (
+    SettingsError,
+    config_from_json,
+    config_to_json,
+    method_to_json,
+    provenance,
+    settings_difference,
+)
 
 GOLDEN_VERSION = 1
 
@@ -40,6 +53,20 @@ TOLERANCES: dict[str, float] = {
     "offtarget_pct": 1e-4,
     "error_uncorrected_m": 1e-6,
     "error_corrected_m": 1e-6,
+    "t_spray": 1e-6,
+    "tree_row_m": 1e-6,
+    "tree_east_m": 1e-6,
+    "tree_north_m": 1e-6,
+    "tree_lat_deg": 1e-11,
+    "tree_lon_deg": 1e-11,
+    "roll_ref_deg": 1e-6,
+    "pitch_ref_deg": 1e-6,
+    "yaw_ref_deg": 1e-6,
+    "roll_spray_deg": 1e-6,
+    "pitch_spray_deg": 1e-6,
+    "yaw_spray_deg": 1e-6,
+    "offtarget_uncorrected_pct": 1e-4,
+    "offtarget_residual_pct": 1e-4,
 }
 
 
@@ -72,37 +99,6 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def config_to_json(config: ReplayConfig) -> dict[str, Any]:
-    return {
-        "models": list(config.models),
-        "distances_m": list(config.distances_m),
-        "start_s": config.window.start_s,
-        "end_s": config.window.end_s,
-        "deskew": config.deskew,
-        "lidar_model": config.lidar_model,
-        "distance_method": config.distance_method,
-        "seed": config.seed,
-        "boundary_thin_m": config.boundary_thin_m,
-    }
-
-
-def config_from_json(d: dict[str, Any], *, workers: int = 1) -> ReplayConfig:
-    try:
-        return ReplayConfig(
-            models=tuple(d["models"]),
-            distances_m=tuple(float(x) for x in d["distances_m"]),
-            window=TimeRange(d.get("start_s"), d.get("end_s")),
-            deskew=bool(d.get("deskew", False)),
-            lidar_model=d.get("lidar_model"),
-            distance_method=d.get("distance_method", "track"),
-            seed=int(d.get("seed", 0)),
-            boundary_thin_m=None if d.get("boundary_thin_m") is None else float(d["boundary_thin_m"]),
-            workers=workers,
-        )
-    except (KeyError, TypeError, ValueError) as exc:
-        raise GoldenFileError(f"golden replay settings are incomplete or invalid: {exc}") from exc
-
-
 def golden_document(
     table: pl.DataFrame,
     config: ReplayConfig,
@@ -110,15 +106,28 @@ def golden_document(
     n_scans: int,
     n_points: int,
     drive: dict[str, Any] | None = None,
+    identity: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
+    """The golden file of a results table: ``drive`` is how the drive was made (e.g. the
+    simulator's site and seed), ``identity`` which file it is (:func:`drive_identity`)."""
+    record = dict(drive or {})
+    if identity is not None:
+        record["identity"] = identity
     return {
         "version": GOLDEN_VERSION,
-        "drive": drive or {},
+        "software": provenance(config, {})["software"],
+        "drive": record,
         "replay": config_to_json(config),
+        "method": method_to_json(config),
         "tolerances": TOLERANCES,
         "totals": {"scans": n_scans, "points": n_points, "rows": table.height},
-        "rows": table.select(COLUMNS).to_dicts(),
+        "rows": golden_rows(table),
     }
+
+
+def golden_rows(table: pl.DataFrame) -> list[dict[str, Any]]:
+    """The table's rows as golden file rows: every column, times as UTC epoch seconds."""
+    return epoch_seconds(table.select([c for c in COLUMNS if c in table.columns])).to_dicts()
 
 
 def load_golden(path: str | Path) -> dict[str, Any]:
@@ -144,7 +153,7 @@ def compare(golden: dict[str, Any], table: pl.DataFrame, totals: dict[str, int])
         if name in totals and totals[name] != value:
             drifts.append(Drift(("total", math.nan, ""), name, value, totals[name], 0))
     want = {tuple(r[k] for k in KEY_COLUMNS): r for r in golden["rows"]}
-    have = {tuple(r[k] for k in KEY_COLUMNS): r for r in table.select(COLUMNS).to_dicts()}
+    have = {tuple(r[k] for k in KEY_COLUMNS): r for r in golden_rows(table)}
     for key in sorted(set(want) - set(have), key=str):
         drifts.append(Drift(key, "(row)", "present", "missing", None))
     for key in sorted(set(have) - set(want), key=str):
@@ -152,6 +161,8 @@ def compare(golden: dict[str, Any], table: pl.DataFrame, totals: dict[str, int])
     for key in sorted(set(want) & set(have), key=str):
         g, a = want[key], have[key]
         for col, tol in tolerances.items():
+            if col not in g:
+                continue  # a column the golden file was made before
             gv, av = g.get(col), a.get(col)
             if gv is None and av is None:
                 continue
@@ -170,9 +181,25 @@ def drift_report(drifts: list[Drift], limit: int = 40) -> str:
 
 @dataclass(frozen=True)
 class CheckResult:
+    """What a check found: settings that differ (compared first: no values are compared then),
+    value drifts, and a note when the drive is not the one the golden file was made from."""
+
     drifts: list[Drift]
     rows: int
     updated: bool
+    settings: tuple[str, ...] = ()
+    drive_note: str | None = None
+
+
+def _drive_note(golden: dict[str, Any], identity: dict[str, Any] | None) -> str | None:
+    want = golden.get("drive", {}).get("identity")
+    if want is None or identity is None or same_drive(want, identity):
+        return None
+    return (
+        f"golden file was made from {want.get('file')} ({want.get('size_bytes')} bytes, sha256 "
+        f"{str(want.get('sha256'))[:12]}), this is {identity.get('file')} ({identity.get('size_bytes')} "
+        f"bytes, sha256 {str(identity.get('sha256'))[:12]})"
+    )
 
 
 def check_drive(
@@ -181,43 +208,90 @@ def check_drive(
     *,
     update: bool = False,
     config: ReplayConfig | None = None,
+    options: dict[str, Any] | None = None,
     recover: bool = False,
     workers: int = 1,
     drive_info: dict[str, Any] | None = None,
 ) -> CheckResult:
     """Replay ``drive`` headless and compare with (or with ``update``, rewrite) the golden file.
 
-    ``drive_info`` (with ``update``) records how the drive was made, e.g. the simulator's site and
-    seed, so the golden file says what it is the golden of; without it, an updated golden file
-    keeps the record it had.
+    The replay's settings: ``config`` if given; else the golden file's (to make a new one, the
+    defaults) with ``options`` (stored replay options, e.g. ``{"distances_m": [2.44]}``) over
+    them. A check whose settings differ from the golden file's reports the difference and
+    compares no values. ``drive_info`` (with ``update``) records how the drive was made, e.g. the
+    simulator's site and seed; without it, an updated golden file keeps the record it had.
     """
     gpath = Path(golden_path)
+    identity = drive_identity(drive)
+    golden = None if update and not gpath.exists() else load_golden(gpath)
+    base = config_to_json(ReplayConfig()) if golden is None else golden.get("replay", {})
+    cfg = config if config is not None else _config({**base, **(options or {})}, workers)
     if update:
-        previous = load_golden(gpath) if gpath.exists() else None
-        cfg = config
-        if cfg is None:
-            cfg = (
-                config_from_json(previous["replay"], workers=workers)
-                if previous is not None
-                else ReplayConfig(workers=workers)
-            )
-        if drive_info is None and previous is not None:
-            drive_info = previous.get("drive") or None
+        if drive_info is None and golden is not None:
+            drive_info = {k: v for k, v in golden.get("drive", {}).items() if k != "identity"} or None
     else:
-        golden = load_golden(gpath)
-        cfg = config_from_json(golden["replay"], workers=workers)
+        assert golden is not None
+        differ = settings_difference(base, config_to_json(cfg))
+        if differ:
+            return CheckResult([], 0, False, tuple(differ), _drive_note(golden, identity))
     if recover:
-        from dataclasses import replace
-
         cfg = replace(cfg, recover=True)
     out = run_replay(drive, cfg)
-    table = results_table(out.outcomes)
+    table = results_table(out.outcomes, out.timeline.origin if out.timeline is not None else None)
     totals = {"scans": out.stats.scans, "points": out.stats.points, "rows": table.height}
     if update:
         gpath.parent.mkdir(parents=True, exist_ok=True)
         doc = golden_document(
-            table, cfg, n_scans=out.stats.scans, n_points=out.stats.points, drive=drive_info
+            table,
+            cfg,
+            n_scans=out.stats.scans,
+            n_points=out.stats.points,
+            drive=drive_info,
+            identity=identity,
         )
         gpath.write_text(json.dumps(doc, indent=1, sort_keys=False) + "\n")
         return CheckResult([], table.height, True)
-    return CheckResult(compare(golden, table, totals), table.height, False)
+    assert golden is not None
+    return CheckResult(compare(golden, table, totals), table.height, False, (), _drive_note(golden, identity))
+
+
+def check_results(results: str | Path, golden_path: str | Path) -> CheckResult:
+    """Compare a results file written earlier (``replay --results``) with a golden file, no replay.
+
+    The file's metadata names its settings and drive; settings that differ from the golden
+    file's are reported first. Totals (scans, points) are not in a results file; rows are.
+    """
+    golden = load_golden(golden_path)
+    table, record = read_results(results)
+    if record is None:
+        raise GoldenFileError(
+            f"{results}: carries no {METADATA_KEY!r} metadata (settings unknown): write it with this "
+            "version's replay --results"
+        )
+    differ = settings_difference(golden["replay"], record.get("replay", {}))
+    note = _drive_note(golden, record.get("drive"))
+    if differ:
+        return CheckResult([], table.height, False, tuple(differ), note)
+    return CheckResult(compare(golden, table, {"rows": table.height}), table.height, False, (), note)
+
+
+def _config(stored: dict[str, Any], workers: int) -> ReplayConfig:
+    try:
+        return config_from_json(stored, workers=workers)
+    except SettingsError as exc:
+        raise GoldenFileError(f"golden file replay settings: {exc}") from None
+
+
+__all__ = [
+    "CheckResult",
+    "Drift",
+    "GoldenFileError",
+    "check_drive",
+    "check_results",
+    "compare",
+    "config_from_json",
+    "config_to_json",
+    "drift_report",
+    "golden_document",
+    "load_golden",
+]

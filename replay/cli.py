@@ -14,7 +14,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from canopycorr.correction import MODEL_NAMES
+from canopycorr.correction import DEFAULT_MODEL, MODEL_NAMES
 from canopycorr.errors import CanopycorrError
 
 EXIT_OK = 0
@@ -49,22 +49,39 @@ def _models(text: str) -> tuple[str, ...]:
     return models
 
 
-def _add_replay_options(p: argparse.ArgumentParser) -> None:
+def _add_replay_options(p: argparse.ArgumentParser, *, defaults: bool = True) -> None:
+    """The replay's options; without ``defaults`` (check) an option not given is None, so the
+    golden file's own setting applies."""
+
+    def default(value: Any) -> Any:
+        return value if defaults else None
+
     p.add_argument(
-        "--model", type=_models, default=("paper",), help="paper (default), so3, rigid, a list or all"
+        "--model",
+        type=_models,
+        default=default((DEFAULT_MODEL,)),
+        help=f"{DEFAULT_MODEL} (default), so3, paper (the study's equations), a list or all",
     )
-    p.add_argument("--distances", type=_distances, default=(2.44, 4.88, 7.32), help="sensor-to-nozzle metres")
+    p.add_argument(
+        "--distances",
+        type=_distances,
+        default=default((2.44, 4.88, 7.32)),
+        help="sensor-to-nozzle metres, each in (0, 20]",
+    )
     p.add_argument("--start", type=float, default=None, metavar="S", help="seconds after the first scan")
     p.add_argument("--end", type=float, default=None, metavar="S", help="seconds after the first scan")
     p.add_argument("--recover", action="store_true", help="read a file that lost its summary")
-    p.add_argument("--deskew", action="store_true", help="move every point to the reference time")
+    p.add_argument(
+        "--deskew", action="store_true", default=default(False), help="move every point to the reference time"
+    )
     p.add_argument("--lidar-model", default=None, help="override the sensor model (e.g. VLP16)")
     p.add_argument(
         "--boundary-thin",
         type=float,
         default=None,
         metavar="M",
-        help="thin the points to M-metre cells before each boundary: faster, not MATLAB's outline",
+        help="thin the points to M-metre cells (0 < M <= 0.5) before each boundary: faster, not "
+        "MATLAB's outline",
     )
     p.add_argument(
         "--workers",
@@ -73,6 +90,28 @@ def _add_replay_options(p: argparse.ArgumentParser) -> None:
         help="tree worker processes (default: cores - 1; the main process runs trees too when they "
         "are busy; 0: all in this process)",
     )
+
+
+#: Replay options as stored in golden files and results metadata (replay.settings).
+_STORED_OPTIONS = {
+    "model": "models",
+    "distances": "distances_m",
+    "start": "start_s",
+    "end": "end_s",
+    "deskew": "deskew",
+    "lidar_model": "lidar_model",
+    "boundary_thin": "boundary_thin_m",
+}
+
+
+def _given_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The stored replay options given on the command line (check: the rest are the golden's)."""
+    out: dict[str, Any] = {}
+    for name, key in _STORED_OPTIONS.items():
+        value = getattr(args, name)
+        if value is not None:
+            out[key] = list(value) if isinstance(value, tuple) else value
+    return out
 
 
 def _config(args: argparse.Namespace) -> Any:
@@ -109,19 +148,40 @@ def _replay(args: argparse.Namespace) -> int:
 
 
 def _check(args: argparse.Namespace) -> int:
-    from replay.check import check_drive, drift_report
+    from replay.check import check_drive, check_results, drift_report
     from replay.engine import default_workers
 
-    workers = default_workers() if args.workers is None else args.workers
-    result = check_drive(args.drive, args.golden, update=args.update, recover=args.recover, workers=workers)
+    if (args.drive is None) == (args.results is None):
+        raise ValueError("check needs either DRIVE.mcap (replayed) or --results R.parquet (read), not both")
+    source = args.drive if args.drive is not None else args.results
+    if args.results is not None and args.update:
+        raise ValueError("check --update replays a drive; it cannot rewrite a golden file from --results")
+    if args.results is not None:
+        result = check_results(args.results, args.golden)
+    else:
+        workers = default_workers() if args.workers is None else args.workers
+        result = check_drive(
+            args.drive,
+            args.golden,
+            update=args.update,
+            recover=args.recover,
+            workers=workers,
+            options=_given_options(args),
+        )
     if result.updated:
         print(f"wrote {args.golden} ({result.rows} rows)")
         return EXIT_OK
+    if result.drive_note:
+        print(f"{source}: {result.drive_note}")
+    if result.settings:
+        print(f"{source}: settings differ from {args.golden}; values not compared")
+        print("\n".join(f"  {line}" for line in result.settings))
+        return EXIT_DRIFT
     if result.drifts:
-        print(f"{args.drive}: {len(result.drifts)} value(s) drifted from {args.golden}")
+        print(f"{source}: {len(result.drifts)} value(s) drifted from {args.golden}")
         print(drift_report(result.drifts))
         return EXIT_DRIFT
-    print(f"{args.drive}: {result.rows} rows match {args.golden}")
+    print(f"{source}: {result.rows} rows match {args.golden}")
     return EXIT_OK
 
 
@@ -159,12 +219,16 @@ def build_parser() -> argparse.ArgumentParser:
     _add_replay_options(p)
     p.set_defaults(func=_replay)
 
-    c = sub.add_parser("check", help="replay headless and compare with a golden file")
-    c.add_argument("drive", help="DRIVE.mcap")
+    c = sub.add_parser(
+        "check",
+        help="replay headless (or read --results) and compare with a golden file; options given "
+        "override the golden file's settings",
+    )
+    c.add_argument("drive", nargs="?", default=None, help="DRIVE.mcap")
     c.add_argument("--golden", required=True, help="GOLDEN.json")
+    c.add_argument("--results", default=None, help="compare this results file instead of replaying")
     c.add_argument("--update", action="store_true", help="rewrite the golden file from this replay")
-    c.add_argument("--recover", action="store_true", help="read a file that lost its summary")
-    c.add_argument("--workers", type=int, default=None, help="tree worker processes")
+    _add_replay_options(c, defaults=False)
     c.set_defaults(func=_check)
 
     d = sub.add_parser("demo", help="simulate a short site3 drive, replay it, write everything to --out")

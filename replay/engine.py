@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
-from canopycorr.correction import MODEL_NAMES
+from canopycorr.correction import DEFAULT_MODEL, MODEL_NAMES
 from canopycorr.errors import CanopycorrError
 from canopycorr.frames import Transform
 from canopycorr.ground import Roi
@@ -51,8 +51,9 @@ from replay.reader import (
 from replay.truth import (
     TruthCoverageError,
     TruthPoses,
-    mean_error,
+    score,
     true_nozzle_points_at,
+    true_outline,
     true_world_points,
 )
 from replay.truth_window import TruthWindow, has_truth
@@ -63,13 +64,19 @@ DEFAULT_SPACING_M = 1.22
 #: without it resident memory creeps up with the drive's length (replay.memory).
 RELEASE_EVERY_SCANS = 64
 _NS = 1_000_000_000
+#: Plausible sensor-to-nozzle distances: a sprayer's nozzles sit a few metres behind the sensor
+#: (the study: 2.44-7.32 m); beyond 20 m the INS track between sensing and spraying is the
+#: correction, not the canopy (and 244 is 2.44 typed without its point).
+MAX_DISTANCE_M = 20.0
+MAX_BOUNDARY_THIN_M = 0.5
+MAX_WORKERS = 64
 
 
 @dataclass(frozen=True)
 class ReplayConfig:
     """What to replay and how. Bands are in base_link metres (target row on the right, y < 0)."""
 
-    models: tuple[str, ...] = ("paper",)
+    models: tuple[str, ...] = (DEFAULT_MODEL,)
     distances_m: tuple[float, ...] = STUDY_DISTANCES_M
     window: TimeRange = field(default_factory=TimeRange)
     recover: bool = False
@@ -91,13 +98,23 @@ class ReplayConfig:
         bad = [m for m in self.models if m not in MODEL_NAMES]
         if not self.models or bad:
             raise ReplayInputError(f"--model must be among {', '.join(MODEL_NAMES)} or 'all', got {bad}")
-        if not self.distances_m or any(not (d > 0 and math.isfinite(d)) for d in self.distances_m):
-            raise ReplayInputError(f"--distances must be positive metres, got {self.distances_m}")
-        if self.workers < 0:
-            raise ReplayInputError(f"workers must be >= 0, got {self.workers}")
+        if not self.distances_m or any(not (0 < d <= MAX_DISTANCE_M) for d in self.distances_m):
+            raise ReplayInputError(
+                f"--distances must be sensor-to-nozzle metres in (0, {MAX_DISTANCE_M:g}], got "
+                + ",".join(f"{d:g}" for d in self.distances_m)
+            )
+        if len(set(self.distances_m)) != len(self.distances_m):
+            raise ReplayInputError(f"--distances names a distance twice: {self.distances_m}")
+        if not 0 <= self.workers <= MAX_WORKERS:
+            raise ReplayInputError(f"--workers must be in 0..{MAX_WORKERS}, got {self.workers}")
         thin = self.boundary_thin_m
-        if thin is not None and not (thin > 0 and math.isfinite(thin)):
-            raise ReplayInputError(f"--boundary-thin must be a positive cell size in metres, got {thin}")
+        if thin is not None and not (0 < thin <= MAX_BOUNDARY_THIN_M):
+            raise ReplayInputError(
+                f"--boundary-thin must be a cell size in metres in (0, {MAX_BOUNDARY_THIN_M:g}], got {thin}"
+            )
+        for name, value in (("--start", self.window.start_s), ("--end", self.window.end_s)):
+            if value is not None and not math.isfinite(value):
+                raise ReplayInputError(f"{name} must be a finite number of seconds, got {value}")
 
 
 @dataclass(frozen=True)
@@ -109,6 +126,9 @@ class TreeSummary:
     t_spray_s: float
     distance_m: float
     model: str
+    attitude_ref: tuple[float, float, float]
+    attitude_spray: tuple[float, float, float]
+    position_world: tuple[float, float, float]
     d_roll_deg: float
     d_pitch_deg: float
     d_yaw_deg: float
@@ -127,15 +147,22 @@ class TreeSummary:
 
 @dataclass(frozen=True, eq=False)
 class TreeOutcome:
-    """One pipeline result plus, on simulated drives, its mean error against the truth (m).
+    """One pipeline result plus, on simulated drives, its score against the truth.
 
     ``result`` is the full :class:`TreeResult` (points, maps, polygons) while the tree is logged;
-    the replay then keeps only its :class:`TreeSummary` unless asked to keep the points.
+    the replay then keeps only its :class:`TreeSummary` unless asked to keep the points. Errors
+    are mean point distances (m), off-target shares against the true outline in % (see
+    :class:`replay.truth.TruthScore`); ``row_m`` is the tree's place along the track from the
+    drive's start; ``true_points`` the true canopy in the nozzle frame (dropped with the points).
     """
 
     result: TreeResult | TreeSummary
     error_uncorrected_m: float | None
     error_corrected_m: float | None
+    offtarget_uncorrected_pct: float | None = None
+    offtarget_residual_pct: float | None = None
+    row_m: float = math.nan
+    true_points: FloatArray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -206,14 +233,15 @@ def run_tree(
         results = process_tree(job.frame, timeline, config)
     except CanopycorrError as exc:
         return f"tree {job.frame.tree_id}: {exc}"
+    row_m = job.row_position_m
     if truth is None or not results:
-        return [TreeOutcome(r, None, None) for r in results]
+        return [TreeOutcome(r, None, None, row_m=row_m) for r in results]
     index = _canopy_rows(job.frame, results[0], config)
     raw, times = job.raw_body[index], job.times_s[index]
     try:
         world = true_world_points(truth, raw, times)
     except TruthCoverageError:
-        return [TreeOutcome(r, None, None) for r in results]
+        return [TreeOutcome(r, None, None, row_m=row_m) for r in results]
     # One truth prediction per distance, shared by every model at that distance.
     distances = sorted({r.distance_m for r in results})
     nozzles = [config.nozzle(config.distances_m.index(d)) for d in distances]
@@ -222,13 +250,29 @@ def run_tree(
             distances, true_nozzle_points_at(truth, world, job.frame.t_ref_s, distances, nozzles), strict=True
         )
     )
+    # The true outline per distance, drawn as the pipeline draws its own (shared by every model).
+    outlines = {
+        d: None if p is None else true_outline(p, config.shrink, config.boundary_thin_m)
+        for d, p in true_at.items()
+    }
     out: list[TreeOutcome] = []
     for r in results:
-        true = true_at[r.distance_m]
-        if true is None:
-            out.append(TreeOutcome(r, None, None))
+        true, outline = true_at[r.distance_m], outlines[r.distance_m]
+        if true is None or outline is None:
+            out.append(TreeOutcome(r, None, None, row_m=row_m))
             continue
-        out.append(TreeOutcome(r, mean_error(r.scanned_points, true), mean_error(r.corrected_points, true)))
+        s = score(r.scanned_points, r.corrected_points, r.polygon_scanned, r.polygon_corrected, true, outline)
+        out.append(
+            TreeOutcome(
+                r,
+                s.error_uncorrected_m,
+                s.error_corrected_m,
+                s.offtarget_uncorrected_pct,
+                s.offtarget_residual_pct,
+                row_m,
+                true,
+            )
+        )
     return out
 
 
@@ -266,7 +310,7 @@ def _canopy_rows(frame: TreeFrame, result: TreeResult, config: PipelineConfig) -
 def _light(o: TreeOutcome) -> TreeOutcome:
     """The outcome with only its figures: memory per tree stays a few hundred bytes."""
     r = o.result if isinstance(o.result, TreeSummary) else TreeSummary.of(o.result)
-    return TreeOutcome(r, o.error_uncorrected_m, o.error_corrected_m)
+    return replace(o, result=r, true_points=None)
 
 
 def _reachable(frame: TreeFrame, timeline: InsTimeline, config: PipelineConfig) -> PipelineConfig | str:
@@ -642,6 +686,8 @@ def default_workers() -> int:
 
 
 __all__ = [
+    "DEFAULT_MODEL",
+    "MAX_DISTANCE_M",
     "ReplayConfig",
     "ReplayOutput",
     "ReplaySink",

@@ -9,9 +9,12 @@ from typing import Any
 import polars as pl
 from tqdm import tqdm
 
+from canopycorr.correction import MODEL_NAMES
+from replay.drive_id import drive_identity
 from replay.engine import ReplayConfig, ReplayOutput, default_workers, run_replay
 from replay.reader import lidar_message_count
-from replay.results import results_table, summarize, write_results, write_summary
+from replay.results import headline, results_table, summarize, write_results, write_summary
+from replay.settings import provenance
 
 
 @dataclass(frozen=True, eq=False)
@@ -39,6 +42,8 @@ class ReplayFiles:
                 lines.append(f"{name}: {path}")
         if self.results is not None:
             lines.append(f"results: {self.results[0]} and {self.results[1]}")
+        if self.table.height:
+            lines += headline(self.summary)
         return "\n".join(lines)
 
 
@@ -77,9 +82,10 @@ def replay_drive(
             bar.close()
         if logger is not None:
             logger.close()
-    table = results_table(out.outcomes)
+    table = results_table(out.outcomes, out.timeline.origin if out.timeline is not None else None)
+    record = provenance(config, drive_identity(drive))
     summ = summarize(table)
-    summ["drive"] = drive.name
+    summ.update(record)
     summ["stats"] = {
         "scans": out.stats.scans,
         "points": out.stats.points,
@@ -88,37 +94,44 @@ def replay_drive(
         "ins_source": out.stats.ins_source,
         "simulated": out.stats.simulated,
     }
-    written = write_results(table, results) if results is not None else None
+    written = write_results(table, results, record) if results is not None else None
     spath = write_summary(summ, summary) if summary is not None else None
     return ReplayFiles(out, table, summ, Path(rrd) if rrd is not None else None, written, spath)
 
 
 def per_tree_table(table: pl.DataFrame) -> str:
-    """Plain-text table: per tree and distance, off-target % and error (m) for every model."""
+    """Plain-text table: per tree and distance, for every model the off-target % (against the
+    truth where there is one: residual; else the study's figure) and error (m), then the same
+    uncorrected."""
     if table.height == 0:
         return "(no trees)"
     models = sorted(table["model"].unique().to_list())
+    truth = table["offtarget_residual_pct"].null_count() < table.height
+    off = "offtarget_residual_pct" if truth else "offtarget_pct"
     head = f"{'tree':>4} {'dist m':>6} " + " ".join(f"{m + ' off%':>11} {m + ' err m':>11}" for m in models)
-    head += f" {'uncorr err m':>13}"
+    head += f" {'none off%':>10} {'none err m':>10}"
     lines = [head, "-" * len(head)]
     keys = table.select(["tree_id", "distance_m"]).unique().sort(["tree_id", "distance_m"])
     for tree_id, dist in keys.iter_rows():
         sub = table.filter((pl.col("tree_id") == tree_id) & (pl.col("distance_m") == dist))
         cells = []
-        unc = None
         for m in models:
             row = sub.filter(pl.col("model") == m)
             if row.height == 0:
                 cells.append(f"{'-':>11} {'-':>11}")
                 continue
-            off = row["offtarget_pct"][0]
-            err = row["error_corrected_m"][0]
-            unc = row["error_uncorrected_m"][0] if unc is None else unc
-            cells.append(f"{off:>11.2f} {'-' if err is None else f'{err:.4f}':>11}")
+            cells.append(f"{_cell(row[off][0], '.2f'):>11} {_cell(row['error_corrected_m'][0], '.4f'):>11}")
+        unc_off, unc_err = sub["offtarget_uncorrected_pct"][0], sub["error_uncorrected_m"][0]
         lines.append(
-            f"{tree_id:>4} {dist:>6.2f} " + " ".join(cells) + f" {'-' if unc is None else f'{unc:.4f}':>13}"
+            f"{tree_id:>4} {dist:>6.2f} "
+            + " ".join(cells)
+            + f" {_cell(unc_off, '.2f'):>10} {_cell(unc_err, '.4f'):>10}"
         )
     return "\n".join(lines)
+
+
+def _cell(value: float | None, fmt: str) -> str:
+    return "-" if value is None else format(value, fmt)
 
 
 def run_demo(out_dir: Path, *, duration_s: float = 20.0, seed: int = 7, site: str = "site3") -> str:
@@ -129,7 +142,7 @@ def run_demo(out_dir: Path, *, duration_s: float = 20.0, seed: int = 7, site: st
     drive = out_dir / f"{site}.mcap"
     print(f"simulating {duration_s:g} s on {site} (seed {seed}) -> {drive}", flush=True)
     write_drive(SimConfig(site=site, duration_s=duration_s, seed=seed), drive, progress=True)
-    config = ReplayConfig(models=("paper", "so3", "rigid"), workers=default_workers())
+    config = ReplayConfig(models=MODEL_NAMES, workers=default_workers())
     files = replay_drive(
         drive,
         replace(config),
@@ -138,12 +151,5 @@ def run_demo(out_dir: Path, *, duration_s: float = 20.0, seed: int = 7, site: st
         summary=out_dir / "summary.json",
     )
     lines = [files.report(), "", per_tree_table(files.table), ""]
-    for model, agg in files.summary["models"].items():
-        unc, cor = agg["mean_error_uncorrected_m"], agg["mean_error_corrected_m"]
-        if unc is not None and cor is not None:
-            lines.append(
-                f"{model:>6}: mean error {cor:.4f} m against the truth, {unc:.4f} m uncorrected "
-                f"(none/{model} = {unc / cor:.1f}), mean off-target {agg['mean_offtarget_pct']:.2f} %"
-            )
     lines += ["", f"open the recording with:  rerun {out_dir / 'replay.rrd'}"]
     return "\n".join(lines)

@@ -17,6 +17,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation, Slerp
 
+from canopycorr.boundary import boundary_polygon, offtarget
+from canopycorr.errors import CanopycorrError
 from canopycorr.frames import Transform
 from replay.errors import ReplayError
 
@@ -166,3 +168,46 @@ def mean_error(predicted: FloatArray, true: FloatArray) -> float:
     if predicted.shape != true.shape or predicted.shape[0] == 0:
         raise ValueError(f"prediction {predicted.shape} and truth {true.shape} must be equal, non-empty")
     return float(np.linalg.norm(predicted - true, axis=1).mean())
+
+
+@dataclass(frozen=True)
+class TruthScore:
+    """One prediction scored against the true canopy in the nozzle frame at spraying time.
+
+    Errors are mean point distances (m). Off-target shares (%) compare outlines drawn with the
+    pipeline's boundary function and settings: ``offtarget_uncorrected_pct`` is the share of the
+    scanned outline where the true canopy no longer is (what misses with no correction),
+    ``offtarget_residual_pct`` the share of the model's predicted outline where the true canopy
+    is not (what still misses after the correction).
+    """
+
+    error_uncorrected_m: float
+    error_corrected_m: float
+    offtarget_uncorrected_pct: float
+    offtarget_residual_pct: float
+
+
+def true_outline(true_points: FloatArray, shrink: float, thin_cell_m: float | None) -> FloatArray | None:
+    """The true canopy's x-z outline in the nozzle frame (the same boundary as the pipeline's);
+    None when the points hold no area (not scored, rather than a wrong figure)."""
+    try:
+        return boundary_polygon(true_points[:, [0, 2]], shrink, thin_cell_m=thin_cell_m)
+    except CanopycorrError:
+        return None
+
+
+def score(
+    scanned: FloatArray,
+    predicted: FloatArray,
+    polygon_scanned: FloatArray,
+    polygon_predicted: FloatArray,
+    true_points: FloatArray,
+    polygon_true: FloatArray,
+) -> TruthScore:
+    """Errors and off-target shares of one prediction against the truth (:class:`TruthScore`)."""
+    return TruthScore(
+        error_uncorrected_m=mean_error(scanned, true_points),
+        error_corrected_m=mean_error(predicted, true_points),
+        offtarget_uncorrected_pct=offtarget(polygon_scanned, polygon_true).offtarget_pct,
+        offtarget_residual_pct=offtarget(polygon_predicted, polygon_true).offtarget_pct,
+    )

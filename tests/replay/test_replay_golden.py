@@ -21,6 +21,7 @@ from replay_fixtures import (
 import replay.engine as engine
 from replay.check import GoldenFileError, check_drive, compare, drift_report, load_golden
 from replay.cli import EXIT_DRIFT, main
+from replay.drive_id import drive_identity
 
 GOLDEN = Path(engine.__file__).with_name("golden")
 
@@ -113,7 +114,9 @@ def test_update_keeps_the_drive_record_and_the_settings(sim_cache: Path, tmp_pat
     result = check_drive(sim_drive(sim_cache, "site3"), copy, update=True, workers=0)
     assert result.updated
     rewritten = load_golden(copy)
-    assert rewritten["drive"] == shipped["drive"]  # how the drive was made is not lost
+    made = {k: v for k, v in rewritten["drive"].items() if k != "identity"}
+    assert made == {k: v for k, v in shipped["drive"].items() if k != "identity"}  # how it was made
+    assert rewritten["drive"]["identity"] == drive_identity(sim_drive(sim_cache, "site3"))  # which file
     assert rewritten["replay"] == shipped["replay"]
     # the values themselves agree within the check's own tolerance: their last bits depend on the
     # machine's floating-point kernels, which is why check compares with a tolerance
