@@ -14,12 +14,23 @@ millimetres, ``{model}`` = ``paper`` | ``so3`` | ``rigid``)::
     /world/track                             LineStrips3D, the INS track (static, logged at the end)
     /world/trees/scanned                     Points3D, one row per tree: its canopy points at sensing
     /world/trees/{model}/{d}                 Points3D, one row per tree: the model's prediction
-    /tree/{d}/density_before/{model}         DepthImage, colour-mapped counts (x right, z up) before
-    /tree/{d}/density_after/{model}          DepthImage, counts after correction, same grid
-    /tree/{d}/boundary/{model}               LineStrips2D, scanned (green) and corrected (orange) hulls
+    /world/truth/{d}                         Points3D, one row per tree: the true canopy at spraying
+                                             (simulated drives)
+    /tree/{d}/density_before                 Points2D, one per occupied cell (x m, -z m), coloured
+                                             by points per cell, before correction
+    /tree/{d}/density_after/{model}          Points2D, the same after the model's correction
+    /tree/{d}/boundary/{model}               LineStrips2D, labelled outlines: scanned, corrected, true
+    /tree/scale                              Points2D + LineStrips2D: colour scale (points per cell)
+                                             and metre axes (static)
     /series/attitude/{roll,pitch,yaw}        Scalars, INS attitude in degrees
-    /series/offtarget/{model}/{d}            Scalars, off-target % per tree at its reference time
+    /series/offtarget/{model}/{d}            Scalars, off-target % per tree (against the truth: the
+                                             residual; else the study's figure); none = uncorrected
     /series/error/{model}/{d}                Scalars, error against the truth (simulated drives)
+    /by_distance/{offtarget,error}/{model}   BarChart, mean per sensor-to-nozzle distance (static)
+    /map/track, /map/trees                   GeoLineStrings / GeoPoints: GNSS track, trees coloured
+                                             by residual off-target (static)
+    /top/track, /top/trees                   LineStrips2D / Points2D: the same in local ENU metres
+    /legend                                  TextDocument (markdown): what every colour means
     /results                                 TextDocument (markdown): the results table (static)
 
 The tree entities hold one row per tree, logged at the tree's reference time, with the points
@@ -61,6 +72,18 @@ ATTITUDE = "/series/attitude"
 OFFTARGET = "/series/offtarget"
 ERROR = "/series/error"
 RESULTS = "/results"
+TRUTH = "/world/truth"
+DENSITY_SCALE = "/tree/scale"
+BY_DISTANCE = "/by_distance"
+MAP = "/map"
+MAP_TRACK = "/map/track"
+MAP_TREES = "/map/trees"
+TOP = "/top"
+TOP_TRACK = "/top/track"
+TOP_TREES = "/top/trees"
+LEGEND = "/legend"
+#: The figures plotted against the sensor-to-nozzle distance.
+BY_DISTANCE_FIGURES = ("offtarget", "error")
 
 ATTITUDE_AXES = ("roll", "pitch", "yaw")
 
@@ -80,8 +103,20 @@ def tree_entities(models: Sequence[str], distances_m: Sequence[float]) -> list[s
     return [TREES_SCANNED, *(tree_corrected(m, d) for m in models for d in distances_m)]
 
 
-def density_before(model: str, distance_m: float) -> str:
-    return f"{TREE_2D}/{distance_key(distance_m)}/density_before/{model}"
+def tree_true(distance_m: float) -> str:
+    """The true canopy at spraying time for one distance, one row per tree (simulated drives)."""
+    return f"{TRUTH}/{distance_key(distance_m)}"
+
+
+def density_before(distance_m: float) -> str:
+    """The density before correction: the same for every model, so one entity per distance."""
+    return f"{TREE_2D}/{distance_key(distance_m)}/density_before"
+
+
+def by_distance(figure: str, model: str) -> str:
+    if figure not in BY_DISTANCE_FIGURES:
+        raise ValueError(f"figure must be one of {BY_DISTANCE_FIGURES}, got {figure!r}")
+    return f"{BY_DISTANCE}/{figure}/{model}"
 
 
 def density_after(model: str, distance_m: float) -> str:

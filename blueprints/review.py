@@ -1,4 +1,6 @@
-"""The review layout of a replay: raw vs corrected in 3D, attitude, density, off-target, results.
+"""The review layout of a replay: did the correction work? Trees in 3D (scanned, corrected, true),
+density and outlines per model, off-target and error per tree and against the nozzle distance,
+the drive on a map and top-down, a legend and the results table.
 
 ``build_blueprint()`` is the one definition; the replay embeds it as the recording's default
 blueprint and ``review.rbl`` beside this module is the same layout saved for ``rerun X.rrd
@@ -27,26 +29,25 @@ TREES_WINDOW_S = 8.0
 SHIPPED_BLUEPRINT = Path(__file__).with_name("review.rbl")
 
 
-def _density_tab(distance_m: float) -> rrb.Horizontal:
+def _density_tab(distance_m: float, models: Sequence[str]) -> rrb.Horizontal:
+    """Density before, and after each model with its labelled outlines (scanned, corrected, true),
+    each view with the colour scale (points per cell) and metre axes."""
     key = paths.distance_key(distance_m)
-    return rrb.Horizontal(
-        rrb.Spatial2DView(
-            name=f"Density before {distance_m:.2f} m",
-            origin=f"{paths.TREE_2D}/{key}/density_before",
-            contents="$origin/**",
-        ),
-        rrb.Spatial2DView(
-            name=f"Density after {distance_m:.2f} m",
-            origin=f"{paths.TREE_2D}/{key}/density_after",
-            contents="$origin/**",
-        ),
-        rrb.Spatial2DView(
-            name=f"Boundaries {distance_m:.2f} m",
-            origin=f"{paths.TREE_2D}/{key}/boundary",
-            contents="$origin/**",
-        ),
-        name=f"{distance_m:.2f} m",
+    guides = f"{paths.DENSITY_SCALE}/**"
+    before = rrb.Spatial2DView(
+        name=f"Density before {distance_m:.2f} m (points/cell)",
+        origin=paths.TREE_2D,
+        contents=[paths.density_before(distance_m), guides],
     )
+    after = [
+        rrb.Spatial2DView(
+            name=f"{model} after {distance_m:.2f} m: density, outlines",
+            origin=paths.TREE_2D,
+            contents=[paths.density_after(model, distance_m), paths.boundary(model, distance_m), guides],
+        )
+        for model in models
+    ]
+    return rrb.Horizontal(before, *after, name=f"{distance_m:.2f} m ({key})")
 
 
 def trees_window() -> list[rrb.VisibleTimeRange]:
@@ -66,17 +67,22 @@ def trees_window() -> list[rrb.VisibleTimeRange]:
     ]
 
 
-def build_blueprint(distances_m: Sequence[float] = DEFAULT_DISTANCES_M) -> rrb.Blueprint:
-    """The review layout for the given sensor-to-nozzle distances (one density tab per distance)."""
+def build_blueprint(
+    distances_m: Sequence[float] = DEFAULT_DISTANCES_M, models: Sequence[str] = MODEL_NAMES
+) -> rrb.Blueprint:
+    """The review layout for the given sensor-to-nozzle distances (one density tab each) and
+    models (one density view each per distance)."""
     if not distances_m:
         raise ValueError("build_blueprint needs at least one sensor-to-nozzle distance")
+    if not models:
+        raise ValueError("build_blueprint needs at least one model")
     window = trees_window()
     # The row view shows the latest raw scan, and the trees over the same window as the trees
     # view. An entity with overrides gets only the visualizers named there: Points3D is named.
     row_view = rrb.Spatial3DView(
-        name="Row: raw scans vs corrected canopies",
+        name="Row: raw scans (by intensity) vs corrected canopies",
         origin=paths.WORLD,
-        contents="$origin/**",
+        contents=["$origin/**", f"- {paths.TRUTH}/**"],
         eye_controls=rrb.EyeControls3D(tracking_entity=paths.VEHICLE),
         overrides={
             path: [rr.Points3D.from_fields().visualizer(), rrb.VisibleTimeRanges(window)]
@@ -84,9 +90,9 @@ def build_blueprint(distances_m: Sequence[float] = DEFAULT_DISTANCES_M) -> rrb.B
         },
     )
     trees_view = rrb.Spatial3DView(
-        name="Trees: scanned vs corrected",
+        name="Trees: scanned, corrected, true",
         origin=paths.WORLD,
-        contents=[f"+ {paths.TREES}/**", f"- {paths.LIDAR_SCAN}"],
+        contents=[f"+ {paths.TREES}/**", f"+ {paths.TRUTH}/**", f"- {paths.LIDAR_SCAN}"],
         time_ranges=window,
     )
     # Roll and pitch (a few degrees) apart from the heading (0-360): on one axis they would be flat.
@@ -98,10 +104,28 @@ def build_blueprint(distances_m: Sequence[float] = DEFAULT_DISTANCES_M) -> rrb.B
     heading_view = rrb.TimeSeriesView(
         name="Yaw (deg)", origin=paths.ATTITUDE, contents=[paths.attitude_series("yaw")]
     )
+    legend = rrb.PlotLegend(corner=rrb.Corner2D.RightTop, visible=True)
     offtarget_view = rrb.TimeSeriesView(
-        name="Off-target per tree (%)", origin=paths.OFFTARGET, contents="$origin/**"
+        name="Off-target per tree (%)", origin=paths.OFFTARGET, contents="$origin/**", plot_legend=legend
     )
-    error_view = rrb.TimeSeriesView(name="Error against truth (m)", origin=paths.ERROR, contents="$origin/**")
+    error_view = rrb.TimeSeriesView(
+        name="Error per tree against truth (m)", origin=paths.ERROR, contents="$origin/**", plot_legend=legend
+    )
+    offtarget_bars = rrb.BarChartView(
+        name="Off-target vs nozzle distance (%, m)",
+        origin=f"{paths.BY_DISTANCE}/offtarget",
+        contents="$origin/**",
+        plot_legend=legend,
+    )
+    error_bars = rrb.BarChartView(
+        name="Error vs nozzle distance (m, m)",
+        origin=f"{paths.BY_DISTANCE}/error",
+        contents="$origin/**",
+        plot_legend=legend,
+    )
+    top_view = rrb.Spatial2DView(name="Drive, top-down (ENU m; trees by residual)", origin=paths.TOP)
+    map_view = rrb.MapView(name="Drive map (GNSS)", origin=paths.MAP)
+    legend_view = rrb.TextDocumentView(name="Legend", origin=paths.LEGEND)
     results_view = rrb.TextDocumentView(name="Results", origin=paths.RESULTS)
     return rrb.Blueprint(
         rrb.Horizontal(
@@ -109,13 +133,13 @@ def build_blueprint(distances_m: Sequence[float] = DEFAULT_DISTANCES_M) -> rrb.B
                 # The trees first: the row view follows the vehicle up close, with the trees just
                 # passed behind the camera until one zooms out.
                 rrb.Tabs(trees_view, row_view),
-                rrb.Tabs(*[_density_tab(d) for d in distances_m]),
-                row_shares=[3, 2],
+                rrb.Tabs(*[_density_tab(d, models) for d in distances_m]),
+                row_shares=[1, 1],
             ),
             rrb.Vertical(
-                rrb.Tabs(tilt_view, heading_view),
-                rrb.Tabs(offtarget_view, error_view),
-                results_view,
+                rrb.Tabs(offtarget_bars, error_bars),
+                rrb.Tabs(offtarget_view, error_view, tilt_view, heading_view),
+                rrb.Horizontal(rrb.Tabs(top_view, map_view), rrb.Tabs(legend_view, results_view)),
                 row_shares=[1, 1, 1],
             ),
             column_shares=[3, 2],
@@ -123,6 +147,7 @@ def build_blueprint(distances_m: Sequence[float] = DEFAULT_DISTANCES_M) -> rrb.B
         # Opened at the end of the drive, every view holds data (the last trees); scrub back from there.
         rrb.TimePanel(timeline=paths.TIMELINE_CLOCK, state="collapsed", play_state="following"),
         rrb.SelectionPanel(state="collapsed"),
+        rrb.BlueprintPanel(state="collapsed"),
         auto_views=False,
         collapse_panels=False,
     )

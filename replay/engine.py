@@ -153,7 +153,8 @@ class TreeOutcome:
     the replay then keeps only its :class:`TreeSummary` unless asked to keep the points. Errors
     are mean point distances (m), off-target shares against the true outline in % (see
     :class:`replay.truth.TruthScore`); ``row_m`` is the tree's place along the track from the
-    drive's start; ``true_points`` the true canopy in the nozzle frame (dropped with the points).
+    drive's start; ``true_points`` the true canopy in the nozzle frame and ``true_outline`` its
+    x-z outline (both dropped with the points).
     """
 
     result: TreeResult | TreeSummary
@@ -163,6 +164,7 @@ class TreeOutcome:
     offtarget_residual_pct: float | None = None
     row_m: float = math.nan
     true_points: FloatArray | None = None
+    true_outline: FloatArray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -271,6 +273,7 @@ def run_tree(
                 s.offtarget_residual_pct,
                 row_m,
                 true,
+                outline,
             )
         )
     return out
@@ -310,7 +313,7 @@ def _canopy_rows(frame: TreeFrame, result: TreeResult, config: PipelineConfig) -
 def _light(o: TreeOutcome) -> TreeOutcome:
     """The outcome with only its figures: memory per tree stays a few hundred bytes."""
     r = o.result if isinstance(o.result, TreeSummary) else TreeSummary.of(o.result)
-    return replace(o, result=r, true_points=None)
+    return replace(o, result=r, true_points=None, true_outline=None)
 
 
 def _reachable(frame: TreeFrame, timeline: InsTimeline, config: PipelineConfig) -> PipelineConfig | str:

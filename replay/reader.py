@@ -62,6 +62,10 @@ class Scan:
     t0_s: float
     dt_s: NDArray[np.float32]
     n_packets: int
+    # velodyne-decoder's return intensity (0-255) and laser ring (0-15) per point, for display;
+    # None where a scan was built without them (e.g. handed over shared memory).
+    intensity: NDArray[np.uint8] | None = None
+    ring: NDArray[np.uint8] | None = None
 
     def times(self, mask: NDArray[np.bool_] | None = None) -> FloatArray:
         """Firing times (UTC seconds, float64) of all points, or of the masked ones."""
@@ -282,6 +286,9 @@ def _scan_from_pieces(
         t0_s=float(t0),
         dt_s=np.ascontiguousarray(dt, dtype=np.float32),
         n_packets=n_packets,
+        # velodyne-decoder's columns: x, y, z, intensity, time, column, ring, return type
+        intensity=np.clip(cloud[:, 3], 0, 255).astype(np.uint8),
+        ring=cloud[:, 6].astype(np.uint8),
     )
 
 

@@ -23,43 +23,45 @@ from scipy.spatial.transform import Rotation
 
 from blueprints import paths
 from blueprints.review import build_blueprint
+from canopycorr.correction import MODEL_NAMES
 from canopycorr.density import DensityMap
 from canopycorr.pipeline import TreeResult
 from canopycorr.timeline import InsTimeline
 from replay.engine import ReplayConfig, TreeOutcome
 from replay.errors import ReplayError
 from replay.reader import DriveInfo, Scan
-from replay.results import markdown_table, results_table
+from replay.rerun_review import log_review
+from replay.rerun_style import (
+    CORRECTED_COLORS,
+    INTENSITY_LUT,
+    SCANNED_COLOR,
+    TRACK_COLOR,
+    TRUE_COLOR,
+    density_colors,
+    legend_markdown,
+    log_density_guides,
+    series_color,
+)
 
 _NS = 1_000_000_000
 COLUMN_BLOCK = 4096
-#: Trees whose density images and boundaries are buffered before one send_columns per entity.
+#: Trees whose density maps and boundaries are buffered before one send_columns per entity.
 TREE_BLOCK = 32
-SCANNED_COLOR = (40, 200, 80)
-#: Each model's predictions in their own colour (3D points and 2D outlines), the scan in green.
-CORRECTED_COLORS = {"paper": (255, 140, 0), "so3": (200, 90, 230), "rigid": (0, 190, 230)}
 RAW_RADIUS = 0.02
-#: Raw scans in a neutral grey, so the trees' coloured clouds stand out in the row view.
+#: Raw scans without intensity (a scan handed over shared memory) in a neutral grey.
 RAW_COLOR = (150, 150, 150)
 TREE_RADIUS = 0.025
-TRACK_COLOR = (80, 80, 255)
+#: Density cells drawn as points of half the smaller cell side (0.15 x 0.19 m cells).
+DENSITY_RADIUS = 0.075
 #: Tree ids go to the viewer as class ids, which are 16-bit.
 MAX_TREE_ID = 65535
 #: Raw points logged between two waits for the sink (about 5 s of a VLP-16 at 300k points/s).
 FLUSH_POINTS = 1_500_000
 
 
-UNCORRECTED_COLOR = (170, 170, 170)
-
-
-def series_color(model: str, k: int, n: int) -> tuple[int, int, int]:
-    """A model's colour (grey for ``none``), darker for the k-th of n distances (k = 0 is full)."""
-    base = UNCORRECTED_COLOR if model == "none" else CORRECTED_COLORS[model]
-    f = 1.0 - 0.45 * k / max(n - 1, 1)
-    return (round(base[0] * f), round(base[1] * f), round(base[2] * f))
-
-
 _RingsRow = tuple[float, float, list[NDArray[np.float64]]]  # clock time, row position, outlines
+#: A density map as points: clock time, row position, cell centres (x, -z), their colours.
+_DensityRow = tuple[float, float, NDArray[np.float32], NDArray[np.uint8]]
 
 
 class ViewerError(ReplayError):
@@ -89,10 +91,11 @@ def open_recording(
     connect: str | None = None,
     distances_m: Sequence[float] = (2.44, 4.88, 7.32),
     recording_id: str | None = None,
+    models: Sequence[str] = MODEL_NAMES,
 ) -> rr.RecordingStream:
     """A recording stream with the review blueprint as default, to a file, a spawned or a remote viewer."""
     rec = rr.RecordingStream(paths.APP_ID, recording_id=recording_id or str(uuid.uuid4()))
-    blueprint = build_blueprint(tuple(distances_m))
+    blueprint = build_blueprint(tuple(distances_m), tuple(models))
     if rrd is not None:
         Path(rrd).parent.mkdir(parents=True, exist_ok=True)
         rec.save(str(rrd), default_blueprint=blueprint)
@@ -119,9 +122,13 @@ def tree_class_ids(tree_id: int, n_points: int) -> NDArray[np.uint16]:
     return np.full(n_points, tree_id, dtype=np.uint16)
 
 
-def _density_image(m: DensityMap) -> NDArray[np.float32]:
-    """Counts as an image: row 0 at the top (highest z), x to the right."""
-    return np.ascontiguousarray(np.flipud(m.counts.astype(np.float32)))
+def density_points(m: DensityMap) -> tuple[NDArray[np.float32], NDArray[np.uint8]]:
+    """The occupied cells of a density map as 2D points in metres (x right, z up drawn as -z: 2D
+    views point y down) and their colours on the fixed scale (:func:`density_colors`)."""
+    xc, zc = m.grid.cell_centers()
+    occupied = m.counts > 0
+    xy = np.column_stack([xc[occupied], -zc[occupied]]).astype(np.float32)
+    return xy, density_colors(m.counts[occupied])
 
 
 class RerunLogger:
@@ -132,8 +139,12 @@ class RerunLogger:
         self._series: dict[str, list[tuple[float, float]]] = defaultdict(list)
         self._n_raw_points = 0
         self._since_flush = 0
-        # Per tree and distance: density images and boundaries, sent in columns every TREE_BLOCK trees.
-        self._images: dict[str, list[tuple[float, float, NDArray[np.float32], float]]] = defaultdict(list)
+        # Per tree and distance: density maps and boundaries, sent in columns every TREE_BLOCK trees.
+        self._density: dict[str, list[_DensityRow]] = defaultdict(list)
+        self._models: tuple[str, ...] = ()
+        self._simulated = False
+        self._origin: object | None = None
+        self._track: NDArray[np.float64] | None = None
         # Outlines per (model, distance): one entity each, its corrected outline in the model's colour.
         self._rings: dict[tuple[str, float], list[tuple[float, float, list[NDArray[np.float64]]]]] = (
             defaultdict(list)
@@ -151,23 +162,36 @@ class RerunLogger:
             static=True,
         )
         rec.log(paths.VEHICLE, rr.TransformAxes3D(axis_length=1.0), static=True)
-        # The raw scans' size and colour once, static: each rotation then carries its points only.
+        # The raw scans' size once, static: each rotation then carries its points and colours.
         rec.log(paths.LIDAR_SCAN, rr.Points3D.from_fields(radii=RAW_RADIUS, colors=[RAW_COLOR]), static=True)
+        self._models = tuple(config.models)
+        self._simulated = bool(info.metadata.get("canopycorr.simulation"))
+        rec.log(
+            paths.LEGEND,
+            rr.TextDocument(
+                legend_markdown(config.models, self._simulated), media_type=rr.MediaType.MARKDOWN
+            ),
+            static=True,
+        )
+        log_density_guides(rec)
         for axis, color in zip(
             paths.ATTITUDE_AXES, ((220, 40, 40), (40, 160, 40), (40, 40, 220)), strict=True
         ):
             rec.log(paths.attitude_series(axis), rr.SeriesLines(colors=[color], names=[axis]), static=True)
         # Per-tree series in their model's colour, darker with distance (no correction in grey).
         n = len(config.distances_m)
+        # Points, never lines: a line would join neighbouring trees, which share nothing.
         for k, d in enumerate(config.distances_m):
-            for model in config.models:
-                style = rr.SeriesLines(colors=[series_color(model, k, n)], names=[f"{model} {d:.2f} m"])
+            for model in (*config.models, "none"):
+                style = rr.SeriesPoints(
+                    colors=[series_color(model, k, n)], names=[f"{model} {d:.2f} m"], marker_sizes=[3.0]
+                )
                 rec.log(paths.offtarget_series(model, d), style, static=True)
                 rec.log(paths.error_series(model, d), style, static=True)
-            none = rr.SeriesLines(colors=[series_color("none", k, n)], names=[f"none {d:.2f} m"])
-            rec.log(paths.error_series("none", d), none, static=True)
         if timeline is None:
             return
+        self._origin = timeline.origin
+        self._track = timeline.position_enu
         t = timeline.t_s
         quat = Rotation.from_matrix(timeline.rotation_at(t)).as_quat()
         dist_mm = np.round(timeline.distance_m * 1000).astype(np.int64)
@@ -206,7 +230,10 @@ class RerunLogger:
 
     def scan(self, scan: Scan, distance_m: float) -> None:
         self._set_time(scan.t_s, distance_m, scan.index)
-        self.rec.log(paths.LIDAR_SCAN, rr.Points3D(scan.points))
+        if scan.intensity is not None and scan.intensity.shape[0] == scan.points.shape[0]:
+            self.rec.log(paths.LIDAR_SCAN, rr.Points3D(scan.points, colors=INTENSITY_LUT[scan.intensity]))
+        else:
+            self.rec.log(paths.LIDAR_SCAN, rr.Points3D(scan.points))
         self._n_raw_points += scan.points.shape[0]
         self._since_flush += scan.points.shape[0]
         if self._since_flush >= FLUSH_POINTS:
@@ -247,22 +274,36 @@ class RerunLogger:
                     class_ids=ids,  # a prediction holds the scan's points, moved
                 ),
             )
-            top = float(max(1, r.density_before.counts.max(), r.density_after.counts.max()))
             when = (first.t_ref_s, row_position_m)
-            self._images[paths.density_before(r.model, r.distance_m)].append(
-                (*when, _density_image(r.density_before), top)
+            if r.model == first.model:  # before correction: the same for every model
+                self._density[paths.density_before(r.distance_m)].append(
+                    (*when, *density_points(r.density_before))
+                )
+                if o.true_points is not None:
+                    rec.log(
+                        paths.tree_true(r.distance_m),
+                        rr.Points3D(
+                            world_T_body.apply(o.true_points).astype(np.float32),
+                            colors=[TRUE_COLOR],
+                            radii=TREE_RADIUS,
+                            class_ids=ids,
+                        ),
+                    )
+            self._density[paths.density_after(r.model, r.distance_m)].append(
+                (*when, *density_points(r.density_after))
             )
-            self._images[paths.density_after(r.model, r.distance_m)].append(
-                (*when, _density_image(r.density_after), top)
-            )
-            # 2D views have y down: draw x-z with z up by negating z; close both rings.
-            rings = [
-                np.vstack([p, p[:1]]) * [1.0, -1.0]
-                for p in (r.polygon_scanned, r.polygon_corrected)
-                if len(p)
-            ]
+            # 2D views have y down: draw x-z with z up by negating z; close every ring.
+            outlines = [r.polygon_scanned, r.polygon_corrected]
+            if o.true_points is not None and o.true_outline is not None:
+                outlines.append(o.true_outline)
+            rings = [np.vstack([p, p[:1]]) * [1.0, -1.0] for p in outlines if len(p)]
             self._rings[r.model, r.distance_m].append((*when, rings))
-            self._series[paths.offtarget_series(r.model, r.distance_m)].append((r.t_ref_s, r.offtarget_pct))
+            off = r.offtarget_pct if o.offtarget_residual_pct is None else o.offtarget_residual_pct
+            self._series[paths.offtarget_series(r.model, r.distance_m)].append((r.t_ref_s, off))
+            if o.offtarget_uncorrected_pct is not None:
+                self._series[paths.offtarget_series("none", r.distance_m)].append(
+                    (r.t_ref_s, o.offtarget_uncorrected_pct)
+                )
             if o.error_corrected_m is not None and o.error_uncorrected_m is not None:
                 self._series[paths.error_series(r.model, r.distance_m)].append(
                     (r.t_ref_s, o.error_corrected_m)
@@ -278,42 +319,43 @@ class RerunLogger:
     def _send_tree_columns(self) -> None:
         """The buffered density images and boundaries, one ``send_columns`` per entity."""
         rec = self.rec
-        for path, images in self._images.items():
-            if not images:
+        for path, drows in self._density.items():
+            if not drows:
                 continue
-            t, dist, imgs, tops = zip(*images, strict=True)
-            fmt = [
-                rr.components.ImageFormat(
-                    width=im.shape[1], height=im.shape[0], channel_datatype=rr.ChannelDatatype.F32
-                )
-                for im in imgs
-            ]
+            t, dist, xy, colors = zip(*drows, strict=True)
+            lengths = [len(p) for p in xy]
             rec.send_columns(
                 path,
                 indexes=self._tree_index(t, dist),
-                columns=rr.DepthImage.columns(
-                    buffer=[im.tobytes() for im in imgs],
-                    format=fmt,
-                    meter=[1.0] * len(imgs),
-                    colormap=[rr.components.Colormap.Viridis] * len(imgs),
-                    depth_range=[[0.0, top] for top in tops],
-                ),
+                columns=[
+                    *rr.Points2D.columns(
+                        positions=np.concatenate(xy), colors=np.concatenate(colors)
+                    ).partition(lengths),
+                    *rr.Points2D.columns(radii=[DENSITY_RADIUS] * len(xy)),
+                ],
             )
-            images.clear()
+            drows.clear()
         for (model, distance_m), rows in self._rings.items():
             if not rows:
                 continue
             t, dist, rings = zip(*rows, strict=True)
             strips = [ring for row in rings for ring in row]
-            pair = (SCANNED_COLOR, CORRECTED_COLORS[model])
-            colors = [c for row in rings for c in pair[: len(row)]]
+            kinds = (
+                (SCANNED_COLOR, "scanned"),
+                (CORRECTED_COLORS[model], f"{model} {distance_m:.2f} m"),
+                (TRUE_COLOR, "true"),
+            )
+            strip_colors = [c for row in rings for c, _ in kinds[: len(row)]]
+            labels = [name for row in rings for _, name in kinds[: len(row)]]
             lengths = [len(row) for row in rings]
             rec.send_columns(
                 paths.boundary(model, distance_m),
                 indexes=self._tree_index(t, dist),
                 columns=[
-                    *rr.LineStrips2D.columns(strips=strips, colors=colors).partition(lengths),
-                    *rr.LineStrips2D.columns(radii=[0.01] * len(rings)),
+                    *rr.LineStrips2D.columns(strips=strips, colors=strip_colors, labels=labels).partition(
+                        lengths
+                    ),
+                    *rr.LineStrips2D.columns(radii=[0.012] * len(rings), show_labels=[True] * len(rings)),
                 ],
             )
             rows.clear()
@@ -341,11 +383,7 @@ class RerunLogger:
                 indexes=[rr.TimeColumn(paths.TIMELINE_CLOCK, timestamp=_datetimes(t))],
                 columns=rr.Scalars.columns(scalars=v),
             )
-        table = results_table(outcomes)
-        text = f"# canopycorr replay results\n\n{table['tree_id'].n_unique()} trees.\n\n" + markdown_table(
-            table
-        )
-        rec.log(paths.RESULTS, rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
+        log_review(rec, outcomes, self._origin, self._models, self._track)
         rec.flush()
 
     def close(self) -> None:

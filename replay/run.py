@@ -65,7 +65,9 @@ def replay_drive(
     logger = None
     if rrd is not None or spawn or connect is not None:
         logger = RerunLogger(
-            open_recording(rrd=rrd, spawn=spawn, connect=connect, distances_m=config.distances_m)
+            open_recording(
+                rrd=rrd, spawn=spawn, connect=connect, distances_m=config.distances_m, models=config.models
+            )
         )
     bar = None
     if progress:

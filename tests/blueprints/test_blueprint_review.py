@@ -87,14 +87,29 @@ def test_layout_has_the_review_views(tmp_path: Path) -> None:
     classes = [v[0] for v in views]
     assert classes.count("3D") == 2
     assert classes.count("TimeSeries") == 4  # roll and pitch, yaw (its own axis), off-target, error
+    assert classes.count("BarChart") == 2  # off-target and error against the nozzle distance
+    assert classes.count("Map") == 1
     names = {v[1] for v in views}
-    assert {"Roll and pitch (deg)", "Yaw (deg)", "Off-target per tree (%)"} <= names
-    assert classes.count("TextDocument") == 1
-    assert classes.count("2D") == 3 * 2  # density before, after, boundaries per distance
+    assert {"Roll and pitch (deg)", "Yaw (deg)", "Off-target per tree (%)", "Legend", "Results"} <= names
+    assert classes.count("TextDocument") == 2  # legend, results
+    # density before, and after each model with its outlines, per distance; the drive top-down
+    assert classes.count("2D") == (1 + len(MODEL_NAMES)) * 2 + 1
     origins = {v[2] for v in views}
-    assert paths.WORLD in origins and paths.ATTITUDE in origins and paths.RESULTS in origins
-    assert f"{paths.TREE_2D}/d4880/density_after" in origins
-    assert f"{paths.TREE_2D}/d7320/density_after" not in origins
+    assert {paths.WORLD, paths.ATTITUDE, paths.RESULTS, paths.LEGEND, paths.MAP, paths.TOP} <= origins
+    assert {f"{paths.BY_DISTANCE}/offtarget", f"{paths.BY_DISTANCE}/error"} <= origins
+    assert {"rigid after 4.88 m: density, outlines", "Density before 4.88 m (points/cell)"} <= names
+    assert not any("7.32" in n for n in names)
+
+
+def test_layout_follows_the_models_replayed(tmp_path: Path) -> None:
+    views = blueprint_views(save_blueprint(tmp_path / "r.rbl", distances_m=(2.44,)))
+    only = build_blueprint((2.44,), ("rigid",))
+    only.save(paths.APP_ID, tmp_path / "rigid.rbl")
+    names = {v[1] for v in blueprint_views(tmp_path / "rigid.rbl")}
+    assert "rigid after 2.44 m: density, outlines" in names and not any(n.startswith("paper") for n in names)
+    assert len(views) - len(names) == 2  # paper's and so3's density views
+    with pytest.raises(ValueError, match="model"):
+        build_blueprint((2.44,), ())
 
 
 def test_paths_reject_unknown_attitude_axis() -> None:
@@ -112,7 +127,12 @@ def test_path_segments_are_exact() -> None:
         "/world/trees/paper/d2440",
         "/world/trees/rigid/d2440",
     ]
-    assert paths.density_before("paper", 2.44) == "/tree/d2440/density_before/paper"
+    assert paths.density_before(2.44) == "/tree/d2440/density_before"
+    assert paths.density_after("so3", 2.44) == "/tree/d2440/density_after/so3"
+    assert paths.tree_true(4.88) == "/world/truth/d4880"
+    assert paths.by_distance("error", "none") == "/by_distance/error/none"
+    with pytest.raises(ValueError, match="figure"):
+        paths.by_distance("speed", "rigid")
 
 
 def test_build_blueprint_needs_a_distance() -> None:
@@ -131,8 +151,8 @@ def test_trees_are_shown_over_the_last_metres(rbl: str, tmp_path: Path) -> None:
     }
     assert TREES_WINDOW_MM >= 5_000  # several trees at once, not only the latest
     views, per_entity = _time_ranges(path)
-    assert views == {"Trees: scanned vs corrected": window}
-    row = per_entity.pop("Row: raw scans vs corrected canopies")
+    assert views == {"Trees: scanned, corrected, true": window}
+    row = per_entity.pop("Row: raw scans (by intensity) vs corrected canopies")
     assert per_entity == {}
     assert set(row) == set(paths.tree_entities(MODEL_NAMES, distances))
     assert all(r == (window, {"Points3D"}) for r in row.values())

@@ -15,7 +15,8 @@ from blueprints.review import blueprint_views, build_blueprint
 from canopycorr.pipeline import TreeResult
 from canopycorr.timeline import InsTimeline
 from replay.engine import ReplayConfig, run_replay
-from replay.rerun_log import CORRECTED_COLORS, RAW_COLOR, SCANNED_COLOR, series_color
+from replay.rerun_log import RAW_COLOR
+from replay.rerun_style import CORRECTED_COLORS, SCANNED_COLOR, series_color
 from replay.results import results_table, summarize
 from replay.run import replay_drive
 
@@ -123,19 +124,32 @@ def test_rrd_holds_every_stage(sim_cache: Path, tmp_path: Path) -> None:
     def rgba(c: tuple[int, int, int]) -> int:
         return (c[0] << 24) | (c[1] << 16) | (c[2] << 8) | 0xFF
 
+    # Per-tree series as points (a line would join neighbouring trees), never as lines.
     rigid = paths.offtarget_series("rigid", 2.44)
-    assert rrd_static_column(rrd, rigid, "SeriesLines:colors") == [rgba(CORRECTED_COLORS["rigid"])]
-    assert rrd_static_column(rrd, rigid, "SeriesLines:names") == ["rigid 2.44 m"]
+    assert rrd_static_column(rrd, rigid, "SeriesPoints:colors") == [rgba(CORRECTED_COLORS["rigid"])]
+    assert rrd_static_column(rrd, rigid, "SeriesPoints:names") == ["rigid 2.44 m"]
+    assert rrd_static_column(rrd, rigid, "SeriesLines:colors") == []
     assert rrd_static_column(rrd, paths.LIDAR_SCAN, "Points3D:colors") == [rgba(RAW_COLOR)]  # once, static
     none_far = paths.error_series("none", 7.32)
-    assert rrd_static_column(rrd, none_far, "SeriesLines:colors") == [rgba(series_color("none", 2, 3))]
+    assert rrd_static_column(rrd, none_far, "SeriesPoints:colors") == [rgba(series_color("none", 2, 3))]
+    # The uncorrected baseline of the off-target, one value per tree and distance.
+    assert rrd_entity_rows(rrd, paths.offtarget_series("none", 2.44))[0] == n_rows
+    # The true canopy, one row per tree and distance, and the end-of-drive views.
+    truth_rows = rrd_points(rrd, paths.tree_true(2.44))
+    assert len(truth_rows) == n_rows and all(r.colors.size >= 1 for r in truth_rows)
+    present = rrd_entity_paths(rrd)
+    for path in (paths.MAP_TREES, paths.MAP_TRACK, paths.TOP_TREES, paths.TOP_TRACK, paths.LEGEND):
+        assert path in present, path
+    for model in ("paper", "rigid", "none"):
+        assert paths.by_distance("offtarget", model) in present
+    assert paths.density_before(2.44) in present and paths.density_after("rigid", 2.44) in present
     att_rows = rrd_entity_rows(rrd, paths.attitude_series("roll"))[0]
     assert att_rows == files.output.timeline.t_s.size  # type: ignore[union-attr]
     assert rrd_entity_rows(rrd, paths.VEHICLE)[0] == att_rows
     assert rrd_entity_rows(rrd, paths.RESULTS, static=True)[0] == 1
 
     fresh = tmp_path / "fresh.rbl"
-    build_blueprint().save(paths.APP_ID, fresh)
+    build_blueprint(models=("paper", "rigid")).save(paths.APP_ID, fresh)
     assert blueprint_views(rrd) == blueprint_views(fresh)
 
 

@@ -204,3 +204,13 @@ def test_drive_identity_names_the_messages_not_the_chunks(sim_cache: Path, tmp_p
     torn.write_bytes(sim_drive(sim_cache, "site1").read_bytes()[:100_000])
     whole = drive_identity(torn)
     assert whole["digest_of"].startswith("whole file") and whole["size_bytes"] == 100_000
+
+
+def test_scans_keep_intensity_and_ring(sim_cache: Path) -> None:
+    from replay.reader import iter_scans
+
+    scan = next(s for s in iter_scans(sim_drive(sim_cache, "site1")) if s.points.shape[0])
+    assert scan.intensity is not None and scan.ring is not None
+    assert scan.intensity.shape == scan.ring.shape == (scan.points.shape[0],)
+    assert set(np.unique(scan.ring).tolist()) == set(range(16))  # every laser of the VLP-16
+    assert scan.intensity.dtype == np.uint8 and int(scan.intensity.max()) > 0
