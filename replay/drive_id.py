@@ -1,12 +1,14 @@
 """A drive's identity: which MCAP drive a results table, summary or golden file was made from.
 
 The digest is SHA-256 over a canonical JSON of the file's MCAP summary: every schema (name,
-encoding, a digest of its text), every channel (topic, encoding, schema, metadata) and the
+encoding, a digest of its text), every channel (topic, encoding, schema, metadata), the
 statistics (message count per topic, first and last log time to the nanosecond, counts of
-metadata records and attachments). It names the messages a drive holds, not how the writer cut
-them into chunks (chunks close on a wall-clock interval, so the same simulated drive written
-twice can differ in its chunk layout and its size, never in this digest), at the cost of reading
-the summary section only. A file with no summary (one that lost it; ``--recover``) is hashed
+metadata records and attachments) and every metadata record the summary indexes (the recorder's
+and simulator's: source, site, seed, configuration, clock offsets, message counts at close). It
+names what a drive holds, not how the writer cut it into chunks (chunks close on a wall-clock
+interval, so the same simulated drive written twice can differ in its chunk layout and its size,
+never in this digest), at the cost of reading the summary section and the metadata records. A
+file with no summary (one that lost it; ``--recover``) is hashed
 whole, and says so.
 """
 
@@ -52,8 +54,10 @@ def drive_identity(path: str | Path) -> dict[str, Any]:
 def _summary_record(f: Any) -> bytes | None:
     """The canonical JSON the digest is taken of; None when the file has no usable summary."""
     try:
-        summary = make_reader(f).get_summary()
-    except (McapError, ValueError, EOFError, OSError):
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()} if summary else {}
+    except (McapError, ValueError, EOFError, OSError, KeyError):
         return None
     if summary is None or summary.statistics is None:
         return None
@@ -82,6 +86,7 @@ def _summary_record(f: Any) -> bytes | None:
         "message_end_time_ns": stats.message_end_time,
         "metadata_count": stats.metadata_count,
         "attachment_count": stats.attachment_count,
+        "metadata": metadata,
     }
     return json.dumps(record, sort_keys=True, separators=(",", ":")).encode()
 
