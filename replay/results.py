@@ -33,7 +33,9 @@ _UTC = pl.Datetime("ns", "UTC")
 TABLE: tuple[Column, ...] = (
     Column("tree_id", pl.Int64, "", "tree number along the drive, from 0"),
     Column("t_ref", _UTC, "UTC", "reference time: the middle of the tree's reference scan"),
-    Column("t_spray", _UTC, "UTC", "spraying time: when the nozzle has travelled distance_m along the track"),
+    Column(
+        "t_spray", _UTC, "UTC", "spraying time: the vehicle has travelled distance_m further along the track"
+    ),
     Column("distance_m", pl.Float64, "m", "sensor-to-nozzle distance"),
     Column("model", pl.Utf8, "", "correction model: paper, so3 or rigid"),
     Column("tree_row_m", pl.Float64, "m", "tree centre along the track from the drive's start"),
@@ -283,13 +285,19 @@ def markdown_table(table: pl.DataFrame, max_rows: int = 200) -> str:
     """The table as GitHub markdown (for the Rerun results document)."""
     cols = [
         "tree_id",
+        "t_ref",
+        "tree_row_m",
         "distance_m",
         "model",
+        "roll_ref_deg",
+        "pitch_ref_deg",
         "d_roll_deg",
         "d_pitch_deg",
         "d_yaw_deg",
         "n_points",
         "offtarget_pct",
+        "offtarget_uncorrected_pct",
+        "offtarget_residual_pct",
         "error_uncorrected_m",
         "error_corrected_m",
     ]
@@ -298,6 +306,8 @@ def markdown_table(table: pl.DataFrame, max_rows: int = 200) -> str:
         cells = []
         for c in cols:
             v = row[c]
+            if hasattr(v, "strftime"):
+                v = v.strftime("%H:%M:%S.%f")[:-3]
             cells.append("" if v is None else f"{v:.3f}" if isinstance(v, float) else str(v))
         lines.append("| " + " | ".join(cells) + " |")
     if table.height > max_rows:

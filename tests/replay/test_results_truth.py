@@ -214,3 +214,14 @@ def test_scans_keep_intensity_and_ring(sim_cache: Path) -> None:
     assert scan.intensity.shape == scan.ring.shape == (scan.points.shape[0],)
     assert set(np.unique(scan.ring).tolist()) == set(range(16))  # every laser of the VLP-16
     assert scan.intensity.dtype == np.uint8 and int(scan.intensity.max()) > 0
+
+
+def test_docs_list_every_column_with_its_unit() -> None:
+    """docs/results.md's column table is the one in replay/results.py, row for row."""
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "results.md").read_text()
+    table = doc.split("| column | type | unit | meaning |", 1)[1].split("\n\n", 1)[0]
+    rows = [line for line in table.splitlines() if line.startswith("| `")]
+    listed = {r.split("|")[1].strip().strip("`"): r.split("|")[3].strip() for r in rows}
+    assert [c.name for c in TABLE] == list(listed)
+    for c in TABLE:
+        assert listed[c.name] == (c.unit or "-"), c.name
