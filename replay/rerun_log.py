@@ -162,8 +162,9 @@ class RerunLogger:
             static=True,
         )
         rec.log(paths.VEHICLE, rr.TransformAxes3D(axis_length=1.0), static=True)
-        # The raw scans' size once, static: each rotation then carries its points and colours.
-        rec.log(paths.LIDAR_SCAN, rr.Points3D.from_fields(radii=RAW_RADIUS, colors=[RAW_COLOR]), static=True)
+        # The raw scans' size once, static: each rotation then carries its points and colours
+        # (static colours would shadow every scan's own).
+        rec.log(paths.LIDAR_SCAN, rr.Points3D.from_fields(radii=RAW_RADIUS), static=True)
         self._models = tuple(config.models)
         self._simulated = bool(info.metadata.get("canopycorr.simulation"))
         rec.log(
@@ -233,7 +234,7 @@ class RerunLogger:
         if scan.intensity is not None and scan.intensity.shape[0] == scan.points.shape[0]:
             self.rec.log(paths.LIDAR_SCAN, rr.Points3D(scan.points, colors=INTENSITY_LUT[scan.intensity]))
         else:
-            self.rec.log(paths.LIDAR_SCAN, rr.Points3D(scan.points))
+            self.rec.log(paths.LIDAR_SCAN, rr.Points3D(scan.points, colors=[RAW_COLOR]))
         self._n_raw_points += scan.points.shape[0]
         self._since_flush += scan.points.shape[0]
         if self._since_flush >= FLUSH_POINTS:

@@ -103,16 +103,22 @@ def log_density_guides(rec: rr.RecordingStream) -> None:
     """The density views' colour scale (points per cell) and metre axes, static, in view metres
     (x right, z up drawn as -z)."""
     ticks = np.array(DENSITY_TICKS, dtype=np.float64)
-    z = 2.4 - np.arange(ticks.size) * 0.6
+    # A row of swatches under the x axis (a column beside the map would be cut off in narrow views).
+    x = np.linspace(-2.0, 2.0, ticks.size)
     rec.log(
         f"{paths.DENSITY_SCALE}/colors",
         rr.Points2D(
-            np.column_stack([np.full(ticks.size, 2.5), -z]),
+            np.column_stack([x, np.full(ticks.size, 3.3)]),
             colors=density_colors(ticks),
             radii=0.12,
-            labels=[f"{int(t)}{'+' if t == DENSITY_MAX else ''}/cell" for t in ticks],
+            labels=[f"{int(t)}{'+' if t == DENSITY_MAX else ''}" for t in ticks],
             show_labels=True,
         ),
+        static=True,
+    )
+    rec.log(
+        f"{paths.DENSITY_SCALE}/title",
+        rr.Points2D([(0.0, 3.75)], radii=0.001, labels=["points per cell"], show_labels=True),
         static=True,
     )
     xs, zs = np.arange(-2, 3, 2), np.arange(-2, 3, 2)

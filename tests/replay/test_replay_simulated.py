@@ -15,7 +15,7 @@ from blueprints.review import blueprint_views, build_blueprint
 from canopycorr.pipeline import TreeResult
 from canopycorr.timeline import InsTimeline
 from replay.engine import ReplayConfig, run_replay
-from replay.rerun_log import RAW_COLOR
+from replay.rerun_log import RAW_RADIUS
 from replay.rerun_style import CORRECTED_COLORS, SCANNED_COLOR, series_color
 from replay.results import results_table, summarize
 from replay.run import replay_drive
@@ -129,7 +129,11 @@ def test_rrd_holds_every_stage(sim_cache: Path, tmp_path: Path) -> None:
     assert rrd_static_column(rrd, rigid, "SeriesPoints:colors") == [rgba(CORRECTED_COLORS["rigid"])]
     assert rrd_static_column(rrd, rigid, "SeriesPoints:names") == ["rigid 2.44 m"]
     assert rrd_static_column(rrd, rigid, "SeriesLines:colors") == []
-    assert rrd_static_column(rrd, paths.LIDAR_SCAN, "Points3D:colors") == [rgba(RAW_COLOR)]  # once, static
+    # Raw scans coloured by intensity, per point, per scan: no static colour that would shadow them.
+    assert rrd_static_column(rrd, paths.LIDAR_SCAN, "Points3D:colors") == []
+    assert rrd_static_column(rrd, paths.LIDAR_SCAN, "Points3D:radii") == [pytest.approx(RAW_RADIUS)]
+    last = rrd_points(rrd, paths.LIDAR_SCAN)[-1]
+    assert last.colors.size == last.positions.shape[0] > 0 and np.unique(last.colors).size > 1
     none_far = paths.error_series("none", 7.32)
     assert rrd_static_column(rrd, none_far, "SeriesPoints:colors") == [rgba(series_color("none", 2, 3))]
     # The uncorrected baseline of the off-target, one value per tree and distance.
