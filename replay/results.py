@@ -176,10 +176,10 @@ def results_table(outcomes: Sequence[TreeOutcome], origin: LocalTangentPlane | N
 
 
 def epoch_seconds(table: pl.DataFrame) -> pl.DataFrame:
-    """The table with its UTC datetime columns as float epoch seconds (golden files, JSON)."""
-    return table.with_columns(
-        (pl.col(c).dt.epoch("ns").cast(pl.Float64) / _NS).alias(c) for c in TIME_COLUMNS if c in table.columns
-    )
+    """The table with its datetime columns as float UTC epoch seconds (golden files, JSON);
+    columns already in seconds are left as they are."""
+    times = [c for c in TIME_COLUMNS if c in table.columns and isinstance(table.schema[c], pl.Datetime)]
+    return table.with_columns((pl.col(c).dt.epoch("ns").cast(pl.Float64) / _NS).alias(c) for c in times)
 
 
 def write_results(
