@@ -119,7 +119,11 @@ def _replay_logged(
     if rrd_temp is not None or spawn or connect is not None:
         logger = RerunLogger(
             open_recording(
-                rrd=rrd_temp, spawn=spawn, connect=connect, distances_m=config.distances_m, models=config.models
+                rrd=rrd_temp,
+                spawn=spawn,
+                connect=connect,
+                distances_m=config.distances_m,
+                models=config.models,
             )
         )
     bar = None
