@@ -35,11 +35,16 @@ test: lint typecheck unit
 bench: setup
 	$(BIN)/python -m benchmarks
 
-# Re-resolve the pinned environment (needs the package registry).
+# Resolve the pinned environment (needs the package registry), the optional extras included. The
+# pins already in requirements.lock hold (they are the constraints): what is new is added at the
+# version pip resolves beside them. To re-resolve everything, delete requirements.lock first.
 lock:
 	rm -rf .lockenv && $(PYTHON) -m venv .lockenv
-	.lockenv/bin/python -m pip install --quiet --disable-pip-version-check -e '.[dev]' setuptools
-	.lockenv/bin/python -m pip freeze --exclude-editable --all | grep -v '^canopycorr' > requirements.lock
+	.lockenv/bin/python -m pip install --quiet --disable-pip-version-check \
+		$(if $(wildcard requirements.lock),-c requirements.lock) -e '.[dev,ray]' setuptools
+	{ echo '# Pinned environment for make setup; regenerate with `make lock`.'; \
+	  .lockenv/bin/python -m pip freeze --exclude-editable --all | grep -v -e '^canopycorr' -e '^pip=='; \
+	} > requirements.lock.new && mv requirements.lock.new requirements.lock
 	rm -rf .lockenv
 
 clean:

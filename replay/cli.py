@@ -138,7 +138,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for module in ("recorder.cli", "recorder.sim.cli"):
+    for module in ("recorder.cli", "recorder.sim.cli", "replay.batch.cli"):
         try:
             mounted = importlib.import_module(module)
         except ImportError:

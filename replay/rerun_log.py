@@ -13,7 +13,7 @@ import shutil
 import sysconfig
 import uuid
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -127,8 +127,13 @@ def _density_image(m: DensityMap) -> NDArray[np.float32]:
 class RerunLogger:
     """The replay sink that writes every stage to one Rerun recording."""
 
-    def __init__(self, rec: rr.RecordingStream) -> None:
+    def __init__(
+        self,
+        rec: rr.RecordingStream,
+        on_end: Callable[[rr.RecordingStream, list[TreeOutcome]], None] | None = None,
+    ) -> None:
         self.rec = rec
+        self._on_end = on_end  # e.g. recording properties from the drive's headline numbers
         self._series: dict[str, list[tuple[float, float]]] = defaultdict(list)
         self._n_raw_points = 0
         self._since_flush = 0
@@ -346,6 +351,8 @@ class RerunLogger:
             table
         )
         rec.log(paths.RESULTS, rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
+        if self._on_end is not None:
+            self._on_end(rec, outcomes)
         rec.flush()
 
     def close(self) -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -9,7 +10,7 @@ from typing import Any
 import polars as pl
 from tqdm import tqdm
 
-from replay.engine import ReplayConfig, ReplayOutput, default_workers, run_replay
+from replay.engine import ReplayConfig, ReplayOutput, TreeOutcome, default_workers, run_replay
 from replay.reader import lidar_message_count
 from replay.results import results_table, summarize, write_results, write_summary
 
@@ -52,15 +53,19 @@ def replay_drive(
     results: str | Path | None = None,
     summary: str | Path | None = None,
     progress: bool = True,
+    on_recording_end: Callable[[Any, list[TreeOutcome]], None] | None = None,
 ) -> ReplayFiles:
-    """Replay with the Rerun logger when a sink is asked for, then write the tables."""
+    """Replay with the Rerun logger when a sink is asked for, then write the tables.
+
+    ``on_recording_end(recording, outcomes)`` runs as the recording ends (e.g. its properties)."""
     from replay.rerun_log import RerunLogger, open_recording
 
     total = lidar_message_count(drive, recover=config.recover)  # bad input fails before any output
     logger = None
     if rrd is not None or spawn or connect is not None:
         logger = RerunLogger(
-            open_recording(rrd=rrd, spawn=spawn, connect=connect, distances_m=config.distances_m)
+            open_recording(rrd=rrd, spawn=spawn, connect=connect, distances_m=config.distances_m),
+            on_end=on_recording_end,
         )
     bar = None
     if progress:

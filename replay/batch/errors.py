@@ -1,0 +1,13 @@
+"""The errors of fleet replays."""
+
+from __future__ import annotations
+
+from replay.errors import ReplayError
+
+
+class BatchError(ReplayError):
+    """Bad batch input (no drive found, two drives of one name) or an engine that cannot run."""
+
+
+class BatchInterrupted(BaseException):
+    """Raised in a drive's worker when the batch is stopped: its clean-ups run, no row is made."""
