@@ -23,6 +23,7 @@ from replay.batch.outputs import (
     drift_table,
     failures_table,
     read_results,
+    remove_outputs,
     summary_document,
     summary_table,
     sweep_temporaries,
@@ -179,6 +180,9 @@ def batch_replay(
         )
     finally:
         sweep_temporaries(out_dir)
+    for o in outcomes:
+        if not o.ok:  # what an earlier batch wrote for it would contradict its failure row
+            remove_outputs(out_dir, o.name)
     names = [o.name for o in outcomes if o.ok]
     table = read_results(out_dir, names)
     summary = summary_table(table)

@@ -14,7 +14,7 @@ from typing import Any
 
 import polars as pl
 
-from replay.batch.task import KILL_MARKER, PART_NAME, RESULTS_DIR, TMP_MARK, DriveOutcome, partition_dir
+from replay.batch.task import PART_NAME, RESULTS_DIR, TMP_MARK, DriveOutcome, partition_dir, rrd_path
 
 SUMMARY_KEYS = ("drive", "model", "distance_m")
 ALL = "(all)"
@@ -33,13 +33,17 @@ def write_atomic(path: Path, write: Callable[[Path], Any]) -> Path:
 
 
 def sweep_temporaries(out_dir: Path) -> list[Path]:
-    """Remove the temporary files a killed or interrupted drive left under ``out_dir`` (and the
-    markers of the kill-once test hook, :mod:`replay.batch.task`)."""
+    """Remove the temporary files a killed or interrupted drive left under ``out_dir``."""
     left = [p for p in out_dir.rglob(f".*{TMP_MARK}*") if p.is_file()]
-    left += list(out_dir.glob(f"{KILL_MARKER}*"))
     for p in left:
         p.unlink(missing_ok=True)
     return left
+
+
+def remove_outputs(out_dir: Path, name: str) -> None:
+    """Remove a drive's partition and recording (a failed drive must show none from before)."""
+    (partition_dir(out_dir, name) / PART_NAME).unlink(missing_ok=True)
+    rrd_path(out_dir, name).unlink(missing_ok=True)
 
 
 def read_results(out_dir: Path, names: Sequence[str] | None = None) -> pl.DataFrame:

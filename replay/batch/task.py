@@ -3,14 +3,13 @@
 A drive's partition (``results/drive=<name>/part-0.parquet``) and recording (``rrd/<name>.rrd``)
 are written under temporary names in their own folders and renamed once both are complete, so a
 drive is either wholly written or not at all, and a retried drive replaces its outputs, never adds
-to them. A drive that fails (a corrupt or unreadable file) comes back as one error line, and any
-outputs an earlier batch left for it are removed: the folder never shows results the failure row
-contradicts.
+to them. A drive that fails (a corrupt or unreadable file) comes back as one error line.
 
 Test hook: with ``CANOPYCORR_BATCH_KILL_ONCE=<drive name>`` in the batch's environment, the first
 attempt of that drive kills its own process (``os._exit``) after writing its temporary files and
-before renaming them (a marker file in the output folder makes it the first attempt only): the
-retry, the temporary-file sweep and the no-duplicate rows are tested with it.
+before renaming them (the marker file ``.killed-once-<name>`` it leaves in the output folder makes
+it the first attempt only, and shows it happened): the retry, the temporary-file sweep and the
+no-duplicate rows are tested with it.
 """
 
 from __future__ import annotations
@@ -141,7 +140,6 @@ def replay_task(task: ReplayTask) -> DriveOutcome:
         os.replace(rrd_tmp, rrd)
         os.replace(part_tmp, part)  # last: a partition present means the drive is complete
     except Exception as exc:  # any failure of one drive is its row; the batch goes on
-        _remove(part, rrd)
         return DriveOutcome(name, str(path), error=error_line(exc), seconds=time.perf_counter() - start)
     finally:
         _remove(part_tmp, rrd_tmp)

@@ -1,0 +1,88 @@
+"""``canopycorr batch`` on the local engine (worker processes, no Ray): four simulated drives and
+a corrupt file, a worker killed mid-drive, goldens checked over the corpus."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import polars as pl
+import pytest
+from batch_fixtures import CLI_OPTIONS, CORRUPT, Corpus, assert_batch_outputs, make_corpus
+
+from replay.batch.task import KILL_ONCE_ENV
+from replay.cli import main
+from replay.results import COLUMNS
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]
+
+
+@pytest.fixture(scope="module")
+def corpus(sim_cache: Path, tmp_path_factory: pytest.TempPathFactory) -> Corpus:
+    return make_corpus(sim_cache, tmp_path_factory.mktemp("batch-local-drives"))
+
+
+def test_local_batch_equals_single_drive_replays(
+    corpus: Corpus, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    killed = corpus.names[1]
+    monkeypatch.setenv(KILL_ONCE_ENV, killed)  # its first attempt dies mid-drive: retried, no duplicates
+    out = tmp_path / "out"
+    first = corpus.folder / f"{corpus.names[0]}.mcap"
+    # the folder, one of its files again and a glob over it: every drive once
+    args = [str(corpus.folder), str(first), f"{corpus.folder}/*.mcap", "--out", str(out)]
+    code = main(["batch", "replay", *args, "--engine", "local", "--jobs", "2", *CLI_OPTIONS])
+    printed = capsys.readouterr().out
+    assert code == 1, printed  # one drive failed
+    assert "4 drive(s) done, 1 failed" in printed and f"failed: {CORRUPT}:" in printed
+    assert_batch_outputs(out, corpus, killed=killed)
+
+
+def test_a_drive_whose_worker_dies_every_time_is_a_failure_row(
+    corpus: Corpus, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    name = corpus.names[0]
+    out = tmp_path / "out"
+    stale = out / "results" / f"drive={name}" / "part-0.parquet"
+    stale.parent.mkdir(parents=True)
+    corpus.reference[name].write_parquet(stale)  # an earlier batch's partition
+    monkeypatch.setenv(KILL_ONCE_ENV, name)
+    drive = corpus.folder / f"{name}.mcap"
+    code = main(["batch", "replay", str(drive), "--out", str(out), "--retries", "0", *CLI_OPTIONS])
+    assert code == 1
+    failures = pl.read_csv(out / "failures.csv")
+    assert failures["drive"].to_list() == [name]
+    assert "worker process died" in failures["error"][0]
+    assert not stale.exists()  # a failed drive shows no results from before
+    assert not [p for p in out.rglob("*") if ".tmp-" in p.name]
+
+
+def test_batch_check_names_the_drifted_drive_and_the_missing_golden(
+    corpus: Corpus, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    goldens = corpus.write_goldens(tmp_path / "golden")
+    drifted, missing, fine = corpus.names[0], corpus.names[2], corpus.names[3]
+    doc = json.loads((goldens / f"{drifted}.json").read_text())
+    doc["rows"][0]["offtarget_pct"] += 0.5
+    (goldens / f"{drifted}.json").write_text(json.dumps(doc))
+    (goldens / f"{missing}.json").unlink()
+    drives = [str(corpus.folder / f"{n}.mcap") for n in (drifted, missing, fine)]
+    report = tmp_path / "report"
+    code = main(["batch", "check", *drives, "--golden-dir", str(goldens), "--out", str(report), "--quiet"])
+    printed = capsys.readouterr().out
+    assert code == 1, printed
+    assert f"{drifted}: 1 value(s) drifted" in printed
+    drift_rows = [line for line in printed.splitlines() if "offtarget_pct" in line]
+    assert len(drift_rows) == 1 and drift_rows[0].startswith(drifted), printed
+    assert f"{missing}: FAILED:" in printed and "no such golden file" in printed
+    assert f"{fine}: {corpus.reference[fine].height} rows match" in printed
+    drifts = pl.read_csv(report / "drifts.csv")
+    assert drifts["drive"].to_list() == [drifted] and drifts["column"].to_list() == ["offtarget_pct"]
+    assert pl.read_csv(report / "failures.csv")["drive"].to_list() == [missing]
+
+    # --update writes the missing golden with the command's settings; then the corpus passes
+    code = main(["batch", "check", drives[1], "--golden-dir", str(goldens), "--update", *CLI_OPTIONS])
+    assert code == 0
+    written = json.loads((goldens / f"{missing}.json").read_text())
+    assert written["rows"] == corpus.reference[missing].select(COLUMNS).to_dicts()
+    assert written["replay"]["distances_m"] == [0.5, 1.0]
