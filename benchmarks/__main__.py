@@ -10,7 +10,7 @@ import importlib
 import sys
 import time
 
-BENCHMARKS = ("core", "boundary", "sim", "recorder", "replay")
+BENCHMARKS = ("core", "boundary", "sim", "recorder", "replay", "batch")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -4,6 +4,11 @@ a corrupt file, a worker killed mid-drive, goldens checked over the corpus."""
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import polars as pl
@@ -86,3 +91,59 @@ def test_batch_check_names_the_drifted_drive_and_the_missing_golden(
     written = json.loads((goldens / f"{missing}.json").read_text())
     assert written["rows"] == corpus.reference[missing].select(COLUMNS).to_dicts()
     assert written["replay"]["distances_m"] == [0.5, 1.0]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _descendants(pid: int) -> set[int]:
+    """Every live process below ``pid`` (read from /proc)."""
+    parents: dict[int, int] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if fields[0] != "Z":
+            parents[int(stat.parent.name)] = int(fields[1])
+    found: set[int] = set()
+    frontier = {pid}
+    while frontier:
+        frontier = {p for p, parent in parents.items() if parent in frontier} - found
+        found |= frontier
+    return found
+
+
+def test_ctrl_c_stops_the_batch_cleanly(corpus: Corpus, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "replay", "batch", "replay", str(corpus.folder), "--out", str(out)]
+    cmd += ["--jobs", "1", *CLI_OPTIONS]
+    proc = subprocess.Popen(
+        cmd, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    children: set[int] = set()
+    try:
+        deadline = time.monotonic() + 120
+        while not list(out.glob("results/drive=*/part-0.parquet")) and proc.poll() is None:
+            assert time.monotonic() < deadline, "no drive finished in time"
+            time.sleep(0.05)
+        children = _descendants(proc.pid)
+        os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole process group
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(10)
+    assert proc.returncode == 130, stdout + stderr
+    assert children and not [p for p in children if _alive(p)]  # no worker left behind
+    assert not [p for p in out.rglob("*") if ".tmp-" in p.name]
+    done = json.loads((out / "summary.json").read_text())["drives"]
+    assert done["interrupted"] and done["replayed"] < 4
+    table = pl.scan_parquet(out / "results", hive_partitioning=True).collect()
+    for name in table["drive"].unique().to_list():  # what was written is whole
+        got = table.filter(pl.col("drive") == name).drop("drive").sort(["tree_id", "model", "distance_m"])
+        assert got.equals(corpus.reference[name]), name
