@@ -141,3 +141,21 @@ def test_the_parser_loads_no_engine() -> None:
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stdout + done.stderr
+
+
+def test_progress_line_counts_drives_trees_and_scales_the_eta_by_bytes(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import replay.batch.progress as progress
+
+    now = [100.0]
+    monkeypatch.setattr(progress.time, "monotonic", lambda: now[0])
+    bar = progress.BatchProgress(4, 1000, desc="replay")
+    now[0] = 110.0
+    bar.done(DriveOutcome("a", "a.mcap", trees=30), 100)
+    assert bar.postfix() == "3.0 trees/s, ETA 1:30"  # 10 s for 100 of 1000 bytes: 90 s to go
+    bar.done(DriveOutcome("b", "b.mcap", error="bad"), 500)  # failed: out of the pace and the total
+    assert bar.postfix() == "3.0 trees/s, ETA 0:40, 1 failed"  # 400 bytes to go
+    bar.close()
+    err = capsys.readouterr().err
+    assert "replay 2/4 drives" in err and "ETA 0:40" in err
