@@ -2,8 +2,9 @@
 
 ``jobs`` worker processes (``spawn``: a fresh interpreter, none of this process's threads) each run
 one drive at a time. A worker that dies mid-drive (killed, out of memory) breaks the whole pool
-(``BrokenProcessPool``): the drives that had not finished are resubmitted to a new pool, each up
-to ``retries`` times; a drive unfinished through more pool breaks than that is a failure row.
+(``BrokenProcessPool``): the drives that had not finished are resubmitted to a new pool. The drive
+whose worker died (known from the drive each worker says it starts, and the workers' exit codes)
+uses up one of its ``retries``; a drive that dies more often than that is a failure row.
 Ctrl-C (or SIGTERM) stops the batch: workers ignore SIGINT (the terminal sends it to the whole
 process group) and are stopped with SIGTERM, which raises :class:`BatchInterrupted` in them so
 their clean-ups run; any worker still alive after a grace period is killed.
@@ -16,7 +17,7 @@ import os
 import signal
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, TypeVar
 
@@ -29,6 +30,7 @@ STOP_GRACE_S = 10.0
 
 
 _in_task = False
+_started: Any = None  # the queue on which each worker says which drive it starts
 
 
 def _raise_interrupted(_signum: int, _frame: Any) -> None:
@@ -37,13 +39,16 @@ def _raise_interrupted(_signum: int, _frame: Any) -> None:
     raise BatchInterrupted()
 
 
-def _worker_init() -> None:
+def _worker_init(started: Any) -> None:
+    global _started
+    _started = started
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _raise_interrupted)
 
 
-def _run_guarded(fn: Callable[[T], DriveOutcome], task: T) -> DriveOutcome:
+def _run_guarded(fn: Callable[[T], DriveOutcome], task: T, name: str) -> DriveOutcome:
     global _in_task
+    _started.put((os.getpid(), name))  # written before the drive starts (no feeder thread)
     _in_task = True
     try:
         return fn(task)
@@ -68,6 +73,33 @@ def _stop(pool: ProcessPoolExecutor) -> None:
             proc.join(5.0)
 
 
+class _Round:
+    """One pool and what its workers said: which drive each started, in which process."""
+
+    def __init__(self, ctx: Any, jobs: int) -> None:
+        self.started = ctx.SimpleQueue()
+        self.pool = ProcessPoolExecutor(
+            max_workers=jobs, mp_context=ctx, initializer=_worker_init, initargs=(self.started,)
+        )
+        self.began: dict[str, int] = {}  # drive -> pid of the worker that started it
+        self.procs: dict[int, Any] = {}
+
+    def drain(self) -> None:
+        while not self.started.empty():  # read as it comes: a full pipe would block the workers
+            pid, name = self.started.get()
+            self.began[name] = pid
+        self.procs.update(getattr(self.pool, "_processes", None) or {})
+
+    def culprits(self, pending: dict[str, Any]) -> list[str]:
+        """The drives a pool break is charged to: those running in a worker that died by itself
+        (the workers the pool then stopped exit 130 or by SIGTERM); unknown: every drive that was
+        running, else every unfinished one."""
+        running = [n for n in pending if n in self.began]
+        stopped = (130, -signal.SIGTERM, None)
+        died = [n for n in running if getattr(self.procs.get(self.began[n]), "exitcode", None) not in stopped]
+        return died or running or list(pending)
+
+
 def run_local(
     fn: Callable[[T], DriveOutcome],
     tasks: Sequence[T],
@@ -82,44 +114,34 @@ def run_local(
     breaks = dict.fromkeys(names, 0)
     ctx = mp.get_context("spawn")
     while pending:
-        pool = ProcessPoolExecutor(
-            max_workers=max(1, min(jobs, len(pending))), mp_context=ctx, initializer=_worker_init
-        )
-        futures: dict[Future[DriveOutcome], str] = {}
+        rnd = _Round(ctx, max(1, min(jobs, len(pending))))
         broken = False
         try:
-            futures = {pool.submit(_run_guarded, fn, task): name for name, task in pending.items()}
+            futures = {rnd.pool.submit(_run_guarded, fn, t, n): n for n, t in pending.items()}
             waiting = set(futures)
-            while waiting:
+            while waiting and not broken:
                 done, waiting = wait(waiting, timeout=1.0, return_when=FIRST_COMPLETED)
+                rnd.drain()
                 for fut in done:
-                    name = futures[fut]
                     try:
                         outcome = fut.result()
                     except BrokenProcessPool:
                         broken = True
                         continue
-                    pending.pop(name)
+                    pending.pop(futures[fut])
                     on_done(outcome)
-                if broken:
-                    break
         except BaseException:
-            _stop(pool)
+            _stop(rnd.pool)
             raise
         if not broken:
-            pool.shutdown(wait=True)
+            rnd.pool.shutdown(wait=True)
             continue
-        _stop(pool)
-        for name in list(pending):
+        rnd.drain()
+        _stop(rnd.pool)
+        for name in rnd.culprits(pending):
             breaks[name] += 1
             if breaks[name] > retries:
                 task = pending.pop(name)
                 path = str(getattr(getattr(task, "drive", None), "path", name))
-                on_done(
-                    DriveOutcome(
-                        name,
-                        path,
-                        error=f"its worker process died on each of {breaks[name]} attempts "
-                        "(killed or out of memory)",
-                    )
-                )
+                error = f"its worker process died {breaks[name]} time(s) (killed or out of memory)"
+                on_done(DriveOutcome(name, path, error=error))

@@ -43,22 +43,27 @@ def test_local_batch_equals_single_drive_replays(
     assert_batch_outputs(out, corpus, killed=killed)
 
 
-def test_a_drive_whose_worker_dies_every_time_is_a_failure_row(
+def test_retries_used_up_make_a_failure_row_and_spare_the_drive_beside_it(
     corpus: Corpus, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    name = corpus.names[0]
+    name, beside = corpus.names[0], corpus.names[1]
     out = tmp_path / "out"
     stale = out / "results" / f"drive={name}" / "part-0.parquet"
     stale.parent.mkdir(parents=True)
     corpus.reference[name].write_parquet(stale)  # an earlier batch's partition
     monkeypatch.setenv(KILL_ONCE_ENV, name)
-    drive = corpus.folder / f"{name}.mcap"
-    code = main(["batch", "replay", str(drive), "--out", str(out), "--retries", "0", *CLI_OPTIONS])
+    drives = [str(corpus.folder / f"{n}.mcap") for n in (name, beside)]
+    code = main(
+        ["batch", "replay", *drives, "--out", str(out), "--retries", "0", "--jobs", "2", *CLI_OPTIONS]
+    )
     assert code == 1
     failures = pl.read_csv(out / "failures.csv")
-    assert failures["drive"].to_list() == [name]
-    assert "worker process died" in failures["error"][0]
+    assert failures["drive"].to_list() == [name]  # the drive whose worker died, not its neighbour
+    assert "worker process died 1 time(s)" in failures["error"][0]
     assert not stale.exists()  # a failed drive shows no results from before
+    table = pl.scan_parquet(out / "results", hive_partitioning=True).collect()
+    assert table["drive"].unique().to_list() == [beside]
+    assert table.drop("drive").equals(corpus.reference[beside])
     assert not [p for p in out.rglob("*") if ".tmp-" in p.name]
 
 
