@@ -50,8 +50,8 @@ def ray_session(address: str | None, *, num_cpus: int | None = None) -> Iterator
         )
     else:
         kwargs.pop("include_dashboard")
-    try:
-        ray.init(address=address, **kwargs)
+    try:  # "local": a new instance of our own, even beside a cluster `ray start` runs here
+        ray.init(address=address or "local", **kwargs)
     except Exception as exc:  # no cluster at the address, a bad address: one line
         ray.shutdown()
         raise BatchError(f"could not start or join Ray{f' at {address}' if address else ''}: {exc}") from None
