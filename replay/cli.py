@@ -269,6 +269,9 @@ def build_parser(argv: Sequence[str] | None = ()) -> argparse.ArgumentParser:
     sub.required = True
     register_recorder(sub)
     _mount_simulate(sub, full=_command_of(argv) == "simulate")
+    from replay.batch.cli import register as register_batch  # light: the engines load when run
+
+    register_batch(sub)
 
     p = sub.add_parser(
         "replay",

@@ -14,7 +14,7 @@ import shutil
 import sysconfig
 import uuid
 from collections import defaultdict
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -148,8 +148,13 @@ def density_points(m: DensityMap) -> tuple[NDArray[np.float32], NDArray[np.uint8
 class RerunLogger:
     """The replay sink that writes every stage to one Rerun recording."""
 
-    def __init__(self, rec: rr.RecordingStream) -> None:
+    def __init__(
+        self,
+        rec: rr.RecordingStream,
+        on_end: Callable[[rr.RecordingStream, list[TreeOutcome]], None] | None = None,
+    ) -> None:
         self.rec = rec
+        self._on_end = on_end  # e.g. recording properties from the drive's headline numbers
         self._series: dict[str, list[tuple[float, float]]] = defaultdict(list)
         self._n_raw_points = 0
         self._since_flush = 0
@@ -399,6 +404,8 @@ class RerunLogger:
                 columns=rr.Scalars.columns(scalars=v),
             )
         log_review(rec, outcomes, self._origin, self._models, self._track)
+        if self._on_end is not None:
+            self._on_end(rec, outcomes)
         flush(rec)
 
     def close(self) -> None:

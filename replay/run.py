@@ -14,7 +14,7 @@ from canopycorr.correction import MODEL_NAMES
 from recorder.atomic import OutputError, atomic_outputs
 from recorder.stopping import STOP
 from replay.drive_id import drive_identity
-from replay.engine import ReplayConfig, ReplayOutput, default_workers, run_replay
+from replay.engine import ReplayConfig, ReplayOutput, TreeOutcome, default_workers, run_replay
 from replay.reader import lidar_message_count
 from replay.results import headline, results_table, summarize, write_results, write_summary
 from replay.settings import provenance
@@ -63,8 +63,11 @@ def replay_drive(
     summary: str | Path | None = None,
     progress: bool = True,
     on_ready: Callable[[], None] | None = None,
+    on_recording_end: Callable[[Any, list[TreeOutcome]], None] | None = None,
 ) -> ReplayFiles:
     """Replay with the Rerun logger when a sink is asked for, then write the tables.
+
+    ``on_recording_end(recording, outcomes)`` runs as the recording ends (e.g. its properties).
 
     Every file output is complete or absent: the ``.rrd`` is written under a temporary name and
     renamed once the recording is flushed (:mod:`recorder.atomic`), the tables likewise.
@@ -83,6 +86,7 @@ def replay_drive(
             connect=connect,
             total=total,
             progress=progress,
+            on_recording_end=on_recording_end,
         )
     table = results_table(out.outcomes, out.timeline.origin if out.timeline is not None else None)
     record = provenance(config, drive_identity(drive))
@@ -111,6 +115,7 @@ def _replay_logged(
     connect: str | None,
     total: int | None,
     progress: bool,
+    on_recording_end: Callable[[Any, list[TreeOutcome]], None] | None = None,
 ) -> ReplayOutput:
     """The replay with its Rerun sink (to ``rrd_temp``, a viewer, or none) and progress bar."""
     from replay.rerun_log import RecordingWriteError, RerunLogger, open_recording
@@ -124,7 +129,8 @@ def _replay_logged(
                 connect=connect,
                 distances_m=config.distances_m,
                 models=config.models,
-            )
+            ),
+            on_end=on_recording_end,
         )
     bar = None
     if progress:

@@ -14,7 +14,7 @@ LINK = re.compile(r"!?\[[^\]]*\]\(([^)\s]+)(?:\s+\"[^\"]*\")?\)")
 FENCE = re.compile(r"^```.*?^```", re.DOTALL | re.MULTILINE)
 #: Pages the README links to ahead of the feature that brings them (`canopycorr batch`): allowed to
 #: be missing until it does.
-PENDING = {"docs/batch.md"}
+PENDING: set[str] = set()  # documents linked ahead of the feature that brings them
 
 
 def relative_targets(text: str) -> list[str]:
