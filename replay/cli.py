@@ -15,11 +15,11 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 from recorder.cli import HelpFormatter, add_version, exit_quickly, run_command
 from recorder.cli import register as register_recorder
 from recorder.stopping import STOP
+from replay.options import add_replay_options, given_options, replay_config
 
 EXIT_OK = 0
 EXIT_DRIFT = 1
@@ -27,131 +27,6 @@ EXIT_BAD_INPUT = 2
 DEMO_SITE = "site3"
 DEMO_DURATION_S = 20.0
 DEMO_SEED = 7
-DEFAULT_MODEL_HELP = "rigid"
-"""``canopycorr.correction.DEFAULT_MODEL``, the default ``--model``, named here without importing
-the library (tested)."""
-INS_MAX_GAP_HELP_S = 0.2
-"""``canopycorr.timeline.DEFAULT_MAX_GAP_S``, shown in the help without importing the library (tested)."""
-
-
-def _distances(text: str) -> tuple[float, ...]:
-    try:
-        values = tuple(float(v) for v in text.split(",") if v.strip())
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"--distances must be comma-separated metres, got {text!r}"
-        ) from None
-    if not values or any(v <= 0 for v in values):
-        raise argparse.ArgumentTypeError(f"--distances must be positive metres, got {text!r}")
-    return values
-
-
-def _models(text: str) -> tuple[str, ...]:
-    from canopycorr.correction import MODEL_NAMES
-
-    if text == "all":
-        return tuple(MODEL_NAMES)
-    models = tuple(m.strip() for m in text.split(",") if m.strip())
-    bad = [m for m in models if m not in MODEL_NAMES]
-    if not models or bad:
-        raise argparse.ArgumentTypeError(
-            f"--model must be one of {', '.join(MODEL_NAMES)} or all, got {text!r}"
-        )
-    return models
-
-
-def _add_replay_options(p: argparse.ArgumentParser, *, defaults: bool = True) -> None:
-    """The replay's options; without ``defaults`` (check) an option not given is None, so the
-    golden file's own setting applies."""
-
-    def default(value: Any) -> Any:
-        return value if defaults else None
-
-    p.add_argument(
-        "--model",
-        type=_models,
-        default=default((DEFAULT_MODEL_HELP,)),
-        help=f"{DEFAULT_MODEL_HELP} (default), so3, paper (the study's equations), a list or all",
-    )
-    p.add_argument(
-        "--distances",
-        type=_distances,
-        default=default((2.44, 4.88, 7.32)),
-        metavar="M,M,...",
-        help="sensor-to-nozzle metres, each in (0, 20] (default 2.44,4.88,7.32)",
-    )
-    p.add_argument("--start", type=float, default=None, metavar="S", help="seconds after the first scan")
-    p.add_argument("--end", type=float, default=None, metavar="S", help="seconds after the first scan")
-    p.add_argument("--recover", action="store_true", help="read a file that lost its summary")
-    p.add_argument(
-        "--deskew", action="store_true", default=default(False), help="move every point to the reference time"
-    )
-    p.add_argument("--lidar-model", default=None, help="override the sensor model (e.g. VLP16)")
-    p.add_argument(
-        "--boundary-thin",
-        type=float,
-        default=None,
-        metavar="M",
-        help="thin the points to M-metre cells (0 < M <= 0.5) before each boundary: faster, not "
-        "MATLAB's outline",
-    )
-    p.add_argument(
-        "--ins-max-gap",
-        type=float,
-        default=None,
-        metavar="S",
-        help=f"longest INS gap (device time) a point may fall in, seconds (default {INS_MAX_GAP_HELP_S:g})",
-    )
-    p.add_argument(
-        "--workers",
-        type=int,
-        default=None,
-        help="tree worker processes (default: cores - 1; the main process runs trees too when they "
-        "are busy; 0: all in this process)",
-    )
-
-
-#: Replay options as stored in golden files and results metadata (replay.settings).
-_STORED_OPTIONS = {
-    "model": "models",
-    "distances": "distances_m",
-    "start": "start_s",
-    "end": "end_s",
-    "deskew": "deskew",
-    "lidar_model": "lidar_model",
-    "boundary_thin": "boundary_thin_m",
-    "ins_max_gap": "ins_max_gap_s",
-}
-
-
-def _given_options(args: argparse.Namespace) -> dict[str, Any]:
-    """The stored replay options given on the command line (check: the rest are the golden's)."""
-    out: dict[str, Any] = {}
-    for name, key in _STORED_OPTIONS.items():
-        value = getattr(args, name)
-        if value is not None:
-            out[key] = list(value) if isinstance(value, tuple) else value
-    return out
-
-
-def _config(args: argparse.Namespace) -> Any:
-    from canopycorr.timeline import DEFAULT_MAX_GAP_S
-    from replay.engine import ReplayConfig, default_workers
-    from replay.reader import TimeRange
-
-    return ReplayConfig(
-        models=args.model,
-        distances_m=args.distances,
-        window=TimeRange(args.start, args.end),
-        recover=args.recover,
-        deskew=args.deskew,
-        lidar_model=args.lidar_model,
-        boundary_thin_m=args.boundary_thin,
-        workers=default_workers() if args.workers is None else args.workers,
-        ins_max_gap_s=DEFAULT_MAX_GAP_S if args.ins_max_gap is None else args.ins_max_gap,
-    )
-
-
 NO_OUTPUT_WARNING = (
     "canopycorr replay: warning: no output asked for (--rrd, --spawn, --connect, --results, "
     "--summary): nothing will be written"
@@ -167,7 +42,7 @@ def _replay(args: argparse.Namespace) -> int:
     silent = not args.spawn and all(o is None for o in (args.rrd, args.connect, args.results, args.summary))
     files = replay_drive(
         Path(args.drive),
-        _config(args),
+        replay_config(args),
         rrd=args.rrd,
         spawn=args.spawn,
         connect=args.connect,
@@ -200,7 +75,7 @@ def _check(args: argparse.Namespace) -> int:
             update=args.update,
             recover=args.recover,
             workers=workers,
-            options=_given_options(args),
+            options=given_options(args),
         )
     for line in result.damaged:
         print(f"{source}: DAMAGED: {line}", file=sys.stderr)
@@ -286,7 +161,7 @@ def build_parser(argv: Sequence[str] | None = ()) -> argparse.ArgumentParser:
     p.add_argument("--results", default=None, help="results table OUT.parquet (and OUT.csv)")
     p.add_argument("--summary", default=None, help="per-model summary OUT.json")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    _add_replay_options(p)
+    add_replay_options(p)
     p.set_defaults(func=_replay)
 
     c = sub.add_parser(
@@ -299,7 +174,7 @@ def build_parser(argv: Sequence[str] | None = ()) -> argparse.ArgumentParser:
     c.add_argument("--golden", required=True, help="GOLDEN.json")
     c.add_argument("--results", default=None, help="compare this results file instead of replaying")
     c.add_argument("--update", action="store_true", help="rewrite the golden file from this replay")
-    _add_replay_options(c, defaults=False)
+    add_replay_options(c, defaults=False)
     c.set_defaults(func=_check)
 
     d = sub.add_parser(

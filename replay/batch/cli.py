@@ -45,7 +45,7 @@ def _engine_options(p: argparse.ArgumentParser) -> None:
 
 def register(sub: Any) -> None:
     """Mount ``batch replay`` and ``batch check`` on the ``canopycorr`` command."""
-    from replay.cli import _add_replay_options
+    from replay.options import add_replay_options
 
     batch = sub.add_parser("batch", help="replay or check many drives in one command, locally or on Ray")
     bsub = batch.add_subparsers(dest="batch_command", metavar="COMMAND")
@@ -56,7 +56,7 @@ def register(sub: Any) -> None:
     )
     _engine_options(r)
     r.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    _add_replay_options(r)
+    add_replay_options(r)
     _workers_help(r)
     r.set_defaults(func=_batch_replay)
 
@@ -65,7 +65,7 @@ def register(sub: Any) -> None:
     c.add_argument("--golden-dir", required=True, metavar="G", help="folder of golden files, one per drive")
     c.add_argument("--update", action="store_true", help="write the golden files (new ones take the options)")
     c.add_argument("--out", default=None, metavar="DIR", help="also write drifts.csv and failures.csv here")
-    _add_replay_options(c)
+    add_replay_options(c)
     _workers_help(c)
     c.set_defaults(func=_batch_check)
 
@@ -93,7 +93,7 @@ def _settings(args: argparse.Namespace) -> Any:
 
 def _config(args: argparse.Namespace) -> Any:
     """The replay options; in a batch the drives are the parallelism: no tree workers by default."""
-    from replay.cli import _config as replay_config
+    from replay.options import replay_config
 
     if args.workers is None:
         args.workers = 0

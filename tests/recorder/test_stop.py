@@ -67,9 +67,21 @@ def test_stop_wakes_a_session_blocked_on_a_silent_source(tmp_path):
     assert closed_cleanly(cfg.out, 0) == (True, "")
 
 
+def _wait_for_handler(pid: int, signum: int, timeout_s: float = 30.0) -> None:
+    """Wait (bounded) until process ``pid`` catches ``signum`` (its SigCgt mask in /proc)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with open(f"/proc/{pid}/status") as f:
+            caught = next(int(line.split()[1], 16) for line in f if line.startswith("SigCgt:"))
+        if caught & (1 << (signum - 1)):
+            return
+        time.sleep(0.005)
+    raise AssertionError(f"process {pid} installed no handler for signal {signum} in {timeout_s} s")
+
+
 def test_a_stop_before_the_file_exists_still_closes_it(tmp_path, reaped):
-    """SIGTERM half a second in (the recorder is still importing): remembered, then the session
-    starts, stops at once and closes the file: exit 0, no traceback."""
+    """SIGTERM as soon as the handler is in (the recorder is still importing): remembered, then
+    the session starts, stops at once and closes the file: exit 0, no traceback."""
     out = tmp_path / "early.mcap"
     env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
     cmd = [sys.executable, "-m", "recorder.cli", "record", "--out", str(out), "--lidar", "udp://127.0.0.1:0"]
@@ -78,7 +90,9 @@ def test_a_stop_before_the_file_exists_still_closes_it(tmp_path, reaped):
             [*cmd, "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
         )
     )
-    time.sleep(0.5)
+    # As early as the recorder can take a signal at all: once its handler is in (the interpreter
+    # itself needs a moment to start, longer on a loaded host), before the heavy imports and the file.
+    _wait_for_handler(proc.pid, signal.SIGTERM)
     proc.send_signal(signal.SIGTERM)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 0, stderr

@@ -17,7 +17,7 @@ from batch_fixtures import CLI_OPTIONS, CORRUPT, Corpus, assert_batch_outputs, m
 
 from replay.batch.task import KILL_ONCE_ENV
 from replay.cli import main
-from replay.results import COLUMNS
+from replay.results import COLUMNS, epoch_seconds
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]
 
@@ -94,7 +94,7 @@ def test_batch_check_names_the_drifted_drive_and_the_missing_golden(
     code = main(["batch", "check", drives[1], "--golden-dir", str(goldens), "--update", *CLI_OPTIONS])
     assert code == 0
     written = json.loads((goldens / f"{missing}.json").read_text())
-    assert written["rows"] == corpus.reference[missing].select(COLUMNS).to_dicts()
+    assert written["rows"] == epoch_seconds(corpus.reference[missing].select(COLUMNS)).to_dicts()
     assert written["replay"]["distances_m"] == [0.5, 1.0]
 
 
@@ -144,7 +144,12 @@ def test_ctrl_c_stops_the_batch_cleanly(corpus: Corpus, tmp_path: Path) -> None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait(10)
     assert proc.returncode == 130, stdout + stderr
-    assert children and not [p for p in children if _alive(p)]  # no worker left behind
+    # no worker left behind: each ends within a bounded time of the batch (the resource tracker
+    # notices its last user gone only once that user's pipe closes)
+    deadline = time.monotonic() + 10
+    while [p for p in children if _alive(p)] and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert children and not [p for p in children if _alive(p)]
     assert not [p for p in out.rglob("*") if ".tmp-" in p.name]
     done = json.loads((out / "summary.json").read_text())["drives"]
     assert done["interrupted"] and done["replayed"] < 4

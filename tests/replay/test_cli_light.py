@@ -55,8 +55,8 @@ def test_version_and_defaults_in_the_help(capsys: pytest.CaptureFixture[str]) ->
     with pytest.raises(SystemExit):
         main(["replay", "--help"])
     text = " ".join(capsys.readouterr().out.split())
-    assert "sensor-to-nozzle distances, metres (default: 2.44,4.88,7.32)" in text
-    assert "(default: paper)" in text
+    assert "sensor-to-nozzle distances, metres, each in (0, 20] (default: 2.44,4.88,7.32)" in text
+    assert "(default: rigid)" in text
 
 
 def test_import_says_lidar_model_and_still_takes_model(capsys: pytest.CaptureFixture[str]) -> None:

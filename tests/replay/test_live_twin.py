@@ -26,7 +26,7 @@ from recorder.sim.stream import follow_stderr
 from recorder.sources.endpoints import parse_endpoint
 from recorder.sources.session import RecordConfig, RecordingSession
 from replay.engine import ReplayConfig, run_replay
-from replay.results import results_table
+from replay.results import epoch_seconds, results_table
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 SITE, SEED, SECONDS = "site2", 4, 6.0
@@ -127,8 +127,8 @@ def test_a_live_recording_on_a_loaded_host_replays_like_its_simulated_twin(tmp_p
     got, got_stats = _replay(live, spacing)
     assert want.height >= 2 and got_stats.trees_processed == want_stats.trees_processed
     assert got["tree_id"].to_list() == want["tree_id"].to_list()
-    t_ref = got["t_ref"].to_numpy()
-    assert np.all(np.abs(t_ref - want["t_ref"].to_numpy()) < 1e-3)
+    t_ref = epoch_seconds(got)["t_ref"].to_numpy()  # UTC datetimes in the table, seconds here
+    assert np.all(np.abs(t_ref - epoch_seconds(want)["t_ref"].to_numpy()) < 1e-3)
     start_s = config.start_utc_ns / 1e9  # device time: the drive's GPS time, not the host's clock
     assert np.all((t_ref > start_s) & (t_ref < start_s + SECONDS))
     for col in ("d_roll_deg", "d_pitch_deg", "d_yaw_deg"):

@@ -119,13 +119,13 @@ def test_torn_drive_needs_recover_and_then_replays(tmp_path: Path) -> None:
 
 def test_the_ins_gap_help_shows_the_library_default() -> None:
     from canopycorr.timeline import DEFAULT_MAX_GAP_S
-    from replay.cli import INS_MAX_GAP_HELP_S
+    from replay.options import INS_MAX_GAP_HELP_S
 
     assert INS_MAX_GAP_HELP_S == DEFAULT_MAX_GAP_S
 
 
 def test_the_model_help_names_the_library_default() -> None:
     from canopycorr.correction import DEFAULT_MODEL
-    from replay.cli import DEFAULT_MODEL_HELP
+    from replay.options import DEFAULT_MODEL_HELP
 
     assert DEFAULT_MODEL_HELP == DEFAULT_MODEL

@@ -11,8 +11,9 @@ import pytest
 from replay_fixtures import PCAPS, drive_from_pcap, need
 
 from recorder.devicetime import NO_INS_NOTE
-from replay.cli import _config, build_parser
+from replay.cli import build_parser
 from replay.engine import ReplayConfig, run_replay
+from replay.options import replay_config as _config
 from replay.reader import ReplayInputError
 
 
