@@ -382,6 +382,13 @@ class DriveWriter:
                 lf.TOPIC_RECORDER_STATS, receive_ns, receive_ns, lf.encode_recorder_stats(stats)
             )
 
+    def write_status(self, receive_ns: int, status: lf.RecorderStatus) -> bool:
+        """One ``/recorder/status`` message (the field state and its warnings)."""
+        with self._lock:
+            return self._write(
+                lf.TOPIC_RECORDER_STATUS, receive_ns, receive_ns, lf.encode_recorder_status(status)
+            )
+
     def write_malformed(self, receive_ns: int, payload: bytes, stream: str) -> bool:
         """Keep bytes that failed validation (``stream`` names where they came from)."""
         with self._lock:

@@ -40,6 +40,7 @@ from recorder.logformat.messages import (
     PoseMsg,
     RawPacketMsg,
     RecorderStats,
+    RecorderStatus,
     StreamStats,
     VelodyneScanMsg,
 )
@@ -50,6 +51,7 @@ from recorder.logformat.names import (
     SCHEMA_POSE_STAMPED,
     SCHEMA_RAW_PACKET,
     SCHEMA_RECORDER_STATS,
+    SCHEMA_RECORDER_STATUS,
     SCHEMA_VELODYNE_SCAN,
 )
 from recorder.protocols.vlp16 import DATA_SIZE as VLP16_DATA_SIZE
@@ -377,6 +379,37 @@ def decode_recorder_stats(data: bytes) -> RecorderStats:
     return RecorderStats(stamp_ns, uptime, nbytes, rotations, errors, tuple(streams))
 
 
+# --- canopycorr_msgs/RecorderStatus ----------------------------------------------------------------
+def encode_recorder_status(status: RecorderStatus, frame_id: str = "") -> bytes:
+    """``canopycorr_msgs/msg/RecorderStatus``: fix, satellites, INS status, PPS, speed, disk, warnings."""
+    out = CdrWriter()
+    out.header(status.stamp_ns, frame_id)
+    out.string(status.fix)
+    for v in (status.position_type, status.satellites, status.ins_status, status.pps_status):
+        out.pack(I32, 4, int(v))
+    out.pack(F64, 8, float(status.speed_mps))
+    out.pack(I64, 8, int(status.disk_free_bytes))
+    out.pack(F64, 8, float(status.disk_minutes_left))
+    out.pack(U32, 4, len(status.warnings))
+    for w in status.warnings:
+        out.string(w)
+    return out.done()
+
+
+def decode_recorder_status(data: bytes) -> RecorderStatus:
+    """Inverse of :func:`encode_recorder_status`."""
+    r = CdrReader(data, SCHEMA_RECORDER_STATUS)
+    stamp_ns, _ = r.header()
+    fix = r.string("fix")
+    ints = [r.unpack(I32, 4, name)[0] for name in ("position_type", "satellites", "ins_status", "pps_status")]
+    (speed,) = r.unpack(F64, 8, "speed_mps")
+    (free,) = r.unpack(I64, 8, "disk_free_bytes")
+    (minutes,) = r.unpack(F64, 8, "disk_minutes_left")
+    (n,) = r.unpack(U32, 4, "warnings.length")
+    warnings = tuple(r.string(f"warnings[{i}]") for i in range(n))
+    return RecorderStatus(stamp_ns, fix, ints[0], ints[1], ints[2], ints[3], speed, free, minutes, warnings)
+
+
 DECODERS: dict[str, Callable[[bytes], Any]] = {
     SCHEMA_VELODYNE_SCAN: decode_velodyne_scan,
     SCHEMA_RAW_PACKET: decode_raw_packet,
@@ -385,5 +418,6 @@ DECODERS: dict[str, Callable[[bytes], Any]] = {
     SCHEMA_NAVSATFIX: decode_navsatfix,
     SCHEMA_POSE_STAMPED: decode_pose_stamped,
     SCHEMA_RECORDER_STATS: decode_recorder_stats,
+    SCHEMA_RECORDER_STATUS: decode_recorder_status,
 }
 """Decoder per schema name; replay and info decode through this table."""

@@ -115,3 +115,23 @@ class RecorderStats:
             if s.name == name:
                 return s
         raise KeyError(f"no stream {name!r} in recorder stats (have {[s.name for s in self.streams]})")
+
+
+@dataclass(frozen=True)
+class RecorderStatus:
+    """One ``/recorder/status`` message: the field state of a live recording, once a second.
+
+    Unknown values: ``fix`` ``unknown``, integers -1, floats NaN (the device did not say, or the
+    protocol carries no such field).
+    """
+
+    stamp_ns: int
+    fix: str = "unknown"
+    position_type: int = -1
+    satellites: int = -1
+    ins_status: int = -1
+    pps_status: int = -1
+    speed_mps: float = float("nan")
+    disk_free_bytes: int = -1
+    disk_minutes_left: float = float("nan")
+    warnings: tuple[str, ...] = ()

@@ -6,7 +6,7 @@ The one home of these constants; everything that writes or reads a drive names t
 
 from __future__ import annotations
 
-LOG_FORMAT_VERSION = "1.1"
+LOG_FORMAT_VERSION = "1.2"
 """Version of this format; bumped on any change to topics, message definitions or metadata keys."""
 
 PROFILE = "ros2"
@@ -21,6 +21,7 @@ TOPIC_INS_SOLUTION = "/ins/solution"
 TOPIC_INS_IMU = "/ins/imu"
 TOPIC_INS_FIX = "/ins/fix"
 TOPIC_RECORDER_STATS = "/recorder/stats"
+TOPIC_RECORDER_STATUS = "/recorder/status"
 TOPIC_RECORDER_MALFORMED = "/recorder/malformed"
 TOPIC_TRUTH_POSE = "/truth/pose"
 
@@ -33,6 +34,7 @@ SCHEMA_POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 SCHEMA_RAW_PACKET = "canopycorr_msgs/msg/RawPacket"
 SCHEMA_INS_SOLUTION = "canopycorr_msgs/msg/InsSolution"
 SCHEMA_RECORDER_STATS = "canopycorr_msgs/msg/RecorderStats"
+SCHEMA_RECORDER_STATUS = "canopycorr_msgs/msg/RecorderStatus"
 
 # --- raw stream / protocol names (RawPacket.protocol) ------------------------------------------------
 PROTOCOL_VLP16_POSITION = "vlp16_position"
@@ -40,6 +42,17 @@ PROTOCOL_VLP16_DATA = "vlp16_data"
 PROTOCOL_INERTIALLABS = "inertiallabs"
 PROTOCOL_NMEA = "nmea"
 INS_PROTOCOLS = (PROTOCOL_INERTIALLABS, PROTOCOL_NMEA)
+
+# --- field status (RecorderStatus.fix) ------------------------------------------------------------
+FIX_RTK_FIXED = "rtk_fixed"
+FIX_RTK_FLOAT = "rtk_float"
+FIX_DGPS = "dgps"
+FIX_SINGLE = "single"
+FIX_NONE = "none"
+FIX_OTHER = "other"
+FIX_UNKNOWN = "unknown"
+FIX_STATES = (FIX_RTK_FIXED, FIX_RTK_FLOAT, FIX_DGPS, FIX_SINGLE, FIX_NONE, FIX_OTHER, FIX_UNKNOWN)
+"""GNSS fix states of ``/recorder/status``, best first; ``unknown`` when the protocol does not say."""
 
 # --- metadata record names and keys ---------------------------------------------------------------
 METADATA_RECORDING = "canopycorr.recording"
@@ -93,6 +106,7 @@ TOPIC_SCHEMAS: dict[str, str] = {
     TOPIC_INS_IMU: SCHEMA_IMU,
     TOPIC_INS_FIX: SCHEMA_NAVSATFIX,
     TOPIC_RECORDER_STATS: SCHEMA_RECORDER_STATS,
+    TOPIC_RECORDER_STATUS: SCHEMA_RECORDER_STATUS,
     TOPIC_RECORDER_MALFORMED: SCHEMA_RAW_PACKET,
     TOPIC_TRUTH_POSE: SCHEMA_POSE_STAMPED,
 }

@@ -12,6 +12,7 @@ from recorder.logformat.names import (
     SCHEMA_POSE_STAMPED,
     SCHEMA_RAW_PACKET,
     SCHEMA_RECORDER_STATS,
+    SCHEMA_RECORDER_STATUS,
     SCHEMA_VELODYNE_PACKET,
     SCHEMA_VELODYNE_SCAN,
 )
@@ -104,6 +105,12 @@ MSGDEF_RECORDER_STATS = (
     "bool offset_valid\nfloat64 clock_offset_s\nfloat64 clock_offset_jitter_s\n"
 )
 
+MSGDEF_RECORDER_STATUS = (
+    "std_msgs/Header header\nstring fix\nint32 position_type\nint32 satellites\nint32 ins_status\n"
+    "int32 pps_status\nfloat64 speed_mps\nint64 disk_free_bytes\nfloat64 disk_minutes_left\n"
+    "string[] warnings\n" + _SEP + _HEADER + _SEP + _TIME
+)
+
 MSGDEFS: dict[str, str] = {
     SCHEMA_VELODYNE_SCAN: MSGDEF_VELODYNE_SCAN,
     SCHEMA_VELODYNE_PACKET: MSGDEF_VELODYNE_PACKET,
@@ -113,4 +120,5 @@ MSGDEFS: dict[str, str] = {
     SCHEMA_RAW_PACKET: MSGDEF_RAW_PACKET,
     SCHEMA_INS_SOLUTION: MSGDEF_INS_SOLUTION,
     SCHEMA_RECORDER_STATS: MSGDEF_RECORDER_STATS,
+    SCHEMA_RECORDER_STATUS: MSGDEF_RECORDER_STATUS,
 }

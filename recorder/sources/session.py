@@ -1,9 +1,11 @@
 """A live recording session: sources in threads, one writer loop, stats once a second, clean stop.
 
 Receive threads only stamp and enqueue; the session loop validates, writes through
-:class:`~recorder.writer.DriveWriter`, writes ``/recorder/stats`` once a second and shows a status
-line. It stops on :meth:`RecordingSession.stop` (Ctrl-C / SIGTERM in the CLI) or after
-``duration_s``, drains what was received, and closes the file cleanly.
+:class:`~recorder.writer.DriveWriter`, writes ``/recorder/stats`` and the field state
+``/recorder/status`` (:mod:`recorder.fieldstatus`) once a second and shows a status line. Observers
+(:mod:`recorder.sources.observer`, e.g. a live viewer) get each data packet, solution and second.
+It stops on :meth:`RecordingSession.stop` (Ctrl-C / SIGTERM in the CLI) or after ``duration_s``,
+drains what was received, and closes the file cleanly.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import queue
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TextIO
@@ -21,9 +24,11 @@ from canopycorr.timeline import STUDY_DISTANCES_M
 from recorder import logformat as lf
 from recorder import metadata as md
 from recorder.clock import HostClock
+from recorder.fieldstatus import FieldStatusTracker, one_line, status_text
 from recorder.records import InsSolution
 from recorder.sources.endpoints import Endpoint
 from recorder.sources.ins import InsReader
+from recorder.sources.observer import SessionObserver, StatusSnapshot
 from recorder.sources.udp import DEFAULT_RCVBUF, UdpReceiver
 from recorder.writer import DEVICE_INS, DEVICE_LIDAR, DriveWriter
 
@@ -109,12 +114,21 @@ class SessionReport:
 class RecordingSession:
     """Binds the sources at construction (so ports are known), records in :meth:`run`."""
 
-    def __init__(self, config: RecordConfig, *, clock: HostClock | None = None, status: TextIO | None = None):
+    def __init__(
+        self,
+        config: RecordConfig,
+        *,
+        clock: HostClock | None = None,
+        status: TextIO | None = None,
+        observers: Sequence[SessionObserver] = (),
+    ):
         if config.duration_s is not None and not config.duration_s > 0:
             raise ValueError(f"duration {config.duration_s} s: give a positive number of seconds (or none)")
         self.config = config
         self.clock = clock or HostClock()
         self._status = status
+        self._observers: list[SessionObserver] = list(observers)
+        self._notes: list[str] = []
         self._queue: queue.SimpleQueue[tuple[int, int, object]] = queue.SimpleQueue()
         self._stop = threading.Event()
         self._counters = {STREAM_LIDAR: _Counters(), STREAM_POSITION: _Counters(), STREAM_INS: _Counters()}
@@ -158,6 +172,31 @@ class RecordingSession:
             raise
         self._start_ns = 0
         self.last_stats: lf.RecorderStats | None = None
+        self.last_status: lf.RecorderStatus | None = None
+        self._field = self._new_field(time.monotonic())
+
+    def _new_field(self, start_mono: float) -> FieldStatusTracker:
+        streams = tuple(
+            n
+            for n, src in (
+                (STREAM_LIDAR, self.lidar),
+                (STREAM_POSITION, self.position),
+                (STREAM_INS, self.ins),
+            )
+            if src
+        )
+        protocol = self.config.ins_protocol if self.ins is not None else None
+        return FieldStatusTracker(self.config.out, streams, protocol, start_mono)
+
+    def add_observer(self, observer: SessionObserver) -> None:
+        """Hand every data packet, solution and second also to ``observer`` (before :meth:`run`)."""
+        self._observers.append(observer)
+
+    def _detach(self, observer: SessionObserver, error: Exception) -> None:
+        """An observer that raised: no longer called; the recording goes on (said in the report)."""
+        if observer in self._observers:
+            self._observers.remove(observer)
+            self._notes.append(f"live view stopped: {type(error).__name__}: {error}")
 
     def written(self, stream: str) -> int:
         """Messages of ``stream`` (``lidar``, ``position``, ``ins``) written so far."""
@@ -191,6 +230,8 @@ class RecordingSession:
         c_pos = self._counters[STREAM_POSITION]
         c_ins = self._counters[STREAM_INS]
         get = self._queue.get_nowait
+        field = self._field
+        observers = self._observers
         n = 0
         try:
             item = self._queue.get(timeout=block_s) if block_s > 0 else get()
@@ -209,15 +250,30 @@ class RecordingSession:
                 outcome = w.write_vlp16(protocol, t, payload)
                 if outcome == "written":
                     counter.written += 1
+                    if not lidar:
+                        field.on_position(payload)
+                    elif observers:
+                        for o in observers:
+                            try:
+                                o.on_lidar_packet(t, payload)
+                            except Exception as e:
+                                self._detach(o, e)
                 elif outcome == "malformed":
                     counter.malformed += 1
             elif kind == _INS_RAW:
                 assert isinstance(payload, bytes)
                 w.write_ins_raw(t, payload, self.config.ins_protocol)
+                field.on_ins_raw(payload)
             else:
                 assert isinstance(payload, InsSolution)
                 if w.write_ins_solution(t, payload):
                     c_ins.written += 1
+                field.on_solution(payload)
+                for o in observers:
+                    try:
+                        o.on_ins_solution(t, payload)
+                    except Exception as e:
+                        self._detach(o, e)
             try:
                 item = get()
             except queue.Empty:
@@ -279,8 +335,9 @@ class RecordingSession:
             streams=tuple(streams),
         )
 
-    def status_line(self, s: lf.RecorderStats) -> str:
-        parts = [f"{s.uptime_s:7.1f} s"]
+    def status_line(self, s: lf.RecorderStats, status: lf.RecorderStatus | None = None) -> str:
+        """One line: uptime, warnings, per-stream rates, drops, offsets, the field state, the file."""
+        parts = []
         for ss in s.streams:
             off = f" off {ss.clock_offset_s:+.4f}s" if ss.offset_valid else ""
             extra = f" disc {ss.disconnects}" if ss.disconnects else ""
@@ -289,12 +346,16 @@ class RecordingSession:
         parts.append(f"{s.bytes_written / 1e6:.1f} MB")
         if s.write_errors:
             parts.append(f"WRITE ERRORS {s.write_errors}")
-        return " | ".join(parts)
+        if status is not None:
+            parts.append(status_text(status))
+        warnings = status.warnings if status is not None else ()
+        return one_line(f"{s.uptime_s:7.1f} s", warnings, parts)
 
     def run(self) -> SessionReport:
         """Record until :meth:`stop` or the configured duration; close the file; report."""
         self._start_ns = self.clock.now_ns()
         start_mono = time.monotonic()
+        self._field = self._new_field(start_mono)
         for src in (self.lidar, self.position, self.ins):
             if src is not None:
                 src.start()
@@ -328,7 +389,7 @@ class RecordingSession:
             if self._status is not None:
                 self._status.write("\n")
                 self._status.flush()
-        notes = []
+        notes = list(self._notes)
         if self.ins is not None and self.ins.last_error:
             notes.append(self.ins.last_error)
         return SessionReport(
@@ -343,10 +404,24 @@ class RecordingSession:
     def _emit_stats(self, now_ns: int, dt_s: float) -> lf.RecorderStats:
         s = self.stats(now_ns, dt_s)
         self.writer.write_stats(now_ns, s)
-        self.last_stats = s
+        received = {}
+        for name, src in ((STREAM_LIDAR, self.lidar), (STREAM_POSITION, self.position)):
+            if src is not None:
+                received[name] = src.received
+        if self.ins is not None:
+            received[STREAM_INS] = self.ins.chunks
+        status = self._field.status(now_ns, time.monotonic(), received, self.writer.bytes_written)
+        self.writer.write_status(now_ns, status)
+        self.last_stats, self.last_status = s, status
         if self._status is not None:
-            self._status.write("\r" + self.status_line(s)[:200].ljust(120))
+            self._status.write("\r" + self.status_line(s, status).ljust(120))
             self._status.flush()
+        snapshot = StatusSnapshot(s, status)
+        for o in list(self._observers):
+            try:
+                o.on_status(snapshot)
+            except Exception as e:
+                self._detach(o, e)
         return s
 
 
