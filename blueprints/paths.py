@@ -104,3 +104,34 @@ def offtarget_series(model: str, distance_m: float) -> str:
 
 def error_series(model: str, distance_m: float) -> str:
     return f"{ERROR}/{model}/{distance_key(distance_m)}"
+
+
+# --- the live view of a recording (``canopycorr record --spawn | --connect | --view-rrd``) --------
+#: Entity tree of a live recording, all on the ``clock`` timeline (host receive time)::
+#:
+#:     /live/lidar/scan             Points3D, the latest rotation, thinned for the viewer, velodyne frame
+#:     /live/map/position           GeoPoints, the INS position (MapView)
+#:     /live/map/track              GeoLineStrings, the INS track so far (thinned)
+#:     /live/local/track            LineStrips2D, the track top-down in metres east/north of its start
+#:     /live/local/vehicle          Arrows2D, the vehicle's position and heading, top-down
+#:     /live/series/{name}          Scalars: rates, drops, malformed, clock offsets, lock, fix, disk
+#:     /live/warnings               TextLog, each warning as it starts (and when it clears)
+LIVE_APP_ID = "canopycorr_live"
+LIVE = "/live"
+LIVE_SCAN = "/live/lidar/scan"
+LIVE_MAP = "/live/map"
+LIVE_MAP_POSITION = "/live/map/position"
+LIVE_MAP_TRACK = "/live/map/track"
+LIVE_LOCAL = "/live/local"
+LIVE_LOCAL_TRACK = "/live/local/track"
+LIVE_LOCAL_VEHICLE = "/live/local/vehicle"
+LIVE_SERIES = "/live/series"
+LIVE_WARNINGS = "/live/warnings"
+LIVE_SERIES_GROUPS = ("rate", "dropped", "malformed", "offset", "gnss", "disk")
+
+
+def live_series(group: str, name: str) -> str:
+    """A live time series, e.g. ``live_series("rate", "lidar")`` -> ``/live/series/rate/lidar``."""
+    if group not in LIVE_SERIES_GROUPS:
+        raise ValueError(f"live series group must be one of {LIVE_SERIES_GROUPS}, got {group!r}")
+    return f"{LIVE_SERIES}/{group}/{name}"

@@ -25,6 +25,7 @@ LIDAR_MODELS = ("VLP16", "PuckHiRes", "HDL32E", "VLP32C", "VLS128")  # recorder.
 INS_PROTOCOLS = ("inertiallabs", "nmea")  # recorder.logformat.INS_PROTOCOLS
 COMPRESSIONS = ("lz4", "none", "zstd")  # sorted(recorder.writer.COMPRESSIONS)
 EXIT_BAD_INPUT = 2
+DEFAULT_VIEW_POINTS = 4000  # replay.live_view.DEFAULT_VIEW_POINTS
 
 
 class HelpFormatter(argparse.HelpFormatter):
@@ -124,6 +125,10 @@ def cmd_record(a: argparse.Namespace) -> int:
         return _fail("record", e)
     if lidar is None and ins is None:
         return _fail("record", "nothing to record: give --lidar and/or --ins")
+    wants_view = a.spawn or a.connect is not None or a.view_rrd is not None
+    open_view = getattr(a, "live_view", None)  # set by the canopycorr command (replay.live_view)
+    if wants_view and open_view is None:
+        return _fail("record", "the live view (--spawn, --connect, --view-rrd) needs the canopycorr command")
     cfg = RecordConfig(
         Path(a.out),
         lidar=lidar,
@@ -134,13 +139,22 @@ def cmd_record(a: argparse.Namespace) -> int:
         compression=a.compression,
         site=a.site,
     )
+    view = open_view(a) if wants_view and open_view is not None else None  # before the ports are bound
     try:
         session = RecordingSession(cfg, status=None if a.quiet else default_status_stream())
     except (OSError, ValueError) as e:
+        if view is not None:
+            view.close()
         return _fail("record", e)
+    if view is not None:
+        session.add_observer(view)
     STOP.closing(f"{cfg.out} (the MCAP summary; the file stays recoverable with info --repair)")
     STOP.on_stop(session.stop)  # wakes the writer loop at once; at once too if a signal came already
-    report = session.run()
+    try:
+        report = session.run()
+    finally:
+        if view is not None:
+            view.close()
     st = report.stats
     print(f"wrote {report.path} ({report.seconds:.1f} s, {st.rotations_written} rotations)")
     for ss in st.streams:
@@ -150,6 +164,8 @@ def cmd_record(a: argparse.Namespace) -> int:
         )
     for note in report.notes:
         print(f"  note: {note}")
+    if view is not None:
+        print(f"  {view.summary()}")
     if report.write_errors:
         print(
             f"  WRITE ERRORS: {report.write_errors} ({report.last_error}); file readable up to the last flush"
@@ -275,6 +291,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--compression", choices=COMPRESSIONS, default="zstd", help="MCAP chunk compression")
     p.add_argument("--site", default="", help="site name written to the metadata")
     p.add_argument("--quiet", action="store_true", help="no live status line")
+    view = p.add_mutually_exclusive_group()
+    view.add_argument("--spawn", action="store_true", help="live view: open a Rerun viewer while recording")
+    view.add_argument("--connect", default=None, metavar="URL", help="live view: stream to a running viewer")
+    view.add_argument("--view-rrd", default=None, metavar="PATH", help="live view: write it to an .rrd")
+    p.add_argument(
+        "--view-points",
+        type=int,
+        default=DEFAULT_VIEW_POINTS,
+        metavar="N",
+        help="live view: about N points of each rotation (every k-th point; the drive keeps all)",
+    )
     p.set_defaults(func=cmd_record)
 
     p = subparsers.add_parser(

@@ -199,6 +199,13 @@ def _mount_simulate(sub: argparse._SubParsersAction, *, full: bool) -> None:
     p.set_defaults(func=_simulate_on_demand)
 
 
+def _live_view(args: argparse.Namespace) -> Any:
+    """``record``'s live view (replay.live_view, loaded only when a view is asked for)."""
+    from replay.live_view import live_view_from_args
+
+    return live_view_from_args(args)
+
+
 def _command_of(argv: Sequence[str] | None) -> str | None:
     """The subcommand named in ``argv`` (the first word that is no option), if any."""
     words = list(sys.argv[1:] if argv is None else argv)
@@ -217,6 +224,7 @@ def build_parser(argv: Sequence[str] | None = ()) -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     register_recorder(sub)
+    sub.choices["record"].set_defaults(live_view=_live_view)
     _mount_simulate(sub, full=_command_of(argv) == "simulate")
 
     p = sub.add_parser(
