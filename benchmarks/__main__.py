@@ -10,7 +10,7 @@ import importlib
 import sys
 import time
 
-BENCHMARKS = ("core", "boundary", "sim", "recorder", "replay", "live_twin")
+BENCHMARKS = ("core", "boundary", "sim", "recorder", "live_view", "replay", "live_twin")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -20,6 +20,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,6 +28,7 @@ from recorder import logformat as lf
 from recorder.reading import open_drive
 from recorder.sources.endpoints import parse_endpoint
 from recorder.sources.loopback import VLP16_DUAL_RATE_HZ, SendPlan, load_capture, send
+from recorder.sources.observer import SessionObserver
 from recorder.sources.session import RecordConfig, RecordingSession
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -71,8 +73,15 @@ def _sender(port: int, pos_port: int | None, ins_port: int | None, plan: SendPla
     return subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True, env=env)
 
 
-def record_run(plan: SendPlan, *, with_ins: bool, cpu_window_s: float | None = None) -> RunResult:
-    """One recording session fed by a sender subprocess; CPU measured over the real-time phase."""
+def record_run(
+    plan: SendPlan,
+    *,
+    with_ins: bool,
+    cpu_window_s: float | None = None,
+    observers: Sequence[SessionObserver] = (),
+) -> RunResult:
+    """One recording session fed by a sender subprocess; CPU measured over the real-time phase
+    (``observers``: e.g. a live view, closed by the caller)."""
     import json
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -83,7 +92,7 @@ def record_run(plan: SendPlan, *, with_ins: bool, cpu_window_s: float | None = N
             position=parse_endpoint("udp://127.0.0.1:0") if with_ins else None,
             ins=parse_endpoint("udp://127.0.0.1:0") if with_ins else None,
         )
-        session = RecordingSession(cfg)
+        session = RecordingSession(cfg, observers=observers)
         assert session.lidar is not None
         runner = threading.Thread(target=session.run)
         runner.start()

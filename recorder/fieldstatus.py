@@ -40,7 +40,9 @@ DISK_WARN_MINUTES = 10.0
 WRITE_RATE_WINDOW_S = 10.0
 """The write rate behind the minutes of disk left is averaged over this long."""
 STATUS_LINE_WIDTH = 160
-"""The live status line is cut to this many characters (one terminal line)."""
+"""The live status line's width when the terminal's is unknown (it is cut to one terminal line)."""
+STATUS_LINE_MAX = 400
+"""The status line before it is fitted to the terminal."""
 EARTH_RADIUS_M = 6_371_008.8
 _ANY_TIME_NS = 1_700_000_000_000_000_000  # resolves the GPS week of solutions this module never uses
 PPS_BYTE = NMEA_OFFSET - 4  # byte 202 of the position packet
@@ -227,7 +229,7 @@ def status_text(status: lf.RecorderStatus) -> str:
         parts.append(f"{status.speed_mps:.1f} m/s")
     if status.disk_free_bytes >= 0:
         left = "" if math.isnan(status.disk_minutes_left) else f" {status.disk_minutes_left:.0f} min"
-        parts.append(f"disk {status.disk_free_bytes / 1e9:.1f} GB{left}")
+        parts.append(f"disk {status.disk_free_bytes / 1e9:.0f} GB{left}")
     return " | ".join(parts)
 
 
@@ -239,3 +241,9 @@ def one_line(uptime: str, warnings: tuple[str, ...], rest: list[str], width: int
         parts.append("!! " + "; ".join(warnings))
     line = " | ".join(parts + [r for r in rest if r])
     return line if len(line) <= width else line[: width - 3] + "..."
+
+
+def one_line_fit(line: str, width: int) -> str:
+    """``line`` cut (``...``) or padded to exactly ``width`` characters (it overwrites the last)."""
+    width = max(width, 20)
+    return line.ljust(width) if len(line) <= width else line[: width - 3] + "..."

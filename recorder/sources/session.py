@@ -11,6 +11,7 @@ drains what was received, and closes the file cleanly.
 from __future__ import annotations
 
 import queue
+import shutil
 import sys
 import threading
 import time
@@ -24,7 +25,14 @@ from canopycorr.timeline import STUDY_DISTANCES_M
 from recorder import logformat as lf
 from recorder import metadata as md
 from recorder.clock import HostClock
-from recorder.fieldstatus import FieldStatusTracker, one_line, status_text
+from recorder.fieldstatus import (
+    STATUS_LINE_MAX,
+    STATUS_LINE_WIDTH,
+    FieldStatusTracker,
+    one_line,
+    one_line_fit,
+    status_text,
+)
 from recorder.records import InsSolution
 from recorder.sources.endpoints import Endpoint
 from recorder.sources.ins import InsReader
@@ -336,20 +344,20 @@ class RecordingSession:
         )
 
     def status_line(self, s: lf.RecorderStats, status: lf.RecorderStatus | None = None) -> str:
-        """One line: uptime, warnings, per-stream rates, drops, offsets, the field state, the file."""
-        parts = []
-        for ss in s.streams:
-            off = f" off {ss.clock_offset_s:+.4f}s" if ss.offset_valid else ""
-            extra = f" disc {ss.disconnects}" if ss.disconnects else ""
-            parts.append(f"{ss.name} {ss.rate_hz:6.0f}/s drop {ss.dropped} bad {ss.malformed}{extra}{off}")
-        parts.append(f"rot {s.rotations_written}")
-        parts.append(f"{s.bytes_written / 1e6:.1f} MB")
-        if s.write_errors:
-            parts.append(f"WRITE ERRORS {s.write_errors}")
+        """One line, most important first (a cut drops the tail): uptime, warnings, write errors, the
+        field state, per-stream rates (drops, malformed, disconnects when any; clock offsets), the file."""
+        parts = [f"WRITE ERRORS {s.write_errors}" if s.write_errors else ""]
         if status is not None:
             parts.append(status_text(status))
+        for ss in s.streams:
+            text = f"{ss.name} {ss.rate_hz:.0f}/s"
+            for label, n in (("drop", ss.dropped), ("bad", ss.malformed), ("disc", ss.disconnects)):
+                text += f" {label} {n}" if n else ""
+            text += f" off {1e3 * ss.clock_offset_s:+.1f}ms" if ss.offset_valid else ""
+            parts.append(text)
+        parts.append(f"rot {s.rotations_written} {s.bytes_written / 1e6:.1f} MB")
         warnings = status.warnings if status is not None else ()
-        return one_line(f"{s.uptime_s:7.1f} s", warnings, parts)
+        return one_line(f"{s.uptime_s:7.1f} s", warnings, parts, width=STATUS_LINE_MAX)
 
     def run(self) -> SessionReport:
         """Record until :meth:`stop` or the configured duration; close the file; report."""
@@ -414,7 +422,8 @@ class RecordingSession:
         self.writer.write_status(now_ns, status)
         self.last_stats, self.last_status = s, status
         if self._status is not None:
-            self._status.write("\r" + self.status_line(s, status).ljust(120))
+            width = shutil.get_terminal_size((STATUS_LINE_WIDTH + 1, 24)).columns - 1
+            self._status.write("\r" + one_line_fit(self.status_line(s, status), width))
             self._status.flush()
         snapshot = StatusSnapshot(s, status)
         for o in list(self._observers):

@@ -203,3 +203,79 @@ def test_status_line_is_one_line_warnings_first_and_cut():
     assert len(line) == 80 and "\n" not in line and line.endswith("...")
     assert line.startswith("   3.0 s | !! lidar silent 3 s | lidar 0/s")
     assert fs.one_line("1 s", (), ["a", "", "b"]) == "1 s | a | b"
+
+
+class _Raises:
+    def __init__(self) -> None:
+        self.statuses = 0
+
+    def on_lidar_packet(self, receive_ns: int, payload: bytes) -> None:
+        raise RuntimeError("viewer gone")
+
+    def on_ins_solution(self, receive_ns: int, solution: InsSolution) -> None:
+        pass
+
+    def on_status(self, snapshot) -> None:
+        self.statuses += 1
+
+
+def test_an_observer_that_raises_is_detached_and_the_recording_keeps_every_packet(tmp_path):
+    import socket
+    import threading
+    import time
+
+    from recorder.protocols.vlp16 import BLOCK_FLAG, BLOCK_SIZE, BLOCKS, DATA_SIZE
+    from recorder.reading import open_drive
+    from recorder.sources.endpoints import parse_endpoint
+    from recorder.sources.session import RecordConfig, RecordingSession
+
+    packet = bytearray(DATA_SIZE)
+    for b in range(BLOCKS):
+        packet[BLOCK_SIZE * b : BLOCK_SIZE * b + 2] = BLOCK_FLAG
+    cfg = RecordConfig(tmp_path / "d.mcap", lidar=parse_endpoint("udp://127.0.0.1:0"))
+    bad = _Raises()
+    session = RecordingSession(cfg, observers=[bad])
+    assert session.lidar is not None
+    reports = []
+    runner = threading.Thread(target=lambda: reports.append(session.run()))
+    runner.start()
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        for _ in range(5):
+            sock.sendto(bytes(packet), ("127.0.0.1", session.lidar.port))
+        deadline = time.monotonic() + 10
+        while session.written("lidar") < 5 and time.monotonic() < deadline:
+            time.sleep(0.02)
+    finally:
+        sock.close()
+        session.stop()
+        runner.join(timeout=30)
+    assert not runner.is_alive() and session.written("lidar") == 5
+    assert bad.statuses == 0  # detached at its first packet, before any second ended
+    assert reports[0].notes == ("live view stopped: RuntimeError: viewer gone",)
+    assert session.last_status is not None
+    with open_drive(cfg.out) as d:
+        assert d.message_counts()[lf.TOPIC_RECORDER_STATUS] >= 1
+
+
+def test_the_line_is_fitted_to_the_terminal_width():
+    assert fs.one_line_fit("abc", 25) == "abc" + " " * 22
+    cut = fs.one_line_fit("x" * 100, 40)
+    assert len(cut) == 40 and cut.endswith("...")
+    assert len(fs.one_line_fit("x" * 100, 5)) == 20  # never narrower than 20
+
+
+def test_the_session_status_line_puts_warnings_and_field_state_before_the_rates():
+    from recorder.sources.session import RecordingSession
+
+    stats = lf.RecorderStats(
+        1, 17.0, 12_300_000, 170, 0, (lf.StreamStats("lidar", 1, 1, 2, 0, 0, 754.0, True, -0.0021, 0.0),)
+    )
+    status = lf.RecorderStatus(
+        1, lf.FIX_RTK_FIXED, 5, 14, 0, 2, 1.25, 120_000_000_000, 950.0, ("ins silent 3 s",)
+    )
+    line = RecordingSession.status_line(None, stats, status)  # type: ignore[arg-type]
+    assert line == (
+        "   17.0 s | !! ins silent 3 s | rtk_fixed 14 sat ins 0x0000 | pps locked | 1.2 m/s | "
+        "disk 120 GB 950 min | lidar 754/s bad 2 off -2.1ms | rot 170 12.3 MB"
+    )
