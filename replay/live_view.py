@@ -40,6 +40,8 @@ from replay.rerun_log import ViewerError, viewer_executable
 
 DEFAULT_VIEW_POINTS = 4000
 """Points of a rotation sent to the viewer (every k-th point); the file keeps them all."""
+DEFAULT_VIEW_HZ = 10.0
+"""Rotations a second sent to the viewer at most (by receive time; the others are skipped, not queued)."""
 DEFAULT_QUEUE_FRAMES = 64
 """Frames (scans, INS batches, seconds) the view may lag behind before it drops new ones."""
 INS_BATCH = 10
@@ -86,6 +88,8 @@ class ViewCounts:
     shown: int
     scans_shown: int
     points_shown: int
+    scans_skipped: int = 0
+    """Rotations not offered at all: above the view's scan rate."""
 
     @property
     def drop_rate(self) -> float:
@@ -125,9 +129,12 @@ class LiveView:
         points_per_scan: int = DEFAULT_VIEW_POINTS,
         queue_frames: int = DEFAULT_QUEUE_FRAMES,
         model: str = "VLP16",
+        max_scans_hz: float = DEFAULT_VIEW_HZ,
     ) -> None:
         if points_per_scan < 1:
             raise LiveViewError(f"--view-points {points_per_scan}: give at least 1 point per rotation")
+        if not max_scans_hz > 0:
+            raise LiveViewError(f"view rate {max_scans_hz}: give a positive number of scans a second")
         if queue_frames < 1:
             raise LiveViewError(f"view queue of {queue_frames} frames: give at least 1")
         self._rec = rec
@@ -136,6 +143,9 @@ class LiveView:
         self._packets: list[bytes] = []
         self._stamps: list[int] = []
         self._last_azimuth = -1
+        self._scan_gap_ns = round(1e9 / max_scans_hz)
+        self._next_scan_ns = 0
+        self._skipped = 0
         self._ins: list[tuple[int, InsSolution]] = []
         self._offered = 0
         self._dropped = 0
@@ -155,7 +165,11 @@ class LiveView:
     def on_lidar_packet(self, receive_ns: int, payload: bytes) -> None:
         azimuth = payload[2] | (payload[3] << 8)
         if self._packets and (azimuth < self._last_azimuth or len(self._packets) >= MAX_SCAN_PACKETS):
-            self._offer(ScanFrame(tuple(self._packets), tuple(self._stamps)))
+            if self._stamps[0] >= self._next_scan_ns:
+                self._offer(ScanFrame(tuple(self._packets), tuple(self._stamps)))
+                self._next_scan_ns = self._stamps[0] + self._scan_gap_ns
+            else:
+                self._skipped += 1
             self._packets, self._stamps = [], []
         self._last_azimuth = azimuth
         self._packets.append(payload)
@@ -188,7 +202,12 @@ class LiveView:
 
     def counts(self) -> ViewCounts:
         return ViewCounts(
-            self._offered, self._dropped, self._shown, self._painter.scans, self._painter.points
+            self._offered,
+            self._dropped,
+            self._shown,
+            self._painter.scans,
+            self._painter.points,
+            self._skipped,
         )
 
     def close(self) -> ViewCounts:
@@ -210,7 +229,8 @@ class LiveView:
     def summary(self) -> str:
         c = self.counts()
         text = (
-            f"live view: {c.scans_shown} scans shown ({c.points_shown} points), "
+            f"live view: {c.scans_shown} scans shown ({c.points_shown} points; {c.scans_skipped} skipped "
+            "above the view rate), "
             f"{c.dropped} of {c.offered} frames dropped ({100 * c.drop_rate:.1f} %)"
         )
         return text + (f"; {self.error}" if self.error else "")

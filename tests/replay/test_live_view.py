@@ -55,10 +55,10 @@ class _Held:
         self.frames.append(frame)
 
 
-def _view(hold: bool, queue_frames: int) -> tuple[lv.LiveView, _Held]:
+def _view(hold: bool, queue_frames: int, hz: float = 1e9) -> tuple[lv.LiveView, _Held]:
     rec = rr.RecordingStream(paths.LIVE_APP_ID)
     rec.memory_recording()
-    view = lv.LiveView(rec, queue_frames=queue_frames)
+    view = lv.LiveView(rec, queue_frames=queue_frames, max_scans_hz=hz)
     held = _Held(hold)
     view._painter = held  # type: ignore[assignment]
     return view, held
@@ -101,7 +101,24 @@ def test_packets_are_grouped_into_rotations_at_the_azimuth_wrap_and_ins_into_bat
     assert isinstance(held.frames[-1], StatusSnapshot)
 
 
+def test_rotations_above_the_view_rate_are_skipped_by_receive_time():
+    view, held = _view(hold=False, queue_frames=64, hz=10.0)
+    try:
+        for i in range(30):  # a rotation every 40 ms (two packets each) for 1.2 s: 25 a second
+            t = i * 40_000_000
+            view.on_lidar_packet(t, _packet(100))
+            view.on_lidar_packet(t + 1, _packet(20000))
+    finally:
+        c = view.close()
+    starts = [f.receive_ns[0] for f in held.frames if isinstance(f, lv.ScanFrame)]
+    assert starts == [0, 120_000_000, 240_000_000, 360_000_000, 480_000_000, 600_000_000, 720_000_000,
+                      840_000_000, 960_000_000, 1_080_000_000]  # fmt: skip
+    assert (c.offered, c.dropped, c.scans_skipped) == (10, 0, 19)  # the 30th is still open
+
+
 def test_bad_view_options_are_one_line(tmp_path, capsys):
+    with pytest.raises(lv.LiveViewError, match="view rate 0"):
+        lv.LiveView(rr.RecordingStream(paths.LIVE_APP_ID), max_scans_hz=0)
     with pytest.raises(lv.LiveViewError, match="--view-points 0"):
         lv.LiveView(rr.RecordingStream(paths.LIVE_APP_ID), points_per_scan=0)
     argv = ["record", "--out", str(tmp_path / "x.mcap"), "--lidar", "udp://127.0.0.1:0"]
