@@ -169,6 +169,11 @@ class Drive:
         if self._seeking is not None:
             self._seeking._summary = self._summary  # the CRC-checked summary, read once
 
+    @property
+    def summary(self) -> Summary | None:
+        """The CRC-checked summary, read once when the drive was opened (None without one)."""
+        return self._summary
+
     def __enter__(self) -> Drive:
         return self
 
@@ -392,21 +397,26 @@ def check_integrity(path: str | Path, *, recover: bool) -> tuple[str, ...]:
     skips (offset, why, time span lost), and the data-section CRC's verdict when it fails.
     """
     with open_drive(path, recover=recover) as drive:
-        if not drive.recover:
-            if drive.data_crc_ok() is False:
-                raise drive._damaged(
-                    "data-section CRC mismatch (header, metadata or index bytes differ from what was "
-                    "written; every chunk checks out)"
-                )
-            return ()
-        for _ in drive._stream_records():
-            pass
-        lines = [d.describe() for d in drive.report.damage]
-        if drive.summary_problem is not None:
-            lines.insert(0, drive.summary_problem)
-        if not lines and drive.data_crc_ok() is False:  # the CRC covers the chunks too
-            lines.append("data-section CRC mismatch: header, metadata or index bytes differ")
-        return tuple(lines)
+        return drive_integrity(drive)
+
+
+def drive_integrity(drive: Drive) -> tuple[str, ...]:
+    """:func:`check_integrity` on a drive already open (its mode decides plain or recover)."""
+    if not drive.recover:
+        if drive.data_crc_ok() is False:
+            raise drive._damaged(
+                "data-section CRC mismatch (header, metadata or index bytes differ from what was "
+                "written; every chunk checks out)"
+            )
+        return ()
+    for _ in drive._stream_records():
+        pass
+    lines = [d.describe() for d in drive.report.damage]
+    if drive.summary_problem is not None:
+        lines.insert(0, drive.summary_problem)
+    if not lines and drive.data_crc_ok() is False:  # the CRC covers the chunks too
+        lines.append("data-section CRC mismatch: header, metadata or index bytes differ")
+    return tuple(lines)
 
 
 def iter_decoded(

@@ -33,6 +33,7 @@ from replay.settings import (
     provenance,
     settings_difference,
 )
+from replay.source import DriveSource
 
 GOLDEN_VERSION = 1
 
@@ -206,7 +207,7 @@ def _drive_note(golden: dict[str, Any], identity: dict[str, Any] | None) -> str 
 
 
 def check_drive(
-    drive: str | Path,
+    drive: str | Path | DriveSource,
     golden_path: str | Path,
     *,
     update: bool = False,
@@ -223,9 +224,10 @@ def check_drive(
     them. A check whose settings differ from the golden file's reports the difference and
     compares no values. ``drive_info`` (with ``update``) records how the drive was made, e.g. the
     simulator's site and seed; without it, an updated golden file keeps the record it had.
+    A path is opened (once) only when the settings agree and the replay runs.
     """
     gpath = Path(golden_path)
-    identity = drive_identity(drive)
+    identity = drive_identity(drive.path if isinstance(drive, DriveSource) else drive)
     golden = None if update and not gpath.exists() else load_golden(gpath)
     base = config_to_json(ReplayConfig()) if golden is None else golden.get("replay", {})
     cfg = config if config is not None else _config({**base, **(options or {})}, workers)
@@ -239,7 +241,8 @@ def check_drive(
             return CheckResult([], 0, False, tuple(differ), _drive_note(golden, identity))
     if recover:
         cfg = replace(cfg, recover=True)
-    out = run_replay(drive, cfg)
+    source = drive if isinstance(drive, DriveSource) else DriveSource.open(drive, recover=cfg.recover)
+    out = run_replay(source, cfg)
     table = results_table(out.outcomes, out.timeline.origin if out.timeline is not None else None)
     totals = {"scans": out.stats.scans, "points": out.stats.points, "rows": table.height}
     if update:

@@ -14,13 +14,14 @@ import queue
 from collections.abc import Iterator
 from multiprocessing.context import BaseContext
 from multiprocessing.shared_memory import SharedMemory
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from recorder.devicetime import LidarTimeBase
-from replay.reader import ReplayInputError, Scan, iter_scans
+from replay.errors import ReplayInputError
+from replay.lidar import Scan, iter_scans
+from replay.messages import DriveFile, DriveLike, drive_file
 
 SLOTS = 6
 SLOT_POINTS = 160_000  # > a dual-return rotation at 300 RPM (about 116k points)
@@ -41,10 +42,10 @@ def _slot_views(shm: SharedMemory, slot: int, n: int) -> tuple[np.ndarray, np.nd
     return pts, dt
 
 
-def _produce(shm_name: str, free: Any, ready: Any, path: str, kwargs: dict[str, Any]) -> None:
+def _produce(shm_name: str, free: Any, ready: Any, drive: DriveFile, kwargs: dict[str, Any]) -> None:
     shm = SharedMemory(name=shm_name)
     try:
-        for scan in iter_scans(path, **kwargs):
+        for scan in iter_scans(drive, **kwargs):
             n = scan.points.shape[0]
             if n > SLOT_POINTS:  # too big for a slot: send it whole (rare, never wrong)
                 ready.put(("scan", scan))
@@ -83,7 +84,7 @@ def _next(ready: Any, proc: Any) -> tuple[str, Any]:
 
 
 def scans_in_worker(
-    path: str | Path,
+    drive: DriveLike,
     *,
     start_ns: int | None = None,
     end_ns: int | None = None,
@@ -92,7 +93,9 @@ def scans_in_worker(
     ctx: BaseContext | None = None,
     time_base: LidarTimeBase | None = None,
 ) -> Iterator[Scan]:
-    """Like :func:`replay.reader.iter_scans`, decoded in a child process."""
+    """Like :func:`replay.lidar.iter_scans`, decoded in a child process (which reads through the
+    drive's record, not parsing its summary again); ``recover`` only for a path."""
+    f = drive_file(drive, recover)
     ctx = ctx or context()
     shm = SharedMemory(create=True, size=SLOTS * SLOT_POINTS * _BYTES_PER_POINT)
     free = ctx.Queue()
@@ -102,11 +105,10 @@ def scans_in_worker(
     kwargs = {
         "start_ns": start_ns,
         "end_ns": end_ns,
-        "recover": recover,
         "model": model,
         "time_base": time_base,
     }
-    proc = ctx.Process(target=_produce, args=(shm.name, free, ready, str(path), kwargs), daemon=True)  # type: ignore[attr-defined]
+    proc = ctx.Process(target=_produce, args=(shm.name, free, ready, f, kwargs), daemon=True)  # type: ignore[attr-defined]
     proc.start()
     try:
         while True:

@@ -9,4 +9,12 @@ class ReplayError(CanopycorrError):
     """Bad input or a failed operation in the replay (drive input, viewer, golden files, workers)."""
 
 
-__all__ = ["ReplayError"]
+class ReplayInputError(ReplayError):
+    """A drive that cannot be replayed as asked (no LiDAR, no INS, unknown model, bad range)."""
+
+
+class NoInsError(ReplayInputError):
+    """The drive holds no INS data (a LiDAR-only capture)."""
+
+
+__all__ = ["NoInsError", "ReplayError", "ReplayInputError"]

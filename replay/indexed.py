@@ -46,10 +46,14 @@ _HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence,
 _HEAD_AFTER_LENGTH = 2 + 4 + 8 + 8
 
 
-def iter_indexed(path: str | Path, topics: Iterable[str]) -> Iterator[tuple[str, int, bytes]] | None:
+def iter_indexed(
+    path: str | Path, topics: Iterable[str], *, summary: Summary | None = None
+) -> Iterator[tuple[str, int, bytes]] | None:
     """(topic, log_time_ns, data) of the topics' messages, chunk by chunk (each chunk in log-time
-    order); None when the file has no summary or no message indexes (use the generic reader)."""
-    found = _indexed_summary(path, topics)
+    order); None when the file has no summary or no message indexes (use the generic reader).
+
+    ``summary``: the drive's CRC-checked summary when it has been read already (not read again)."""
+    found = _indexed_summary(path, topics, summary)
     if found is None:
         return None
     chunk_indexes, wanted, expected = found
@@ -57,11 +61,25 @@ def iter_indexed(path: str | Path, topics: Iterable[str]) -> Iterator[tuple[str,
 
 
 def _indexed_summary(
-    path: str | Path, topics: Iterable[str]
+    path: str | Path, topics: Iterable[str], summary: Summary | None = None
 ) -> tuple[list[ChunkIndex], dict[int, str], dict[int, int] | None] | None:
     """The chunk indexes, the wanted channels (id -> topic) and their message counts from the
     statistics, of a file with message indexes; None when it has no summary, no chunk indexes or
-    chunks without their message indexes. A damaged summary is a :class:`DamagedDriveError`."""
+    chunks without their message indexes. A damaged summary is a :class:`DamagedDriveError`.
+    A ``summary`` already read is used as it is."""
+    if summary is None:
+        summary = read_drive_summary(path)
+    if summary is None or not summary.chunk_indexes:
+        return None
+    wanted = {cid: ch.topic for cid, ch in summary.channels.items() if ch.topic in set(topics)}
+    if any(not ci.message_index_offsets and ci.message_index_length for ci in summary.chunk_indexes):
+        return None
+    return summary.chunk_indexes, wanted, _expected_counts(summary, wanted)
+
+
+def read_drive_summary(path: str | Path) -> Summary | None:
+    """The drive's CRC-checked summary; None when it has none or cannot be opened (then the
+    generic reader says why). A damaged summary is a :class:`DamagedDriveError`."""
     try:
         with Path(path).open("rb") as f:
             summary, problem = read_summary(f, os.fstat(f.fileno()).st_size)
@@ -69,12 +87,7 @@ def _indexed_summary(
         return None
     if problem is not None:
         raise DamagedDriveError(f"{path}: {problem}; use --recover to read it record by record")
-    if summary is None or not summary.chunk_indexes:
-        return None
-    wanted = {cid: ch.topic for cid, ch in summary.channels.items() if ch.topic in set(topics)}
-    if any(not ci.message_index_offsets and ci.message_index_length for ci in summary.chunk_indexes):
-        return None
-    return summary.chunk_indexes, wanted, _expected_counts(summary, wanted)
+    return summary
 
 
 def _expected_counts(summary: Summary, wanted: dict[int, str]) -> dict[int, int] | None:
@@ -190,7 +203,7 @@ _HEAD_DTYPE = np.dtype(
 
 
 def iter_indexed_rows(
-    path: str | Path, topics: Iterable[str], *, threads: int | None = None
+    path: str | Path, topics: Iterable[str], *, threads: int | None = None, summary: Summary | None = None
 ) -> Iterator[ChunkRows] | None:
     """The topics' payloads chunk by chunk as byte rows, for decoding many messages at once.
 
@@ -198,9 +211,9 @@ def iter_indexed_rows(
     message: message indexes and record headers are read with numpy, and chunks are decompressed
     in ``threads`` background threads (default: up to 2 cores) a few chunks ahead, so memory stays
     bounded. None when the file has no summary or no message indexes (or indexes that are not
-    right after their chunk).
+    right after their chunk). ``summary`` as for :func:`iter_indexed`.
     """
-    found = _indexed_summary(path, topics)
+    found = _indexed_summary(path, topics, summary)
     if found is None:
         return None
     chunk_indexes, wanted, expected = found

@@ -15,9 +15,9 @@ from recorder.atomic import OutputError, atomic_outputs
 from recorder.stopping import STOP
 from replay.drive_id import drive_identity
 from replay.engine import ReplayConfig, ReplayOutput, TreeOutcome, default_workers, run_replay
-from replay.reader import lidar_message_count
 from replay.results import headline, results_table, summarize, write_results, write_summary
 from replay.settings import provenance
+from replay.source import DriveSource, as_source
 
 
 @dataclass(frozen=True, eq=False)
@@ -53,7 +53,7 @@ class ReplayFiles:
 
 
 def replay_drive(
-    drive: Path,
+    drive: Path | DriveSource,
     config: ReplayConfig,
     *,
     rrd: str | Path | None = None,
@@ -72,13 +72,15 @@ def replay_drive(
     Every file output is complete or absent: the ``.rrd`` is written under a temporary name and
     renamed once the recording is flushed (:mod:`recorder.atomic`), the tables likewise.
     ``on_ready`` is called once the drive is known to be readable, before the replay starts.
+    ``drive`` is a path (opened here, once) or a :class:`~replay.source.DriveSource`.
     """
-    total = lidar_message_count(drive, recover=config.recover)  # bad input fails before any output
+    source = as_source(drive, recover=config.recover)  # bad input fails before any output
+    total = source.lidar_count()
     if on_ready is not None:
         on_ready()
     with atomic_outputs(*([rrd] if rrd is not None else []), make_parents=True) as rrd_temps:
         out = _replay_logged(
-            drive,
+            source,
             config,
             rrd_temp=rrd_temps[0] if rrd_temps else None,
             rrd=Path(rrd) if rrd is not None else None,
@@ -89,7 +91,7 @@ def replay_drive(
             on_recording_end=on_recording_end,
         )
     table = results_table(out.outcomes, out.timeline.origin if out.timeline is not None else None)
-    record = provenance(config, drive_identity(drive))
+    record = provenance(config, drive_identity(source.path))
     summ = summarize(table)
     summ.update(record)
     summ["stats"] = {
@@ -106,7 +108,7 @@ def replay_drive(
 
 
 def _replay_logged(
-    drive: Path,
+    source: DriveSource,
     config: ReplayConfig,
     *,
     rrd_temp: Path | None,
@@ -134,7 +136,7 @@ def _replay_logged(
         )
     bar = None
     if progress:
-        bar = tqdm(total=total, unit="scan", desc=f"replay {drive.name}", dynamic_ncols=True)
+        bar = tqdm(total=total, unit="scan", desc=f"replay {source.path.name}", dynamic_ncols=True)
 
     def tick(_n: int, _points: int) -> None:
         if bar is not None:
@@ -142,7 +144,7 @@ def _replay_logged(
 
     failed = True
     try:
-        out = run_replay(drive, config, logger, progress=tick)
+        out = run_replay(source, config, logger, progress=tick)
         failed = False
     except RecordingWriteError as exc:
         raise _not_written(rrd, exc) from None

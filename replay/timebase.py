@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -27,7 +26,9 @@ from recorder.devicetime import (
     lidar_time_base,
     position_anchors,
 )
-from replay.reader import InsSamples, NoInsError, ReplayInputError, iter_messages, read_ins
+from replay.errors import NoInsError, ReplayInputError
+from replay.ins import InsSamples, read_ins
+from replay.messages import DriveFile, DriveLike, drive_file
 
 _NS = 1_000_000_000
 
@@ -42,11 +43,11 @@ class DriveTimes:
     notes: tuple[str, ...] = field(default_factory=tuple)
 
 
-def read_anchors(path: str | Path, *, recover: bool = False) -> PositionAnchors:
+def read_anchors(drive: DriveFile) -> PositionAnchors:
     """GPS anchors from the drive's position packets."""
 
     def packets() -> Iterator[tuple[int, bytes]]:
-        for raw in iter_messages(path, [lf.TOPIC_VELODYNE_POSITION], recover=recover):
+        for raw in drive.messages([lf.TOPIC_VELODYNE_POSITION]):
             try:
                 pkt = lf.decode_raw_packet(raw.data)
             except lf.LogFormatError:
@@ -56,11 +57,12 @@ def read_anchors(path: str | Path, *, recover: bool = False) -> PositionAnchors:
     return position_anchors(packets())
 
 
-def read_data_stamps(path: str | Path, *, recover: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def read_data_stamps(drive: DriveFile) -> tuple[np.ndarray, np.ndarray]:
     """Every data packet's top-of-hour stamp (us) and receive time (ns), in log order."""
+    path = drive.path
     toh: list[int] = []
     recv: list[np.ndarray] = []
-    for raw in iter_messages(path, [lf.TOPIC_VELODYNE_PACKETS], recover=recover):
+    for raw in drive.messages([lf.TOPIC_VELODYNE_PACKETS]):
         try:
             msg = lf.decode_velodyne_scan(raw.data)
         except lf.LogFormatError as exc:
@@ -71,26 +73,28 @@ def read_data_stamps(path: str | Path, *, recover: bool = False) -> tuple[np.nda
     return np.asarray(toh, dtype=np.int64), stamps
 
 
-def drive_times(path: str | Path, *, recover: bool = False) -> DriveTimes:
-    """Resolve the drive's device times (see the module docstring)."""
-    anchors = read_anchors(path, recover=recover)
+def drive_times(drive: DriveLike, *, recover: bool = False) -> DriveTimes:
+    """Resolve the drive's device times (see the module docstring); ``recover`` is used only
+    when ``drive`` is a path."""
+    f = drive_file(drive, recover)
+    anchors = read_anchors(f)
     notes: list[str] = []
     ins: InsSamples | None
     lidar_range: tuple[int, int] | None
     if anchors.locked:
         reference = lidar_time_base(anchors, np.zeros(0, np.int64), np.zeros(0, np.int64))
         try:
-            ins = read_ins(path, recover=recover, reference=reference)
+            ins = read_ins(f, reference=reference)
         except NoInsError:
             ins = None
         base = reference
         lidar_range = (int(anchors.device_ns[0]), int(anchors.device_ns[-1]))
     else:
         try:
-            ins = read_ins(path, recover=recover)
+            ins = read_ins(f)
         except NoInsError:
             ins = None
-        toh, recv = read_data_stamps(path, recover=recover)
+        toh, recv = read_data_stamps(f)
         base = lidar_time_base(
             anchors, toh, recv, None if ins is None else ins.t_ns, None if ins is None else ins.receive_ns
         )

@@ -1,7 +1,7 @@
 """The per-tree stages of a replay in worker processes: tree jobs in, tree outcomes out.
 
 The main process reads, decodes and logs every rotation, cuts out the target-row band and finds
-the trees; each tree then becomes a :class:`~replay.engine.TreeJob` (its reference scan's points)
+the trees; each tree then becomes a :class:`~replay.tree_stage.TreeJob` (its reference scan's points)
 and goes to a pool of worker processes, which run the pipeline (crop, ground, correction,
 density, boundaries, off-target) and, on simulated drives, score it against the stretch of the
 truth track the job carries (read once, in the main process: :mod:`replay.truth_window`). The per-tree
@@ -30,9 +30,9 @@ from typing import Any
 
 from canopycorr.pipeline import PipelineConfig
 from canopycorr.timeline import InsTimeline
-from replay.engine import TreeJob, TreeOutcome, score_tree
 from replay.errors import ReplayError
 from replay.memory import peak_rss_mb, release_free_memory, rss_mb
+from replay.tree_stage import TreeJob, TreeOutcome, score_tree
 
 #: Tree jobs queued per worker (about 0.3 MB each) before the main process runs one itself: enough
 #: that a worker never waits while the main process is busy decoding or running a tree.

@@ -12,14 +12,14 @@ a record of its own, which the tree's job carries to whichever process scores it
 from __future__ import annotations
 
 from collections.abc import Iterator
-from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from recorder import logformat as lf
-from replay.reader import TruthTrack, iter_messages, iter_truth
+from replay.messages import DriveLike, drive_file
+from replay.truth_stream import TruthTrack, iter_truth
 
 FloatArray = NDArray[np.float64]
 _NS = 1_000_000_000
@@ -32,17 +32,21 @@ SPAN_BEFORE_S = 0.05
 AHEAD_MARGIN_M = 0.5
 
 
-def has_truth(path: str | Path, *, recover: bool = False) -> bool:
-    """Whether the drive holds truth poses (a simulated drive)."""
-    return next(iter(iter_messages(path, [lf.TOPIC_TRUTH_POSE], recover=recover)), None) is not None
+def has_truth(drive: DriveLike, *, recover: bool = False) -> bool:
+    """Whether the drive holds truth poses (a simulated drive): from the summary statistics when
+    there are some, else by reading up to the first pose. ``recover`` only for a path."""
+    f = drive_file(drive, recover)
+    count = f.message_count(lf.TOPIC_TRUTH_POSE)
+    if count is not None:
+        return count > 0
+    return next(iter(f.messages([lf.TOPIC_TRUTH_POSE])), None) is not None
 
 
 class TruthWindow:
     """A sliding window over the drive's truth poses; :meth:`span` cuts out one tree's stretch."""
 
-    def __init__(self, path: str | Path, *, recover: bool = False) -> None:
-        self._path = Path(path)
-        self._recover = recover
+    def __init__(self, drive: DriveLike, *, recover: bool = False) -> None:
+        self._drive = drive_file(drive, recover)  # ``recover`` only for a path
         self._source: Iterator[lf.PoseArrays] | None = None
         self._at_end = False
         self._last_ns = -1
@@ -92,7 +96,7 @@ class TruthWindow:
         return float(np.linalg.norm(np.diff(self._pos[i:], axis=0), axis=1).sum()) > ahead_m
 
     def _restart(self) -> None:
-        self._source = iter_truth(self._path, recover=self._recover)
+        self._source = iter_truth(self._drive)
         self._at_end, self._last_ns, self._dropped_to = False, -1, -np.inf
         self._t, self._rot, self._pos = np.zeros(0), np.zeros((0, 3, 3)), np.zeros((0, 3))
         self.passes += 1

@@ -15,9 +15,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("canopycorr", "recorder", "replay", "blueprints")
 
-#: The one circle known today: replay.engine starts the pool of replay.tree_worker, which imports
-#: the engine's TreeJob, TreeOutcome and score_tree. The split of replay/engine.py removes it.
-KNOWN_CIRCLES = [frozenset({"replay.engine", "replay.tree_worker"})]
+#: No circle is known: the tree stage the engine and its workers share lives in replay.tree_stage.
+KNOWN_CIRCLES: list[frozenset[str]] = []
 
 Graph = dict[str, set[str]]
 

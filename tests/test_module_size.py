@@ -8,7 +8,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("canopycorr", "recorder", "replay", "blueprints", "benchmarks")
 MAX_LINES = 500
 #: Over the limit today and split in a later step: remove each from here with its split.
-KNOWN_LONG = {"replay/engine.py", "replay/reader.py"}
+KNOWN_LONG: set[str] = set()
 
 
 def test_no_module_is_over_500_lines() -> None:

@@ -17,7 +17,7 @@ from typing import Any
 
 from recorder import logformat as lf
 from replay.engine import ReplayConfig, TreeOutcome
-from replay.reader import read_drive_info
+from replay.source import DriveSource
 
 _DIGEST_BLOCK = 1 << 20
 
@@ -44,9 +44,11 @@ def file_sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def drive_identity(name: str, path: Path, *, recover: bool = False) -> DriveIdentity:
-    """Site and creation time from the drive's metadata (empty when the recorder wrote none)."""
-    info = read_drive_info(path, recover=recover)
+def drive_identity(name: str, source: DriveSource) -> DriveIdentity:
+    """Site and creation time from the drive's metadata (empty when the recorder wrote none),
+    as the source read it when it opened the drive."""
+    path = source.path
+    info = source.info
     created = info.metadata.get(lf.METADATA_RECORDING, {}).get(lf.KEY_CREATED_UTC, "")
     return DriveIdentity(
         name=name,

@@ -24,6 +24,7 @@ from typing import Any
 from canopycorr.errors import CanopycorrError
 from replay.batch.drives import DriveSpec
 from replay.engine import ReplayConfig
+from replay.source import DriveSource
 
 KILL_ONCE_ENV = "CANOPYCORR_BATCH_KILL_ONCE"
 KILLED_EXIT_CODE = 137
@@ -125,11 +126,12 @@ def replay_task(task: ReplayTask) -> DriveOutcome:
     rrd = rrd_path(task.out_dir, name)
     part_tmp, rrd_tmp = _tmp(part), _tmp(rrd)
     try:
-        identity = drive_identity(name, path, recover=task.config.recover)
+        source = DriveSource.open(path, recover=task.config.recover)  # the drive opened once
+        identity = drive_identity(name, source)
         part.parent.mkdir(parents=True, exist_ok=True)
         rrd.parent.mkdir(parents=True, exist_ok=True)
         files = replay_drive(
-            path,
+            source,
             task.config,
             rrd=rrd_tmp,
             progress=False,

@@ -7,7 +7,8 @@ import pytest
 
 from canopycorr.frames import attitude_to_matrix
 from canopycorr.timeline import InsTimeline
-from replay.engine import ReplayConfig, TreeJob, TreeTracker, _BandScan, pipeline_config, run_tree
+from replay.band import BandScan
+from replay.engine import ReplayConfig, TreeJob, TreeTracker, pipeline_config, run_tree
 from replay.reader import ReplayInputError
 from replay.truth import TruthCoverageError, TruthPoses
 
@@ -107,7 +108,7 @@ def _band_scans(centers: list[float], scan_step: float, length: float, rng: np.r
         along = np.concatenate(pts) if pts else np.zeros(0)
         body = np.column_stack([along - s0, np.full(along.size, -2.5), np.zeros(along.size)])
         times = np.full(along.size, float(i))
-        yield _BandScan(i, float(i), float(s0), body, body, times, along), along
+        yield BandScan(i, float(i), float(s0), body, body, times, along), along
 
 
 def test_tracker_finds_each_tree_once_and_skips_the_missing_one() -> None:
