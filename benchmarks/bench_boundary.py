@@ -22,6 +22,7 @@ from benchmarks.bench_replay import ensure_drive
 from canopycorr.boundary import boundary_polygon, offtarget
 from canopycorr.pipeline import FAST_BOUNDARY_THIN_M, TreeResult
 from replay.engine import ReplayConfig, run_replay
+from replay.source import DriveSource
 
 T = TypeVar("T")
 
@@ -41,7 +42,7 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
 
     drive = ensure_drive(args.site, args.seconds / 60.0)
-    out = run_replay(drive, ReplayConfig(workers=0, keep_points=True))
+    out = run_replay(DriveSource.open(drive), ReplayConfig(workers=0, keep_points=True))
     results = [o.result for o in out.outcomes if isinstance(o.result, TreeResult)]
     exact_ms: list[float] = []
     thin_ms: list[float] = []

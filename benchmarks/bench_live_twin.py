@@ -27,6 +27,7 @@ from recorder.sim import SimConfig, write_drive
 from recorder.sim.stream import follow_stderr
 from replay.engine import ReplayConfig, run_replay
 from replay.results import results_table
+from replay.source import DriveSource
 
 PORTS = {"lidar": 42368, "position": 48308, "ins": 48500}
 LIMITS = {"t_ref": 1e-3, "d_roll_deg": 0.05, "d_pitch_deg": 0.05, "d_yaw_deg": 0.05}
@@ -98,8 +99,8 @@ def main() -> None:
         paced = re.search(r"in ([\d.]+) s \(drive ([\d.]+) s", out)
         wall, drive = (float(paced.group(1)), float(paced.group(2))) if paced else (float("nan"),) * 2
         cfg = ReplayConfig(models=("rigid",), workers=0, nominal_spacing_m=config.spacing_m)
-        want = results_table(run_replay(twin, cfg).outcomes)
-        got = results_table(run_replay(live, cfg).outcomes)
+        want = results_table(run_replay(DriveSource.open(twin), cfg).outcomes)
+        got = results_table(run_replay(DriveSource.open(live), cfg).outcomes)
     same = got["tree_id"].to_list() == want["tree_id"].to_list()
     print(
         f"trees: simulator file {want['tree_id'].n_unique()} ({want.height} rows), "

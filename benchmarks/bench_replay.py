@@ -54,11 +54,11 @@ def ensure_drive(site: str, minutes: float) -> Path:
 
 def decode_only(drive: Path) -> dict[str, float]:
     """The baseline: read every rotation and decode it with velodyne-decoder; nothing else."""
-    from replay.reader import iter_scans
+    from replay.source import DriveSource
 
     t0, c0 = time.perf_counter(), _cpu_s()
     scans = points = 0
-    for scan in iter_scans(drive):
+    for scan in DriveSource.open(drive).scans():
         scans += 1
         points += scan.points.shape[0]
     return {"seconds": time.perf_counter() - t0, "cpu_s": _cpu_s() - c0, "scans": scans, "points": points}
@@ -81,6 +81,7 @@ def full_replay(
     from replay.engine import ReplayConfig, default_workers, run_replay
     from replay.memory import rss_mb
     from replay.rerun_log import RerunLogger, open_recording
+    from replay.source import DriveSource
 
     main_rss: list[float] = []
 
@@ -97,7 +98,7 @@ def full_replay(
             decode_in_worker=decode_in_worker,
             boundary_thin_m=boundary_thin_m,
         )
-        out = run_replay(drive, config, logger, progress=sample)
+        out = run_replay(DriveSource.open(drive), config, logger, progress=sample)
         logger.close()
         seconds = time.perf_counter() - t0
         cpu = _cpu_s() - c0
