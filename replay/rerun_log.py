@@ -28,9 +28,10 @@ from canopycorr.correction import MODEL_NAMES
 from canopycorr.density import DensityMap
 from canopycorr.pipeline import TreeResult
 from canopycorr.timeline import InsTimeline
+from replay.drive_info import DriveFacts
 from replay.engine import ReplayConfig, TreeOutcome
 from replay.errors import ReplayError
-from replay.reader import DriveInfo, Scan
+from replay.lidar import Scan
 from replay.rerun_review import log_review
 from replay.rerun_style import (
     CORRECTED_COLORS,
@@ -171,7 +172,7 @@ class RerunLogger:
         self._trees_buffered = 0
 
     # -------------------------------------------------------------------------------- lifecycle
-    def begin(self, info: DriveInfo, timeline: InsTimeline | None, config: ReplayConfig) -> None:
+    def begin(self, info: DriveFacts, timeline: InsTimeline | None, config: ReplayConfig) -> None:
         rec = self.rec
         rec.log(paths.ROOT, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         mount = info.mount
