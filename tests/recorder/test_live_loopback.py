@@ -67,7 +67,8 @@ def run_loopback(tmp_path: Path, capture: Path, seconds: float, burst: int, rosb
         packets = [p for _, s in d.decoded([lf.TOPIC_VELODYNE_PACKETS]) for p in s.packets]
         positions = [r.data for _, r in d.decoded([lf.TOPIC_VELODYNE_POSITION])]
         raw = b"".join(r.data for _, r in d.decoded([lf.TOPIC_INS_RAW]))
-        sols = [s for _, s in d.decoded([lf.TOPIC_INS_SOLUTION])]
+        sol_messages = list(d.decoded([lf.TOPIC_INS_SOLUTION]))
+        sols = [s for _, s in sol_messages]
         stats = [s for _, s in d.decoded([lf.TOPIC_RECORDER_STATS])]
         meta = d.metadata()
     assert len(packets) == sent["lidar"]
@@ -93,9 +94,14 @@ def run_loopback(tmp_path: Path, capture: Path, seconds: float, burst: int, rosb
     assert final.write_errors == 0
     assert len(stats) >= int(seconds)
     # Clock offsets (device minus host): the INS stamps (GPS time of week minus the 18 leap seconds,
-    # sent from t0 on) land within seconds of the host clock, so a leap-second error would show; the
-    # VLP-16 top-of-hour stamps resolve to the hour nearest the receive time, within +/-30 min.
-    assert ins.offset_valid and abs(ins.clock_offset_s) < 10.0
+    # sent from t0 on) trail the host clock by the sender's start-up delay (the first frame's receive
+    # time minus t0: seconds on a loaded host), so a leap-second error (18 s) would show; the VLP-16
+    # top-of-hour stamps resolve to the hour nearest the receive time, within +/-30 min.
+    start_delay_s = (sol_messages[0][0].log_time_ns - t0_ns) / 1e9
+    assert ins.offset_valid and abs(ins.clock_offset_s + start_delay_s) < 2.0, (
+        ins.clock_offset_s,
+        start_delay_s,
+    )
     assert lidar.offset_valid and abs(lidar.clock_offset_s) <= 1800.0
     close_offsets = json.loads(meta[lf.METADATA_CLOSE][lf.KEY_CLOCK_OFFSETS])
     assert close_offsets["ins"]["offset_s"] == pytest.approx(ins.clock_offset_s, abs=0.5)
