@@ -20,6 +20,7 @@ from typing import Any
 from recorder.cli import HelpFormatter, add_version, exit_quickly, run_command
 from recorder.cli import register as register_recorder
 from recorder.stopping import STOP
+from replay.raw_mode import DEFAULT_RAW, RAW_MODES, raw_rule
 
 EXIT_OK = 0
 EXIT_DRIFT = 1
@@ -175,6 +176,7 @@ def _replay(args: argparse.Namespace) -> int:
         summary=args.summary,
         progress=not args.quiet,
         on_ready=(lambda: print(NO_OUTPUT_WARNING, file=sys.stderr)) if silent else None,
+        raw=args.raw,
     )
     print(files.report())
     return EXIT_OK
@@ -286,6 +288,13 @@ def build_parser(argv: Sequence[str] | None = ()) -> argparse.ArgumentParser:
     p.add_argument("--results", default=None, help="results table OUT.parquet (and OUT.csv)")
     p.add_argument("--summary", default=None, help="per-model summary OUT.json")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--raw",
+        choices=RAW_MODES,
+        default=DEFAULT_RAW,
+        help=f"raw scans in the recording: thin = {raw_rule('thin')} (about a fifth of the size; "
+        f"an hour within 2 GB), full = {raw_rule('full')}, none = {raw_rule('none')}",
+    )
     _add_replay_options(p)
     p.set_defaults(func=_replay)
 

@@ -1,7 +1,8 @@
 """Everything the replay logs to Rerun, under the entity paths of :mod:`blueprints.paths`.
 
 One ``RecordingStream`` with the fixed application id (the viewer matches blueprints by it).
-Point clouds go one ``log`` call per scan; poses and scalars are buffered and sent with
+Point clouds go one ``log`` call per scan (the raw scans thinned by default:
+:mod:`replay.raw_mode`); poses and scalars are buffered and sent with
 ``send_columns`` in blocks, about 250x cheaper per row. Times are ns-exact ``datetime64``.
 """
 
@@ -16,6 +17,7 @@ import uuid
 from collections import defaultdict
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import rerun as rr
@@ -30,6 +32,7 @@ from canopycorr.pipeline import TreeResult
 from canopycorr.timeline import InsTimeline
 from replay.engine import ReplayConfig, TreeOutcome
 from replay.errors import ReplayError
+from replay.raw_mode import DEFAULT_RAW, raw_rule, raw_stride
 from replay.reader import DriveInfo, Scan
 from replay.rerun_review import log_review
 from replay.rerun_style import (
@@ -152,8 +155,13 @@ class RerunLogger:
         self,
         rec: rr.RecordingStream,
         on_end: Callable[[rr.RecordingStream, list[TreeOutcome]], None] | None = None,
+        *,
+        raw: str = DEFAULT_RAW,
     ) -> None:
         self.rec = rec
+        self.raw = raw
+        self._stride = raw_stride(raw)  # 0: no raw scans
+        self._n_decoded_points = 0
         self._on_end = on_end  # e.g. recording properties from the drive's headline numbers
         self._series: dict[str, list[tuple[float, float]]] = defaultdict(list)
         self._n_raw_points = 0
@@ -184,6 +192,7 @@ class RerunLogger:
         # The raw scans' size once, static: each rotation then carries its points and colours
         # (static colours would shadow every scan's own).
         rec.log(paths.LIDAR_SCAN, rr.Points3D.from_fields(radii=RAW_RADIUS), static=True)
+        self._send_raw_property()
         self._models = tuple(config.models)
         self._simulated = bool(info.metadata.get("canopycorr.simulation"))
         rec.log(
@@ -248,14 +257,30 @@ class RerunLogger:
         if math.isfinite(distance_m):
             rec.set_time(paths.TIMELINE_ROW_DISTANCE, sequence=round(distance_m * 1000))
 
+    def _send_raw_property(self, *, final: bool = False) -> None:
+        """The raw mode and its rule as the recording property ``raw_scans`` (at the end with the
+        points decoded and logged)."""
+        fields: dict[str, Any] = {"mode": self.raw, "rule": raw_rule(self.raw)}
+        if final:
+            fields |= {"points_decoded": self._n_decoded_points, "points_logged": self._n_raw_points}
+        self.rec.send_property("raw_scans", rr.AnyValues(**fields))
+
     def scan(self, scan: Scan, distance_m: float) -> None:
+        self._n_decoded_points += scan.points.shape[0]
+        step = self._stride
+        if step == 0:
+            return
         self._set_time(scan.t_s, distance_m, scan.index)
-        if scan.intensity is not None and scan.intensity.shape[0] == scan.points.shape[0]:
-            self.rec.log(paths.LIDAR_SCAN, rr.Points3D(scan.points, colors=INTENSITY_LUT[scan.intensity]))
+        points, intensity = scan.points, scan.intensity
+        if intensity is not None and intensity.shape[0] == points.shape[0]:
+            colors = INTENSITY_LUT[intensity[::step]]
+            points = points[::step]
+            self.rec.log(paths.LIDAR_SCAN, rr.Points3D(points, colors=colors))
         else:
-            self.rec.log(paths.LIDAR_SCAN, rr.Points3D(scan.points, colors=[RAW_COLOR]))
-        self._n_raw_points += scan.points.shape[0]
-        self._since_flush += scan.points.shape[0]
+            points = points[::step]
+            self.rec.log(paths.LIDAR_SCAN, rr.Points3D(points, colors=[RAW_COLOR]))
+        self._n_raw_points += points.shape[0]
+        self._since_flush += points.shape[0]
         if self._since_flush >= FLUSH_POINTS:
             # Wait for the sink now and then: logging is asynchronous, and a sink slower than the
             # replay would otherwise queue the backlog in memory, growing with the drive.
@@ -404,6 +429,7 @@ class RerunLogger:
                 columns=rr.Scalars.columns(scalars=v),
             )
         log_review(rec, outcomes, self._origin, self._models, self._track)
+        self._send_raw_property(final=True)
         if self._on_end is not None:
             self._on_end(rec, outcomes)
         flush(rec)

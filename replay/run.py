@@ -15,6 +15,7 @@ from recorder.atomic import OutputError, atomic_outputs
 from recorder.stopping import STOP
 from replay.drive_id import drive_identity
 from replay.engine import ReplayConfig, ReplayOutput, TreeOutcome, default_workers, run_replay
+from replay.raw_mode import DEFAULT_RAW
 from replay.reader import lidar_message_count
 from replay.results import headline, results_table, summarize, write_results, write_summary
 from replay.settings import provenance
@@ -64,10 +65,12 @@ def replay_drive(
     progress: bool = True,
     on_ready: Callable[[], None] | None = None,
     on_recording_end: Callable[[Any, list[TreeOutcome]], None] | None = None,
+    raw: str = DEFAULT_RAW,
 ) -> ReplayFiles:
     """Replay with the Rerun logger when a sink is asked for, then write the tables.
 
     ``on_recording_end(recording, outcomes)`` runs as the recording ends (e.g. its properties).
+    ``raw`` is how much of each raw scan the recording holds (:mod:`replay.raw_mode`).
 
     Every file output is complete or absent: the ``.rrd`` is written under a temporary name and
     renamed once the recording is flushed (:mod:`recorder.atomic`), the tables likewise.
@@ -87,6 +90,7 @@ def replay_drive(
             total=total,
             progress=progress,
             on_recording_end=on_recording_end,
+            raw=raw,
         )
     table = results_table(out.outcomes, out.timeline.origin if out.timeline is not None else None)
     record = provenance(config, drive_identity(drive))
@@ -116,6 +120,7 @@ def _replay_logged(
     total: int | None,
     progress: bool,
     on_recording_end: Callable[[Any, list[TreeOutcome]], None] | None = None,
+    raw: str = DEFAULT_RAW,
 ) -> ReplayOutput:
     """The replay with its Rerun sink (to ``rrd_temp``, a viewer, or none) and progress bar."""
     from replay.rerun_log import RecordingWriteError, RerunLogger, open_recording
@@ -131,6 +136,7 @@ def _replay_logged(
                 models=config.models,
             ),
             on_end=on_recording_end,
+            raw=raw,
         )
     bar = None
     if progress:

@@ -50,7 +50,7 @@ def test_replay_connects_to_a_receiver(tmp_path: Path) -> None:
     try:
         _wait_for_port(port)
         url = f"rerun+http://127.0.0.1:{port}/proxy"
-        assert main(["replay", str(drive), "--connect", url, "--quiet"]) == EXIT_OK
+        assert main(["replay", str(drive), "--connect", url, "--quiet", "--raw", "full"]) == EXIT_OK
         deadline = time.monotonic() + 20.0
         points = 0
         while time.monotonic() < deadline and points < 19579:

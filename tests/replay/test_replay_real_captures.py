@@ -33,7 +33,7 @@ EXPECTED = {
 
 
 def _replay_to_rrd(drive: Path, rrd: Path, **kw: object) -> tuple[int, int]:
-    logger = RerunLogger(open_recording(rrd=rrd))
+    logger = RerunLogger(open_recording(rrd=rrd), raw="full")
     out = run_replay(drive, ReplayConfig(workers=0, **kw), logger)  # type: ignore[arg-type]
     logger.close()
     return out.stats.scans, out.stats.points

@@ -82,7 +82,7 @@ def test_rrd_holds_every_stage(sim_cache: Path, tmp_path: Path) -> None:
     drive = sim_drive(sim_cache, "site3")
     rrd = tmp_path / "replay.rrd"
     config = ReplayConfig(models=("paper", "rigid"), workers=1, keep_points=True)
-    files = replay_drive(drive, config, rrd=rrd, progress=False)
+    files = replay_drive(drive, config, rrd=rrd, progress=False, raw="full")
     stats, table = files.output.stats, files.table
     assert stats.simulated and stats.ins_source == "/ins/solution"
     timeline = files.output.timeline
