@@ -292,8 +292,8 @@ def build_parser(argv: Sequence[str] | None = ()) -> argparse.ArgumentParser:
         "--raw",
         choices=RAW_MODES,
         default=DEFAULT_RAW,
-        help=f"raw scans in the recording: thin = {raw_rule('thin')} (about a fifth of the size; "
-        f"an hour within 2 GB), full = {raw_rule('full')}, none = {raw_rule('none')}",
+        help=f"raw scans in the recording: thin = {raw_rule('thin')} (a tenth of the points; an "
+        f"hour within 2 GB), full = {raw_rule('full')}, none = {raw_rule('none')}",
     )
     _add_replay_options(p)
     p.set_defaults(func=_replay)

@@ -32,7 +32,7 @@ from canopycorr.pipeline import TreeResult
 from canopycorr.timeline import InsTimeline
 from replay.engine import ReplayConfig, TreeOutcome
 from replay.errors import ReplayError
-from replay.raw_mode import DEFAULT_RAW, raw_rule, raw_stride
+from replay.raw_mode import DEFAULT_RAW, raw_rule, raw_steps
 from replay.reader import DriveInfo, Scan
 from replay.rerun_review import log_review
 from replay.rerun_style import (
@@ -160,7 +160,8 @@ class RerunLogger:
     ) -> None:
         self.rec = rec
         self.raw = raw
-        self._stride = raw_stride(raw)  # 0: no raw scans
+        self._scan_step, self._point_step = raw_steps(raw)  # 0: no raw scans
+        self._n_scans = 0
         self._n_decoded_points = 0
         self._on_end = on_end  # e.g. recording properties from the drive's headline numbers
         self._series: dict[str, list[tuple[float, float]]] = defaultdict(list)
@@ -267,9 +268,10 @@ class RerunLogger:
 
     def scan(self, scan: Scan, distance_m: float) -> None:
         self._n_decoded_points += scan.points.shape[0]
-        step = self._stride
-        if step == 0:
+        self._n_scans += 1
+        if self._scan_step == 0 or (self._n_scans - 1) % self._scan_step:
             return
+        step = self._point_step
         self._set_time(scan.t_s, distance_m, scan.index)
         points, intensity = scan.points, scan.intensity
         if intensity is not None and intensity.shape[0] == points.shape[0]:
