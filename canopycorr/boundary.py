@@ -142,30 +142,33 @@ def _delaunay(p: FloatArray) -> Triangulation:
         except RuntimeError as exc:
             reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise InvalidPointsError(f"points_xz: no triangulation of the points ({reason})") from None
-    vertices, neighbors = tris["vertices"].astype(np.int64), tris["neighbors"].astype(np.int64)
+    # CDT's records are (3 vertices, 3 neighbours) uint32, 24 bytes: read as one contiguous (T, 6)
+    # uint32 array, gathered once and kept 32-bit until the end (the strided record fields and
+    # their int64 copies cost about three times as much).
+    records = np.ascontiguousarray(tris).view(np.uint32).reshape(tris.shape[0], 6)
     # The triangles touching the super-triangle go (CDT's erase_super_triangle, without its
     # copying): the rest are renumbered, and a neighbour that went becomes -1 (hull edge).
     # Column-wise minima and np.take: a reduction along the short axis or a boolean row mask
     # costs several times as much.
-    lowest = np.minimum(np.minimum(vertices[:, 0], vertices[:, 1]), vertices[:, 2])
+    lowest = np.minimum(np.minimum(records[:, 0], records[:, 1]), records[:, 2])
     inner = np.flatnonzero(lowest >= _SUPER)
     if inner.size == 0:
         raise InvalidPointsError(
             f"points_xz: the {p.shape[0]} points are collinear or coincident; they bound no area"
         )
-    n_all = vertices.shape[0]
-    simplices = np.take(vertices, inner, axis=0)
+    n_all = records.shape[0]
+    kept = np.take(records, inner, axis=0)
+    simplices = kept[:, :3].astype(np.int64)
     simplices -= _SUPER
     if keep is not None:
         simplices = keep[simplices]
     renumber = np.full(n_all + 1, -1, dtype=np.int64)  # the last entry: no neighbour
     renumber[inner] = np.arange(inner.size)
-    # NO_NEIGHBOR (the largest uint32) is clipped onto renumber's last entry.
-    cdt_nbr = np.minimum(np.take(neighbors, inner, axis=0), n_all)
-    # CDT's neighbour k lies across the edge (v_k, v_k+1), the one opposite vertex k + 2.
-    nbr = np.empty_like(cdt_nbr)
-    for k in range(3):
-        nbr[:, k] = renumber[cdt_nbr[:, (k + 1) % 3]]
+    # NO_NEIGHBOR (the largest uint32) is clipped onto renumber's last entry. CDT's neighbour k
+    # lies across the edge (v_k, v_k+1), the one opposite vertex k + 2: columns 1, 2, 0 of CDT's
+    # neighbours are scipy's 0, 1, 2.
+    cdt_nbr = np.minimum(kept[:, [4, 5, 3]], n_all)
+    nbr = renumber[cdt_nbr]
     return Triangulation(simplices, nbr)
 
 
@@ -261,14 +264,15 @@ def _alpha_shape(p: FloatArray) -> AlphaShape:
     rank[order] = np.arange(n_tri, dtype=np.int32)
     rank[n_tri] = n_tri  # hull edges (neighbour -1) index this: never below a row's own rank
     by_rank = radii[order]
-    nbr_rank = rank[tri.neighbors[order]]
+    nbr_rank = rank[np.take(tri.neighbors, order, axis=0)]  # take: half a fancy index's time
     below = nbr_rank < np.arange(n_tri, dtype=np.int32)[:, None]
     below[n_finite:] = False  # flat triangles (infinite radius, ranked last) join nothing
     # Row sums column by column: a reduction along the short axis costs several times as much.
     per_row = below[:, 0].astype(np.int32) + below[:, 1] + below[:, 2]
     indptr = np.zeros(n_tri + 1, dtype=np.int32)
     np.cumsum(per_row, out=indptr[1:])
-    graph = csr_matrix((np.repeat(by_rank, per_row), nbr_rank[below], indptr), shape=(n_tri, n_tri))
+    columns = np.compress(below.ravel(), nbr_rank.ravel())  # nbr_rank[below], 4x cheaper
+    graph = csr_matrix((np.repeat(by_rank, per_row), columns, indptr), shape=(n_tri, n_tri))
     mst_w = np.sort(minimum_spanning_tree(graph).data)
     ordered = by_rank[:n_finite]  # the finite radii, ascending
     first = np.ones(ordered.size, dtype=bool)

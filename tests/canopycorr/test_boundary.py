@@ -82,6 +82,20 @@ def test_delaunay_triangulates_duplicates_once() -> None:
     assert shapely.equals_exact(same, shapely.normalize(shapely.Polygon(boundary_polygon(p))), 0.0)
 
 
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**16), st.integers(3, 200), st.integers(1, 60))
+def test_duplicates_keep_scipys_neighbours_of_the_distinct_points(seed: int, n: int, n_dup: int) -> None:
+    # The renumbering after CDT (super-triangle dropped, duplicates mapped back) on every
+    # triangle and neighbour, against qhull on the distinct points.
+    rng = np.random.default_rng(seed)
+    p = rng.normal(size=(n, 2))
+    q = np.r_[p, p[rng.integers(0, n, n_dup)]][rng.permutation(n + n_dup)]
+    ours, ref = delaunay(q), Delaunay(p)
+    p_row = {tuple(v): k for k, v in enumerate(p.tolist())}  # q's rows named by p's
+    q_to_p = np.array([p_row[tuple(v)] for v in q.tolist()])
+    assert _opposite(q_to_p[ours.simplices], ours.neighbors) == _opposite(ref.simplices, ref.neighbors)
+
+
 def test_a_hull_sliver_flat_to_rounding_never_joins_the_shape() -> None:
     # Three returns on one vertical line but for one ulp: exact predicates make them a triangle
     # (CDT keeps it; qhull drops it). Its circumradius (~1e15) is rounding noise: infinite here,
