@@ -10,7 +10,7 @@ import importlib
 import sys
 import time
 
-BENCHMARKS = ("core", "boundary", "sim", "recorder", "replay", "live_twin", "batch")
+BENCHMARKS = ("core", "boundary", "sim", "recorder", "replay", "rrd", "startup", "live_twin", "batch")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -7,7 +7,8 @@ its own:
 
 * decode-only: MCAP read + velodyne-decoder over every rotation, nothing else (the baseline);
 * full replay: decode, fusion, per-tree correction, density, off-target, and an .rrd holding
-  every raw and corrected point.
+  every corrected point and the raw scans as ``--raw`` says (default: the replay's default,
+  ``thin``; ``--raw full`` for every raw point, as measured before the raw modes).
 
 Printed: wall times, the ratio full / decode-only (target <= 1.5), the real-time factor (target
 >= 20x) and peak memory of both passes; then the same full replay on a 2-minute drive, whose
@@ -76,10 +77,12 @@ def full_replay(
     decode_in_worker: bool = False,
     boundary_thin_m: float | None = None,
     workers: int | None = None,
+    raw: str | None = None,
 ) -> dict[str, Any]:
-    """Everything: decode, trees, correction, density, off-target, .rrd with all points."""
+    """Everything: decode, trees, correction, density, off-target, .rrd (raw scans per ``raw``)."""
     from replay.engine import ReplayConfig, default_workers, run_replay
     from replay.memory import rss_mb
+    from replay.raw_mode import DEFAULT_RAW
     from replay.rerun_log import RerunLogger, open_recording
 
     main_rss: list[float] = []
@@ -91,7 +94,7 @@ def full_replay(
     with tempfile.TemporaryDirectory(prefix="canopycorr-bench-") as tmp:
         rrd = Path(tmp) / "bench.rrd"
         t0, c0 = time.perf_counter(), _cpu_s()
-        logger = RerunLogger(open_recording(rrd=rrd))
+        logger = RerunLogger(open_recording(rrd=rrd), raw=raw or DEFAULT_RAW)
         config = ReplayConfig(
             workers=default_workers() if workers is None else workers,
             decode_in_worker=decode_in_worker,
@@ -121,10 +124,16 @@ def full_replay(
 
 
 def _run_pass(
-    kind: str, drive: Path, boundary_thin_m: float | None = None, workers: int | None = None
+    kind: str,
+    drive: Path,
+    boundary_thin_m: float | None = None,
+    workers: int | None = None,
+    raw: str | None = None,
 ) -> dict[str, Any]:
     """One pass in a fresh process; returns its timings and peak memory."""
     cmd = [sys.executable, "-m", "benchmarks.bench_replay", "--pass", kind, "--drive", str(drive)]
+    if raw is not None:
+        cmd += ["--raw", raw]
     if workers is not None:
         cmd += ["--workers", str(workers)]
     if boundary_thin_m is not None:
@@ -191,6 +200,7 @@ def main(argv: list[str] | None = None) -> None:
         help="also time the full replay with boundaries thinned to M-metre cells (not MATLAB's outline)",
     )
     parser.add_argument("--workers", type=int, default=None, help="tree workers (default: one per core)")
+    parser.add_argument("--raw", default=None, help="raw scans in the .rrd: thin (default), full, none")
     parser.add_argument("--pass", dest="kind", choices=("decode", "full", "full2"), help=argparse.SUPPRESS)
     parser.add_argument("--drive", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
@@ -204,6 +214,7 @@ def main(argv: list[str] | None = None) -> None:
                 decode_in_worker=args.kind == "full2",
                 boundary_thin_m=args.boundary_thin,
                 workers=args.workers,
+                raw=args.raw,
             )
         from replay.memory import peak_rss_mb
 
@@ -225,7 +236,7 @@ def main(argv: list[str] | None = None) -> None:
         f"peak {base['peak_mb']:.0f} MB",
         flush=True,
     )
-    full = _run_pass("full", long_drive, workers=args.workers)
+    full = _run_pass("full", long_drive, workers=args.workers, raw=args.raw)
     ratio = full["seconds"] / base["seconds"]
     print(
         f"full replay: {full['seconds']:.1f} s, {full['trees']:.0f} trees ({full['trees_in_main']:.0f} "
@@ -259,7 +270,7 @@ def main(argv: list[str] | None = None) -> None:
             f"ratio {alt['seconds'] / base['seconds']:.2f}x, peak {alt['peak_mb']:.0f} MB",
             flush=True,
         )
-    short = _run_pass("full", short_drive, workers=args.workers)
+    short = _run_pass("full", short_drive, workers=args.workers, raw=args.raw)
     ins_mb = _held_per_minute([(short_drive, args.short_minutes), (long_drive, args.minutes)])
     print(
         f"memory vs length: {args.short_minutes:g}-minute drive peak {short['peak_mb']:.0f} MB "
