@@ -10,7 +10,18 @@ import importlib
 import sys
 import time
 
-BENCHMARKS = ("core", "boundary", "sim", "recorder", "live_view", "replay", "live_twin", "batch")
+BENCHMARKS = (
+    "core",
+    "boundary",
+    "sim",
+    "recorder",
+    "live_view",
+    "replay",
+    "rrd",
+    "startup",
+    "live_twin",
+    "batch",
+)
 
 
 def main(argv: list[str] | None = None) -> int:
