@@ -36,7 +36,7 @@ from recorder import logformat as lf
 from recorder.records import InsSolution
 from recorder.sources.observer import StatusSnapshot
 from replay.errors import ReplayError
-from replay.rerun_log import ViewerError, viewer_executable
+from replay.rerun_log import attach_sink
 
 DEFAULT_VIEW_POINTS = 4000
 """Points of a rotation sent to the viewer (every k-th point); the file keeps them all."""
@@ -101,20 +101,7 @@ def open_live_recording(
 ) -> rr.RecordingStream:
     """A recording stream with the live layout as default, to a file, a spawned or a remote viewer."""
     rec = rr.RecordingStream(paths.LIVE_APP_ID)
-    blueprint = build_live_blueprint()
-    if rrd is not None:
-        Path(rrd).parent.mkdir(parents=True, exist_ok=True)
-        rec.save(str(rrd), default_blueprint=blueprint)
-    elif spawn:
-        viewer = viewer_executable()
-        try:
-            rr.spawn(executable_path=str(viewer), recording=rec, default_blueprint=blueprint)
-        except RuntimeError as exc:
-            reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise ViewerError(f"the Rerun viewer {viewer} did not start: {reason}") from None
-    elif connect is not None:
-        rec.connect_grpc(connect, default_blueprint=blueprint)
-    else:
+    if not attach_sink(rec, build_live_blueprint(), rrd=rrd, spawn=spawn, connect=connect):
         raise LiveViewError("the live view needs --spawn, --connect URL or --view-rrd PATH")
     return rec
 

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 import rerun as rr
+import rerun.blueprint as rrb
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
@@ -113,7 +114,22 @@ def open_recording(
 ) -> rr.RecordingStream:
     """A recording stream with the review blueprint as default, to a file, a spawned or a remote viewer."""
     rec = rr.RecordingStream(paths.APP_ID, recording_id=recording_id or str(uuid.uuid4()))
-    blueprint = build_blueprint(tuple(distances_m), tuple(models))
+    attach_sink(
+        rec, build_blueprint(tuple(distances_m), tuple(models)), rrd=rrd, spawn=spawn, connect=connect
+    )
+    return rec
+
+
+def attach_sink(
+    rec: rr.RecordingStream,
+    blueprint: rrb.Blueprint,
+    *,
+    rrd: str | Path | None = None,
+    spawn: bool = False,
+    connect: str | None = None,
+) -> bool:
+    """Send ``rec`` to a file, a spawned viewer or a remote one, with ``blueprint`` as its default
+    layout; False when no sink was asked for. A viewer that will not start is one line."""
     if rrd is not None:
         Path(rrd).parent.mkdir(parents=True, exist_ok=True)
         rec.save(str(rrd), default_blueprint=blueprint)
@@ -126,7 +142,9 @@ def open_recording(
             raise ViewerError(f"the Rerun viewer {viewer} did not start: {reason}") from None
     elif connect is not None:
         rec.connect_grpc(connect, default_blueprint=blueprint)
-    return rec
+    else:
+        return False
+    return True
 
 
 def _datetimes(t_s: NDArray[np.float64]) -> NDArray[np.datetime64]:
