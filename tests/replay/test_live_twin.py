@@ -9,7 +9,6 @@ GPS time, not the host's clock), with the same values. The 30 s judgement at 1x 
 
 from __future__ import annotations
 
-import os
 import re
 import subprocess
 import sys
@@ -20,15 +19,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from live_stream import StreamingSimulator, loopback_config, sent_lidar_packets, wait_for_lidar
 
 from recorder.sim import SimConfig, write_drive
-from recorder.sim.stream import follow_stderr
-from recorder.sources.endpoints import parse_endpoint
-from recorder.sources.session import RecordConfig, RecordingSession
+from recorder.sources.session import RecordingSession
 from replay.engine import ReplayConfig, run_replay
 from replay.results import epoch_seconds, results_table
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
 SITE, SEED, SECONDS = "site2", 4, 6.0
 BUSY_LOOP = "while True: pass"
 
@@ -70,56 +67,33 @@ def _replay(path: Path, spacing_m: float):
 def test_a_live_recording_on_a_loaded_host_replays_like_its_simulated_twin(tmp_path, busy_cores):
     config = SimConfig(site=SITE, duration_s=SECONDS, seed=SEED)
     live = tmp_path / "live.mcap"
-    rec = RecordConfig(
-        live,
-        lidar=parse_endpoint("udp://127.0.0.1:0"),
-        position=parse_endpoint("udp://127.0.0.1:0"),
-        ins=parse_endpoint("udp://127.0.0.1:0"),
-    )
-    session = RecordingSession(rec)
+    session = RecordingSession(loopback_config(live))
     assert session.lidar is not None and session.position is not None and session.ins is not None
     runner = threading.Thread(target=session.run)
     runner.start()
     sim = None
     try:
-        cmd = [
-            sys.executable, "-m", "replay", "simulate", "--site", SITE, "--duration", str(SECONDS),
-            "--seed", str(SEED), "--rate", "1",
-            "--stream-lidar", f"udp://127.0.0.1:{session.lidar.port}",
-            "--stream-position", f"udp://127.0.0.1:{session.position.port}",
-            "--stream-ins", f"udp://127.0.0.1:{session.ins.udp_port}",
-        ]  # fmt: skip
-        env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
-        sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-        started = threading.Event()
-        err_lines: list[str] = []
-        reader = threading.Thread(target=follow_stderr, args=(sim, err_lines, started), daemon=True)
-        reader.start()
+        sim = StreamingSimulator.start(session, SITE, SECONDS, SEED)
         twin = write_drive(config, tmp_path / "sim.mcap")  # while the simulator precomputes its drive
         # the drive is precomputed unloaded; the cores are busy from the first packet on
-        assert started.wait(timeout=120), "".join(err_lines)
+        assert sim.started.wait(timeout=120), sim.stderr
         busy_cores.start()
-        out = sim.communicate(timeout=60)[0]
-        reader.join(timeout=10)
-        err = "".join(err_lines)
-        assert sim.returncode == 0, err
-        sent = re.search(r"sent \{'lidar': (\d+)", out)
+        out = sim.finish(timeout_s=60)
+        assert sim.process.returncode == 0, sim.stderr
+        sent = sent_lidar_packets(out)
         assert sent is not None, out
-        deadline = time.monotonic() + 10  # let the receivers take in the last datagrams
-        while session.lidar.received < int(sent.group(1)) and time.monotonic() < deadline:
-            time.sleep(0.05)
+        wait_for_lidar(session, sent)
         time.sleep(0.2)
     finally:
-        if sim is not None and sim.poll() is None:
+        if sim is not None:
             sim.kill()
-            sim.wait(timeout=10)
         session.stop()
         runner.join(timeout=30)
     busy_cores.stop()  # loaded while streaming and recording; the replays need no load
     paced = re.search(r"in ([\d.]+) s \(drive ([\d.]+) s", out)
     assert paced is not None, out
     assert float(paced.group(1)) < float(paced.group(2)) + 1.0  # real time under load
-    assert session.lidar.received == int(sent.group(1))
+    assert session.lidar.received == sent
     assert session.lidar.kernel_dropped == 0 and session.position.kernel_dropped == 0
 
     spacing = config.spacing_m

@@ -3,31 +3,24 @@
 
 from __future__ import annotations
 
-import os
-import re
-import subprocess
-import sys
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 import rerun as rr
+from live_stream import StreamingSimulator, loopback_config, sent_lidar_packets, wait_for_lidar
 
 from blueprints import paths
 from recorder import logformat as lf
 from recorder.reading import open_drive
-from recorder.sim.stream import follow_stderr
-from recorder.sources.endpoints import parse_endpoint
 from recorder.sources.observer import StatusSnapshot
-from recorder.sources.session import RecordConfig, RecordingSession
+from recorder.sources.session import RecordingSession
 from replay import live_view as lv
 from replay.cli import build_parser
 from replay.cli import main as canopycorr_main
 from tests.replay.replay_fixtures import rrd_entity_paths, rrd_entity_rows
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
 SITE, SEED, SECONDS = "site2", 4, 3.0
 
 
@@ -140,50 +133,28 @@ def test_bad_view_options_are_one_line(tmp_path, capsys):
 
 def test_a_loopback_recording_with_the_view_keeps_every_packet_and_the_rrd_holds_the_view(tmp_path):
     out, rrd = tmp_path / "live.mcap", tmp_path / "view.rrd"
-    cfg = RecordConfig(
-        out,
-        lidar=parse_endpoint("udp://127.0.0.1:0"),
-        position=parse_endpoint("udp://127.0.0.1:0"),
-        ins=parse_endpoint("udp://127.0.0.1:0"),
-    )
     view = lv.LiveView(lv.open_live_recording(rrd=rrd), points_per_scan=2000)
-    session = RecordingSession(cfg, observers=[view])
+    session = RecordingSession(loopback_config(out), observers=[view])
     assert session.lidar is not None and session.position is not None and session.ins is not None
     runner = threading.Thread(target=session.run)
     runner.start()
     sim = None
     try:
-        cmd = [
-            sys.executable, "-m", "replay", "simulate", "--site", SITE, "--duration", str(SECONDS),
-            "--seed", str(SEED), "--rate", "1",
-            "--stream-lidar", f"udp://127.0.0.1:{session.lidar.port}",
-            "--stream-position", f"udp://127.0.0.1:{session.position.port}",
-            "--stream-ins", f"udp://127.0.0.1:{session.ins.udp_port}",
-        ]  # fmt: skip
-        env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
-        sim = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-        err_lines: list[str] = []
-        started = threading.Event()
-        reader = threading.Thread(target=follow_stderr, args=(sim, err_lines, started), daemon=True)
-        reader.start()
-        so = sim.communicate(timeout=120)[0]
-        reader.join(timeout=10)
-        assert sim.returncode == 0, "".join(err_lines)
-        sent = re.search(r"sent \{'lidar': (\d+)", so)
+        sim = StreamingSimulator.start(session, SITE, SECONDS, SEED)
+        so = sim.finish(timeout_s=120)
+        assert sim.process.returncode == 0, sim.stderr
+        sent = sent_lidar_packets(so)
         assert sent is not None, so
-        deadline = time.monotonic() + 10
-        while session.lidar.received < int(sent.group(1)) and time.monotonic() < deadline:
-            time.sleep(0.05)
+        wait_for_lidar(session, sent)
         time.sleep(1.2)  # one more second: a status after the last packet
     finally:
-        if sim is not None and sim.poll() is None:
+        if sim is not None:
             sim.kill()
-            sim.wait(timeout=10)
         session.stop()
         runner.join(timeout=30)
         counts = view.close()
     assert not runner.is_alive()
-    assert session.lidar.received == int(sent.group(1)) and session.lidar.kernel_dropped == 0
+    assert session.lidar.received == sent and session.lidar.kernel_dropped == 0
     assert session.written("lidar") == session.lidar.received  # every packet in the drive
     assert session.written("position") == session.position.received
 
