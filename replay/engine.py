@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
 from multiprocessing import forkserver
 from pathlib import Path
@@ -40,6 +40,7 @@ from replay.ins import build_timeline
 from replay.lidar import Scan, is_decoder_model
 from replay.memory import release_free_memory
 from replay.source import DriveSource, ScanSource
+from replay.stages import BandStage
 from replay.tree_stage import TreeJob, TreeOutcome, light, run_tree, score_tree, with_truth
 from replay.tree_worker import TreePool, TreeSetup
 
@@ -121,6 +122,7 @@ def run_replay(
     sink: ReplaySink | None = None,
     *,
     progress: Callable[[int, int], None] | None = None,
+    stages: Sequence[BandStage] = (),
 ) -> ReplayOutput:
     """Replay a source: every tree through the pipeline (and the truth), every stage to ``sink``.
 
@@ -128,7 +130,7 @@ def run_replay(
     :class:`~replay.source.DriveSource` in ``config.recover`` mode). This process reads, decodes,
     logs, cuts the bands and finds the trees; with ``workers > 0`` the trees go to that many
     worker processes (:mod:`replay.tree_worker`), and run here while their queue is full; with 0
-    they all run here.
+    they all run here. Each of ``stages`` sees every band scan, then the end (:mod:`replay.stages`).
     """
     if isinstance(source, (str, Path)):
         source = DriveSource.open(source, recover=config.recover)
@@ -210,6 +212,8 @@ def run_replay(
                 band = band_scan(scan, info.mount, timeline, config)
                 if band is not None:
                     dispatch(tracker.add(*band))
+                    for stage in stages:
+                        stage.add(band[0], timeline)
                 if pool is not None:
                     for position, res in pool.ready():
                         handle(position, res)
@@ -217,6 +221,8 @@ def run_replay(
                 progress(n_scans, scan.points.shape[0])
         if timeline is not None:
             dispatch(tracker.finish())
+            for stage in stages:
+                stage.finish(timeline)
         if pool is not None:
             while (job := pool.take_back()) is not None:  # the last trees: this process helps too
                 run_here(job)
