@@ -21,6 +21,7 @@ from recorder.cli import HelpFormatter, add_version, exit_quickly, run_command
 from recorder.cli import register as register_recorder
 from recorder.stopping import STOP
 from replay.options import add_replay_options, given_options, replay_config
+from replay.prescription_options import add_prescription_options, prescription_config_from_args
 from replay.raw_mode import DEFAULT_RAW, RAW_MODES, raw_rule
 
 EXIT_OK = 0
@@ -31,7 +32,7 @@ DEMO_DURATION_S = 20.0
 DEMO_SEED = 7
 NO_OUTPUT_WARNING = (
     "canopycorr replay: warning: no output asked for (--rrd, --spawn, --connect, --results, "
-    "--summary): nothing will be written"
+    "--summary, --prescription-out): nothing will be written"
 )
 
 
@@ -41,10 +42,17 @@ def _replay(args: argparse.Namespace) -> int:
     if args.rrd is not None:
         # The SDK's own log lines about a failing file sink would repeat the one-line error.
         os.environ.setdefault("RUST_LOG", "off")
-    silent = not args.spawn and all(o is None for o in (args.rrd, args.connect, args.results, args.summary))
+    outputs = (args.rrd, args.connect, args.results, args.summary, args.prescription_out)
+    silent = not args.spawn and all(o is None for o in outputs)
+    config = replay_config(args)
+    prescription = None
+    if args.prescription_out is not None:
+        prescription = prescription_config_from_args(
+            args, distances_m=config.distances_m, models=config.models
+        )
     files = replay_drive(
         Path(args.drive),
-        replay_config(args),
+        config,
         rrd=args.rrd,
         spawn=args.spawn,
         connect=args.connect,
@@ -53,6 +61,8 @@ def _replay(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         on_ready=(lambda: print(NO_OUTPUT_WARNING, file=sys.stderr)) if silent else None,
         raw=args.raw,
+        prescription=prescription,
+        prescription_out=args.prescription_out,
     )
     print(files.report())
     return EXIT_OK
@@ -180,6 +190,14 @@ def build_parser(argv: Sequence[str] | None = ()) -> argparse.ArgumentParser:
         f"hour within 2 GB), full = {raw_rule('full')}, none = {raw_rule('none')}",
     )
     add_replay_options(p)
+    spray = p.add_argument_group("spray prescriptions (docs/prescription.md)")
+    spray.add_argument(
+        "--prescription-out",
+        default=None,
+        metavar="P.parquet",
+        help="prescriptions per slice, nozzle and model to P.parquet (and P.csv); spray scores in --summary",
+    )
+    add_prescription_options(spray)
     p.set_defaults(func=_replay)
 
     c = sub.add_parser(

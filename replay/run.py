@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -15,10 +15,13 @@ from recorder.atomic import OutputError, atomic_outputs
 from recorder.stopping import STOP
 from replay.drive_id import drive_identity
 from replay.engine import ReplayConfig, ReplayOutput, TreeOutcome, default_workers, run_replay
+from replay.prescribe import PrescriptionConfig
+from replay.prescription_run import PrescriptionFiles, finish_prescriptions, prescription_stage
 from replay.raw_mode import DEFAULT_RAW
 from replay.results import headline, results_table, summarize, write_results, write_summary
 from replay.settings import provenance
 from replay.source import DriveSource, as_source
+from replay.stages import BandStage
 
 
 @dataclass(frozen=True, eq=False)
@@ -31,6 +34,7 @@ class ReplayFiles:
     rrd: Path | None
     results: tuple[Path, Path] | None
     summary_path: Path | None
+    prescriptions: PrescriptionFiles | None = None
 
     def report(self) -> str:
         s = self.output.stats
@@ -48,6 +52,8 @@ class ReplayFiles:
                 lines.append(f"{name}: {path}")
         if self.results is not None:
             lines.append(f"results: {self.results[0]} and {self.results[1]}")
+        if self.prescriptions is not None:
+            lines += self.prescriptions.report()
         if self.table.height:
             lines += headline(self.summary)
         return "\n".join(lines)
@@ -66,8 +72,14 @@ def replay_drive(
     on_ready: Callable[[], None] | None = None,
     on_recording_end: Callable[[Any, list[TreeOutcome]], None] | None = None,
     raw: str = DEFAULT_RAW,
+    prescription: PrescriptionConfig | None = None,
+    prescription_out: str | Path | None = None,
 ) -> ReplayFiles:
     """Replay with the Rerun logger when a sink is asked for, then write the tables.
+
+    With ``prescription`` (or ``prescription_out``) the offline prescription twin runs as a
+    stage of the replay (:mod:`replay.prescription_stage`): its table goes to
+    ``prescription_out``, its spray scores (simulated drives) into the summary's ``spray``.
 
     ``on_recording_end(recording, outcomes)`` runs as the recording ends (e.g. its properties).
     ``raw`` is how much of each raw scan the recording holds (:mod:`replay.raw_mode`).
@@ -81,6 +93,9 @@ def replay_drive(
     total = source.lidar_count()
     if on_ready is not None:
         on_ready()
+    stage = None
+    if prescription is not None or prescription_out is not None:
+        stage = prescription_stage(source, config, prescription)
     with atomic_outputs(*([rrd] if rrd is not None else []), make_parents=True) as rrd_temps:
         out = _replay_logged(
             source,
@@ -93,6 +108,7 @@ def replay_drive(
             progress=progress,
             on_recording_end=on_recording_end,
             raw=raw,
+            stages=() if stage is None else (stage,),
         )
     table = results_table(out.outcomes, out.timeline.origin if out.timeline is not None else None)
     record = provenance(config, drive_identity(source.path))
@@ -107,8 +123,9 @@ def replay_drive(
         "simulated": out.stats.simulated,
     }
     written = write_results(table, results, record) if results is not None else None
+    presc = None if stage is None else finish_prescriptions(stage, summ, prescription_out, record)
     spath = write_summary(summ, summary) if summary is not None else None
-    return ReplayFiles(out, table, summ, Path(rrd) if rrd is not None else None, written, spath)
+    return ReplayFiles(out, table, summ, Path(rrd) if rrd is not None else None, written, spath, presc)
 
 
 def _replay_logged(
@@ -123,6 +140,7 @@ def _replay_logged(
     progress: bool,
     on_recording_end: Callable[[Any, list[TreeOutcome]], None] | None = None,
     raw: str = DEFAULT_RAW,
+    stages: Sequence[BandStage] = (),
 ) -> ReplayOutput:
     """The replay with its Rerun sink (to ``rrd_temp``, a viewer, or none) and progress bar."""
     from replay.rerun_log import RecordingWriteError, RerunLogger, open_recording
@@ -150,7 +168,7 @@ def _replay_logged(
 
     failed = True
     try:
-        out = run_replay(source, config, logger, progress=tick)
+        out = run_replay(source, config, logger, progress=tick, stages=stages)
         failed = False
     except RecordingWriteError as exc:
         raise _not_written(rrd, exc) from None
