@@ -126,9 +126,10 @@ class RateTable:
         return np.asarray(table[k + 1], dtype=np.float64)
 
 
-#: Calibrated on simulated site1 and site3 drives (docs/prescription.md): below 20 points per m^2
-#: a section-slice holds no canopy (wires, a pole, stray returns); a dense crown reaches 200.
-DEFAULT_RATE_TABLE = RateTable((20.0, 80.0, 200.0), (30.0, 60.0, 100.0))
+#: Calibrated on simulated site1 and site3 drives at 4.5 km/h, 300 rpm, the row 2.75 m away
+#: (docs/prescription.md): a trellis wire alone gives 300-500 points per m^2, so a section-slice
+#: holds canopy from 1000; 5000 and 10000 are about the thirds of the canopy cells' densities.
+DEFAULT_RATE_TABLE = RateTable((1000.0, 5000.0, 10000.0), (30.0, 60.0, 100.0))
 
 
 @dataclass(frozen=True)

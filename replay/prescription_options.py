@@ -18,7 +18,7 @@ DEFAULT_SLICE_HELP_M = 0.25
 #: The edges of ``canopycorr.prescription.DEFAULT_SECTIONS`` (m above ground), tested equal.
 DEFAULT_SECTIONS_HELP = "0.5,1,1.5,2,2.5,3,3.5"
 #: ``canopycorr.prescription.DEFAULT_RATE_TABLE`` as density:rate pairs, tested equal.
-DEFAULT_RATE_TABLE_HELP = "20:30,80:60,200:100"
+DEFAULT_RATE_TABLE_HELP = "1000:30,5000:60,10000:100"
 #: ``canopycorr.prescription.DEFAULT_LEAD_S`` in ms, tested equal.
 DEFAULT_LEAD_HELP_MS = 100.0
 

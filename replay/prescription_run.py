@@ -91,6 +91,7 @@ def finish_prescriptions(
         **provenance["prescription"],
         "slices": stage.slices,
         "prescriptions": len(stage.prescriptions),
+        "arrivals_outside_ins": stage.arrivals_outside,
         "notes": list(stage.notes),
     }
     if spray:

@@ -71,6 +71,7 @@ class PrescriptionStage:
         self.true_density: dict[tuple[float, float], FloatArray] = {}  # (row_start_m, distance)
         self.cells: list[SprayCell] = []
         self.slices = 0
+        self.arrivals_outside = 0  # (slice, distance) pairs whose arrival the INS does not cover
         self._notes: Counter[str] = Counter()
 
     def add(self, band: BandScan, timeline: InsTimeline) -> None:
@@ -99,6 +100,7 @@ class PrescriptionStage:
                 t_arrive = float(timeline.time_at_distance(cloud.row_start_m + d))
                 pose = timeline.pose_at(t_arrive)
             except CanopycorrError:
+                self.arrivals_outside += 1
                 self._notes[f"slice-nozzle arrivals outside the INS coverage (d = {d:g} m)"] += 1
                 continue
             arrivals[d] = t_arrive

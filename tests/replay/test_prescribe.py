@@ -26,7 +26,9 @@ from replay.prescription_options import (
 from replay.slices import SliceAccumulator, SliceCloud, SlicePart
 from tests.replay.slice_fixtures import band_at, level_timeline
 
-CONFIG = PrescriptionConfig(models=("none", *MODEL_NAMES))
+CONFIG = PrescriptionConfig(
+    models=("none", *MODEL_NAMES), table=lib.RateTable((20.0, 80.0, 200.0), (30.0, 60.0, 100.0))
+)
 
 
 def test_prescribe_slice_exact_on_a_known_cloud() -> None:
