@@ -21,6 +21,7 @@ BENCHMARKS = (
     "startup",
     "live_twin",
     "batch",
+    "prescription",
 )
 
 

@@ -17,15 +17,16 @@ from __future__ import annotations
 import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
 from canopycorr.checks import as_coords
-from canopycorr.correction import MODEL_NAMES, Pose, correct
+from canopycorr.correction import MODEL_NAMES, MODEL_PAPER, MODEL_RIGID, MODEL_SO3, Pose, correct
 from canopycorr.errors import ConfigError
-from canopycorr.frames import Transform
+from canopycorr.frames import Transform, matrix_to_attitude, rot_x, rot_y, rot_z, wrap_deg
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -155,19 +156,25 @@ class Prescription:
     sections: tuple[SectionRate, ...]
 
 
+@lru_cache(maxsize=32)
+def _section_edges(sections: tuple[Section, ...]) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(edges for the lookup, bottoms, tops) of checked sections."""
+    secs = check_sections(sections)
+    lo = np.array([s.z_min_m for s in secs])
+    hi = np.array([s.z_max_m for s in secs])
+    return np.concatenate([lo, [hi[-1]]]), lo, hi
+
+
 def section_densities(heights_m: ArrayLike, slice_m: float, sections: Sequence[Section]) -> FloatArray:
     """Points per m^2 of each section's face (``slice_m`` x section height); (k,)."""
     h = np.asarray(heights_m, dtype=np.float64).ravel()
     if not (np.isfinite(slice_m) and slice_m > 0):
         raise ConfigError(f"slice length must be > 0 m, got {slice_m!r}")
-    secs = check_sections(sections)
-    lo = np.array([s.z_min_m for s in secs])
-    hi = np.array([s.z_max_m for s in secs])
-    edges = np.concatenate([lo, [hi[-1]]])
+    edges, lo, hi = _section_edges(tuple(sections))
     k = np.searchsorted(edges, h, side="right") - 1  # the section whose z_min is at or below h
-    inside = (k >= 0) & (k < len(secs))
+    inside = (k >= 0) & (k < lo.size)
     inside[inside] &= h[inside] < hi[k[inside]]  # gaps between sections hold no section
-    counts = np.bincount(k[inside], minlength=len(secs)).astype(np.float64)
+    counts = np.bincount(k[inside], minlength=lo.size).astype(np.float64)
     return counts / (slice_m * (hi - lo))
 
 
@@ -199,6 +206,41 @@ def carry_to_nozzle(
     if model not in MODEL_NAMES:
         raise ConfigError(f"unknown prescription model {model!r}; expected one of {PRESCRIPTION_MODELS}")
     return correct(model, points_body, pose_sense, pose_spray, body_T_nozzle)
+
+
+def part_transforms(
+    model: str,
+    rotations_sense: ArrayLike,
+    positions_sense: ArrayLike,
+    pose_spray: Pose,
+    body_T_nozzle: Transform,
+) -> tuple[FloatArray, FloatArray]:
+    """``nozzle(spray)_T_body(sense)`` for many sensing poses at once: (R (m, 3, 3), t (m, 3)).
+
+    The same transforms :func:`carry_to_nozzle` applies (``p_nozzle = R @ p_body + t``), written
+    out on arrays so that a slice holding points of many scans costs one pass, not one
+    :class:`~canopycorr.frames.Transform` per scan. ``rotations_sense`` (m, 3, 3) are
+    ``R_world_body`` at sensing, ``positions_sense`` (m, 3) their ENU positions.
+    """
+    r_sense = np.asarray(rotations_sense, dtype=np.float64).reshape(-1, 3, 3)
+    p_sense = np.asarray(positions_sense, dtype=np.float64).reshape(-1, 3)
+    m = r_sense.shape[0]
+    if model == MODEL_NONE:
+        shift = np.array([0.0, body_T_nozzle.translation[1], body_T_nozzle.translation[2]])
+        return np.broadcast_to(np.eye(3), (m, 3, 3)).copy(), np.broadcast_to(-shift, (m, 3)).copy()
+    r_spray = pose_spray.rotation
+    if model == MODEL_SO3:
+        return np.einsum("ji,mjk->mik", r_spray, r_sense), np.zeros((m, 3))
+    if model == MODEL_PAPER:
+        r0, p0, y0 = matrix_to_attitude(r_sense)
+        r1, p1, y1 = pose_spray.attitude_deg
+        d = np.deg2rad(wrap_deg(np.stack([r1 - r0, p1 - p0, y1 - y0], -1)))
+        return rot_x(d[:, 0]) @ rot_y(d[:, 1]) @ rot_z(d[:, 2]), np.zeros((m, 3))
+    if model == MODEL_RIGID:
+        rot_wn = r_spray @ body_T_nozzle.rotation  # world_T_nozzle at spraying
+        t_wn = r_spray @ body_T_nozzle.translation + pose_spray.translation
+        return np.einsum("ji,mjk->mik", rot_wn, r_sense), (p_sense - t_wn) @ rot_wn
+    raise ConfigError(f"unknown prescription model {model!r}; expected one of {PRESCRIPTION_MODELS}")
 
 
 def predict_pose(t_s: ArrayLike, rotations: ArrayLike, positions: ArrayLike, t_query: float) -> Pose:
@@ -270,6 +312,7 @@ __all__ = [
     "SprayScore",
     "carry_to_nozzle",
     "check_sections",
+    "part_transforms",
     "predict_pose",
     "section_densities",
     "section_rates",

@@ -7,8 +7,8 @@ a :class:`PrescriptionConfig`, so the two differ only in the pose and its time.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -25,8 +25,8 @@ from canopycorr.prescription import (
     Prescription,
     RateTable,
     Section,
-    carry_to_nozzle,
     check_sections,
+    part_transforms,
     section_rates,
 )
 from canopycorr.timeline import STUDY_DISTANCES_M
@@ -38,6 +38,11 @@ FloatArray = NDArray[np.float64]
 #: The LiDAR (base_link origin) above the ground on level ground (m): the simulator's default
 #: ``lidar_height_m`` and the study's mount.
 DEFAULT_MOUNT_HEIGHT_M = 1.70
+
+
+@lru_cache(maxsize=64)
+def _lever_arm(distance_m: float) -> Transform:
+    return nozzle_lever_arm(distance_m)
 
 
 @dataclass(frozen=True)
@@ -79,7 +84,7 @@ class PrescriptionConfig:
 
     def nozzle(self, distance_m: float) -> Transform:
         """``base_link_T_nozzle`` of the nozzle at ``distance_m`` (its lever arm)."""
-        return nozzle_lever_arm(distance_m)
+        return _lever_arm(float(distance_m))
 
     def heights(self, nozzle_points: FloatArray, body_T_nozzle: Transform) -> FloatArray:
         """Heights above the ground (m) of points in the nozzle frame."""
@@ -89,14 +94,20 @@ class PrescriptionConfig:
 def nozzle_heights(
     cloud: SliceCloud, distance_m: float, model: str, pose_spray: Pose, config: PrescriptionConfig
 ) -> FloatArray:
-    """Heights above ground (m) of every point of the slice in the nozzle frame at ``pose_spray``."""
+    """Heights above ground (m) of every point of the slice in the nozzle frame at ``pose_spray``.
+
+    Only the height is needed, so only the third row of each part's
+    :func:`~canopycorr.prescription.part_transforms` is applied; the same figures as
+    :func:`~canopycorr.prescription.carry_to_nozzle` part by part (tested).
+    """
     nozzle = config.nozzle(distance_m)
-    parts: Sequence[FloatArray] = [
-        carry_to_nozzle(model, p.points_body, p.pose_sense, pose_spray, nozzle) for p in cloud.parts
-    ]
-    if not parts:
+    if not cloud.parts:
         return np.zeros(0)
-    return config.heights(np.concatenate(parts), nozzle)
+    rotations, positions = cloud.sense_poses
+    rot, trans = part_transforms(model, rotations, positions, pose_spray, nozzle)
+    offset = config.mount_height_m + nozzle.translation[2]
+    z = [p.points_body @ rot[k, 2] + (trans[k, 2] + offset) for k, p in enumerate(cloud.parts)]
+    return np.concatenate(z)
 
 
 def prescribe_slice(

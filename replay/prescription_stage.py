@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from canopycorr.correction import Pose
 from canopycorr.errors import CanopycorrError
 from canopycorr.prescription import Prescription, SprayScore, spray_score
 from canopycorr.timeline import InsTimeline
@@ -94,16 +95,11 @@ class PrescriptionStage:
     def _slice(self, cloud: SliceCloud, timeline: InsTimeline) -> None:
         self.slices += 1
         cfg = self.config
-        arrivals: dict[float, float] = {}
-        for d in cfg.distances_m:
-            try:
-                t_arrive = float(timeline.time_at_distance(cloud.row_start_m + d))
-                pose = timeline.pose_at(t_arrive)
-            except CanopycorrError:
-                self.arrivals_outside += 1
-                self._notes[f"slice-nozzle arrivals outside the INS coverage (d = {d:g} m)"] += 1
-                continue
-            arrivals[d] = t_arrive
+        arrivals = self._arrivals(cloud, timeline)
+        if arrivals:
+            rotations, positions = timeline.poses_at(np.array(list(arrivals.values())))
+        for k, (d, t_arrive) in enumerate(arrivals.items()):
+            pose = Pose(t_arrive, rotations[k], positions[k])
             for model in cfg.models:
                 self.prescriptions.append(prescribe_slice(cloud, d, model, pose, t_arrive, cfg))
         if self._truth is None or not arrivals:
@@ -120,6 +116,19 @@ class PrescriptionStage:
             self.true_density[(cloud.row_start_m, p.distance_m)] = dens
             sprayed = np.array([s.rate_pct > 0 for s in p.sections])
             self.cells.append(SprayCell(p.model, p.distance_m, sprayed, dens >= threshold))
+
+    def _arrivals(self, cloud: SliceCloud, timeline: InsTimeline) -> dict[float, float]:
+        """Each nozzle's arrival at the slice's start (device time) where the INS covers it."""
+        out: dict[float, float] = {}
+        for d in self.config.distances_m:
+            try:
+                t = float(timeline.time_at_distance(cloud.row_start_m + d))
+            except CanopycorrError:
+                self.arrivals_outside += 1
+                self._notes[f"slice-nozzle arrivals outside the INS coverage (d = {d:g} m)"] += 1
+                continue
+            out[d] = t
+        return out
 
     def scores(self) -> list[dict[str, object]]:
         """Per model and distance: the spray score against the truth (simulated drives)."""

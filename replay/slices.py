@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -61,6 +62,14 @@ class SliceCloud:
     def n_points(self) -> int:
         return sum(p.points_body.shape[0] for p in self.parts)
 
+    @cached_property
+    def sense_poses(self) -> tuple[FloatArray, FloatArray]:
+        """The parts' sensing poses stacked: rotations (m, 3, 3) and positions (m, 3)."""
+        if not self.parts:
+            return np.zeros((0, 3, 3)), np.zeros((0, 3))
+        rotations = np.stack([p.pose_sense.rotation for p in self.parts])
+        return rotations, np.stack([p.pose_sense.translation for p in self.parts])
+
 
 class SliceAccumulator:
     """Band scans in, complete slices out (in along-row order), with a bounded buffer."""
@@ -105,7 +114,12 @@ class SliceAccumulator:
         return self._complete_below(self._index(np.array([head - self.reach_m]))[0])
 
     def _sort_in(
-        self, pose: Pose, points: FloatArray, along: FloatArray, times: FloatArray, raw: FloatArray | None
+        self,
+        pose: Pose,
+        points: FloatArray,
+        along: FloatArray,
+        times: FloatArray,
+        raw: FloatArray | None,
     ) -> None:
         idx = self._index(along)
         self.points_in += idx.size

@@ -1,8 +1,8 @@
 """The true canopy of a slice when each nozzle passes it (simulated drives).
 
-The slice's measured points are placed in the world with the TRUE pose at each firing time
-(:func:`replay.truth.true_world_points`), then carried into the TRUE nozzle frame at the true
-arrival: when the true track has advanced ``d`` past where it was as the sensor reached the
+The slice's measured points are placed in the world with the TRUE pose at each firing time (as
+:func:`replay.truth.true_world_points` does, on a coarser time grid), then carried into the TRUE
+nozzle frame at the true arrival: when the true track has advanced ``d`` past where it was as the sensor reached the
 slice's start (:meth:`replay.truth.TruthPoses.time_after`), the same definition the per-tree
 scores use. Their heights, binned into the sections, give each section-slice's true density; it
 holds true canopy when that density reaches the rate table's first threshold.
@@ -20,10 +20,15 @@ from canopycorr.prescription import section_densities
 from canopycorr.timeline import InsTimeline
 from replay.prescribe import PrescriptionConfig
 from replay.slices import SliceCloud
-from replay.truth import TruthCoverageError, TruthPoses, true_nozzle_points_at, true_world_points
+from replay.truth import TruthCoverageError, TruthPoses, true_nozzle_points_at
 from replay.truth_window import TruthWindow
 
 FloatArray = NDArray[np.float64]
+
+#: The grid (s) of the true poses at the points' firing times: each point takes the nearest node,
+#: at most 0.5 ms (0.6 mm at 4.5 km/h) off; a section is 0.5 m high. The per-tree scores use one
+#: firing sequence (:data:`replay.truth.TRUTH_STEP_S`): they compare points, not cells.
+TRUTH_STEP_S = 1e-3
 
 
 def true_section_densities(
@@ -48,7 +53,8 @@ def true_section_densities(
         return "slices not scored: no truth poses around them"
     try:
         poses = TruthPoses(span.t_s, span.rotation, span.translation)
-        world = true_world_points(poses, raw, times)
+        rot, pos = poses.poses(times, step_s=TRUTH_STEP_S)
+        world = np.einsum("nij,nj->ni", rot, raw) + pos
     except (TruthCoverageError, ValueError):
         return "slices not scored: their points lie outside /truth/pose"
     nozzles = [config.nozzle(d) for d in distances_m]

@@ -18,9 +18,11 @@ from canopycorr.prescription import (
     DEFAULT_RATE_TABLE,
     DEFAULT_SECTIONS,
     MODEL_NONE,
+    PRESCRIPTION_MODELS,
     RateTable,
     Section,
     carry_to_nozzle,
+    part_transforms,
     predict_pose,
     section_densities,
     section_rates,
@@ -180,3 +182,26 @@ def test_none_model_keeps_body_points_and_rigid_agrees_on_level_ground() -> None
     np.testing.assert_allclose(carry_to_nozzle(MODEL_RIGID, pts, sense, spray, nozzle), pts, atol=1e-12)
     with pytest.raises(ConfigError, match="unknown prescription model"):
         carry_to_nozzle("bogus", pts, sense, spray, nozzle)
+
+
+attitudes = st.tuples(
+    st.floats(-15.0, 15.0, allow_nan=False), st.floats(-15.0, 15.0, allow_nan=False), st.floats(0.0, 359.9)
+)
+
+
+@settings(max_examples=40)
+@given(st.lists(attitudes, min_size=1, max_size=5), attitudes, st.sampled_from(PRESCRIPTION_MODELS))
+def test_part_transforms_are_carry_to_nozzle_on_arrays(
+    senses: list[tuple[float, float, float]], spray_att: tuple[float, float, float], model: str
+) -> None:
+    rng = np.random.default_rng(len(senses))
+    poses = [Pose.from_attitude(k * 0.2, *a, rng.normal(0.0, 3.0, 3)) for k, a in enumerate(senses)]
+    spray = Pose.from_attitude(5.0, *spray_att, rng.normal(0.0, 3.0, 3))
+    nozzle = nozzle_lever_arm(4.88, 0.1, -0.2)
+    rot, trans = part_transforms(
+        model, np.stack([p.rotation for p in poses]), np.stack([p.translation for p in poses]), spray, nozzle
+    )
+    pts = rng.normal(0.0, 2.0, (7, 3))
+    for k, pose in enumerate(poses):
+        expected = carry_to_nozzle(model, pts, pose, spray, nozzle)
+        np.testing.assert_allclose(pts @ rot[k].T + trans[k], expected, atol=1e-9)
