@@ -2,10 +2,11 @@
 
 The slice's measured points are placed in the world with the TRUE pose at each firing time (as
 :func:`replay.truth.true_world_points` does, on a coarser time grid), then carried into the TRUE
-nozzle frame at the true arrival: when the true track has advanced ``d`` past where it was as the sensor reached the
-slice's start (:meth:`replay.truth.TruthPoses.time_after`), the same definition the per-tree
-scores use. Their heights, binned into the sections, give each section-slice's true density; it
-holds true canopy when that density reaches the rate table's first threshold.
+nozzle frame at the true arrival: when the true track has advanced ``d`` past where it was as
+the sensor reached the slice's start (:meth:`replay.truth.TruthPoses.time_after`), the same
+definition the per-tree scores use. Their heights, binned into the sections, give each
+section-slice's true density; it holds true canopy when that density reaches the rate table's
+first threshold.
 """
 
 from __future__ import annotations
