@@ -32,10 +32,6 @@ from replay.truth_window import TruthWindow
 
 FloatArray = NDArray[np.float64]
 
-#: Band points more than this far (m) below the lowest section in base_link are no canopy in
-#: any model: a correction moves a point by well under a metre in height.
-CANOPY_MARGIN_M = 1.0
-
 
 def mount_height(info: DriveFacts) -> float:
     """base_link's height above the ground: the simulator's LiDAR height less the mount's
@@ -63,10 +59,9 @@ class PrescriptionStage:
 
     def __init__(self, config: PrescriptionConfig, truth: TruthWindow | None = None) -> None:
         self.config = config
-        lowest = min(s.z_min_m for s in config.sections)
-        self._slices = SliceAccumulator(
-            config.slice_m, min_z_m=lowest - config.mount_height_m - CANOPY_MARGIN_M
-        )
+        # Every band point is kept: on the simulated slopes rigid moves points by up to 1.4 m in
+        # height at 7.32 m, so no cut below the sections is safe for every model and distance.
+        self._slices = SliceAccumulator(config.slice_m)
         self._truth = truth
         self.prescriptions: list[Prescription] = []
         self.true_density: dict[tuple[float, float], FloatArray] = {}  # (row_start_m, distance)
@@ -160,4 +155,4 @@ def score_entry(model: str, distance_m: float, s: SprayScore, slices: int) -> di
     }
 
 
-__all__ = ["CANOPY_MARGIN_M", "PrescriptionStage", "SprayCell", "mount_height", "score_entry"]
+__all__ = ["PrescriptionStage", "SprayCell", "mount_height", "score_entry"]

@@ -126,3 +126,14 @@ def test_run_replay_hands_every_band_scan_to_its_stages(sim_cache: Path) -> None
     assert seen.bands == sorted(seen.bands)
     assert stage.prescriptions and not stage.cells  # no truth given: prescriptions, no scores
     assert np.isfinite([p.t_arrive_s for p in stage.prescriptions]).all()
+
+
+def test_the_documented_columns_are_the_tables() -> None:
+    """docs/prescription.md's column table is the one in replay/prescription_out.py, row for row."""
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "prescription.md").read_text()
+    table = doc.split("| column | type | unit | meaning |", 1)[1].split("\n\n", 1)[0]
+    rows = [line.split("|") for line in table.splitlines() if line.startswith("| `")]
+    listed = {r[1].strip().strip("`"): (r[3].strip(), r[4].strip()) for r in rows}
+    assert list(listed) == list(PRESCRIPTION_COLUMNS)
+    for c in PRESCRIPTION_TABLE:
+        assert listed[c.name] == (c.unit or "-", c.meaning), c.name
