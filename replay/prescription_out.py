@@ -3,7 +3,6 @@ section, written atomically with a CSV twin, and read back (for comparing live w
 
 from __future__ import annotations
 
-import json
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
@@ -13,7 +12,7 @@ import polars as pl
 
 from canopycorr.prescription import Prescription, SectionRate
 from replay.errors import ReplayError
-from replay.results import METADATA_KEY, Column, write_results
+from replay.results import Column, read_table_file, write_results
 
 _NS = 1_000_000_000
 
@@ -84,23 +83,7 @@ def write_prescriptions(
 
 def read_prescriptions(path: str | Path) -> tuple[pl.DataFrame, dict[str, Any] | None]:
     """A prescriptions parquet file and its provenance record (None when it carries none)."""
-    import pyarrow.parquet as pq
-
-    p = Path(path)
-    try:
-        table = pl.read_parquet(p)
-        meta = pq.read_metadata(p).metadata or {}
-    except (OSError, pl.exceptions.PolarsError) as exc:
-        raise PrescriptionFileError(f"{p}: not a readable prescriptions file ({exc})") from None
-    missing = [c for c in PRESCRIPTION_COLUMNS if c not in table.columns]
-    if missing:
-        raise PrescriptionFileError(f"{p}: not a prescriptions table (no column {', '.join(missing)})")
-    raw = meta.get(METADATA_KEY.encode())
-    try:
-        record = None if raw is None else json.loads(raw)
-    except json.JSONDecodeError as exc:
-        raise PrescriptionFileError(f"{p}: metadata key {METADATA_KEY!r} is not JSON ({exc.msg})") from None
-    return table, record
+    return read_table_file(path, PRESCRIPTION_COLUMNS, PrescriptionFileError, "prescriptions")
 
 
 def prescriptions_of(table: pl.DataFrame) -> list[Prescription]:

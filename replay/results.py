@@ -212,6 +212,14 @@ def _written(write: Callable[[], object], target: Path) -> None:
 
 def read_results(path: str | Path) -> tuple[pl.DataFrame, dict[str, Any] | None]:
     """A results parquet file and its provenance record (None when it carries none)."""
+    return read_table_file(path, KEY_COLUMNS, ResultsFileError, "results")
+
+
+def read_table_file(
+    path: str | Path, required: Sequence[str], error: type[ReplayError], kind: str
+) -> tuple[pl.DataFrame, dict[str, Any] | None]:
+    """A parquet table holding ``required`` columns and its provenance record; ``error`` names
+    the file as not a readable ``kind`` file, or not a ``kind`` table."""
     import pyarrow.parquet as pq
 
     p = Path(path)
@@ -219,15 +227,15 @@ def read_results(path: str | Path) -> tuple[pl.DataFrame, dict[str, Any] | None]
         table = pl.read_parquet(p)
         meta = pq.read_metadata(p).metadata or {}
     except (OSError, pl.exceptions.PolarsError) as exc:
-        raise ResultsFileError(f"{p}: not a readable results file ({exc})") from None
-    missing = [c for c in KEY_COLUMNS if c not in table.columns]
+        raise error(f"{p}: not a readable {kind} file ({exc})") from None
+    missing = [c for c in required if c not in table.columns]
     if missing:
-        raise ResultsFileError(f"{p}: not a results table (no column {', '.join(missing)})")
+        raise error(f"{p}: not a {kind} table (no column {', '.join(missing)})")
     raw = meta.get(METADATA_KEY.encode())
     try:
         record = None if raw is None else json.loads(raw)
     except json.JSONDecodeError as exc:
-        raise ResultsFileError(f"{p}: metadata key {METADATA_KEY!r} is not JSON ({exc.msg})") from None
+        raise error(f"{p}: metadata key {METADATA_KEY!r} is not JSON ({exc.msg})") from None
     return table, record
 
 

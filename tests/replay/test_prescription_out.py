@@ -137,3 +137,23 @@ def test_the_documented_columns_are_the_tables() -> None:
     assert list(listed) == list(PRESCRIPTION_COLUMNS)
     for c in PRESCRIPTION_TABLE:
         assert listed[c.name] == (c.unit or "-", c.meaning), c.name
+
+
+def test_mount_height_comes_from_the_simulation_record(sim_cache: Path) -> None:
+    from dataclasses import replace
+
+    from replay.prescription_stage import mount_height
+    from replay.source import DriveSource
+
+    info = DriveSource.open(sim_drive(sim_cache, "site1")).info
+    assert mount_height(info) == pytest.approx(1.70)
+    assert mount_height(replace(info, metadata={})) == 1.70  # no record: the default
+
+
+def test_a_score_without_cells_is_null_in_the_summary() -> None:
+    from canopycorr.prescription import spray_score
+    from replay.prescription_stage import score_entry
+
+    entry = score_entry("rigid", 2.44, spray_score(np.zeros((3, 6), bool), np.zeros((3, 6), bool)), 3)
+    assert entry["spray_on_canopy_pct"] is None and entry["spray_on_air_pct"] is None
+    assert json.loads(json.dumps(entry)) == entry
