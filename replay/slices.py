@@ -5,7 +5,8 @@ A band point's along-row coordinate is the track distance at its time plus its b
 scan's points in a slice become one :class:`SlicePart` (the points in base_link with the scan's
 sensing pose), so a correction can carry them to the nozzle later. A slice is complete once the
 sensor is :data:`REACH_M` past its end: no later scan reaches that far back (a VLP-16 on its side
-sees at most about 1.2 m along the row either side of its scan plane within the band). Only the
+sees at most about 1.2 m along the row either side of its scan plane within the band; on the
+simulated drives the farthest back was 1.10 m). Only the
 slices not yet complete are buffered: a few metres of points.
 """
 
@@ -25,8 +26,9 @@ from replay.band import BandScan
 
 FloatArray = NDArray[np.float64]
 
-#: How far (m) behind the sensor a later scan may still add points to a slice.
-REACH_M = 2.0
+#: How far (m) behind the sensor a later scan may still add points to a slice: the band's
+#: farthest point at the VLP-16's 15 deg elevation, tan(15 deg) x 4.5 m = 1.21 m, with a margin.
+REACH_M = 1.5
 
 
 @dataclass(frozen=True, eq=False)
