@@ -35,6 +35,10 @@ BoolArray = NDArray[np.bool_]
 DEFAULT_SLICE_M = 0.25
 #: A prescription is due this long (s) before its nozzle arrives at the slice.
 DEFAULT_LEAD_S = 0.100
+#: INS samples to fit the velocities of a predicted pose over (:func:`predict_pose` ``window``):
+#: at 50 Hz, 0.2 s. 100 ms ahead on the simulated drives the pose is then 9 mm and 0.10 deg off
+#: (median), against 39 mm and 0.41 deg from the newest two samples, whose noise it extrapolates.
+PREDICT_WINDOW = 10
 #: The no-correction model: the nozzle passes exactly where the sensor was at sensing, so the
 #: points keep their base_link coordinates (shifted only by the lever arm across and up).
 MODEL_NONE = "none"
@@ -243,13 +247,18 @@ def part_transforms(
     raise ConfigError(f"unknown prescription model {model!r}; expected one of {PRESCRIPTION_MODELS}")
 
 
-def predict_pose(t_s: ArrayLike, rotations: ArrayLike, positions: ArrayLike, t_query: float) -> Pose:
-    """The pose at ``t_query`` with constant linear and angular velocity from the newest two samples.
+def predict_pose(
+    t_s: ArrayLike, rotations: ArrayLike, positions: ArrayLike, t_query: float, *, window: int = 2
+) -> Pose:
+    """The pose at ``t_query`` with constant linear and angular velocity from the newest samples.
 
     ``t_s`` (k,) strictly increasing seconds, ``rotations`` (k, 3, 3) ``R_world_body``,
-    ``positions`` (k, 3) ENU metres, k >= 2. The body rate is the relative rotation of the last
-    two samples, ``R_{k-1}^T R_k``, applied as a rotation vector scaled by time: exact for a
-    constant body rate and constant velocity. ``t_query`` may lie before, between or after them.
+    ``positions`` (k, 3) ENU metres, k >= 2. With ``window`` 2 (the default) the body rate is the
+    relative rotation of the last two samples, ``R_{k-1}^T R_k``, applied as a rotation vector
+    scaled by time, and the velocity their difference; with more, both are fitted by least
+    squares over the newest ``window`` samples (rotation vectors relative to the newest), which
+    averages the samples' noise instead of extrapolating it. Exact for a constant body rate and
+    constant velocity either way. ``t_query`` may lie before, between or after the samples.
     """
     t = np.asarray(t_s, dtype=np.float64).ravel()
     rot = np.asarray(rotations, dtype=np.float64)
@@ -261,18 +270,30 @@ def predict_pose(t_s: ArrayLike, rotations: ArrayLike, positions: ArrayLike, t_q
         )
     if not (np.isfinite(t).all() and np.isfinite(t_query)):
         raise ConfigError("predict_pose: sample or query time is NaN or inf")
-    t0, t1 = float(t[-2]), float(t[-1])
-    if not t1 > t0:
-        raise ConfigError(f"predict_pose: the newest two sample times must increase, got {t0!r}, {t1!r}")
-    f = (float(t_query) - t1) / (t1 - t0)
-    r0, r1 = rot[-2], rot[-1]
-    step = Rotation.from_matrix(r0.T @ r1).as_rotvec()
-    r_q = r1 @ Rotation.from_rotvec(step * f).as_matrix()
+    if int(window) < 2:
+        raise ConfigError(f"predict_pose: window must be >= 2 samples, got {window!r}")
+    n = min(int(window), t.size)
+    t, rot, pos = t[-n:], rot[-n:], pos[-n:]
+    if np.any(np.diff(t) <= 0):
+        raise ConfigError(f"predict_pose: the newest {n} sample times must increase, got {t.tolist()}")
+    r1 = rot[-1]
+    if n == 2:
+        f = (float(t_query) - t[1]) / (t[1] - t[0])
+        step = Rotation.from_matrix(rot[0].T @ r1).as_rotvec()
+        r_q = r1 @ Rotation.from_rotvec(step * f).as_matrix()
+        p_q = pos[-1] + (pos[-1] - pos[-2]) * f
+    else:
+        tau = t - t[-1]
+        design = np.stack([np.ones(n), tau], -1)
+        rel = Rotation.from_matrix(np.einsum("ji,njk->nik", r1, rot)).as_rotvec()  # R_k^T R_i
+        (c_rot, w), *_ = np.linalg.lstsq(design, rel, rcond=None)
+        (c_pos, v), *_ = np.linalg.lstsq(design, pos, rcond=None)
+        tq = float(t_query) - t[-1]
+        r_q = r1 @ Rotation.from_rotvec(c_rot + w * tq).as_matrix()
+        p_q = c_pos + v * tq
     # Re-orthonormalise: the product carries round-off the Pose check would refuse over time.
     u, _, vt = np.linalg.svd(r_q)
-    r_q = u @ vt
-    p_q = pos[-1] + (pos[-1] - pos[-2]) * f
-    return Pose(float(t_query), r_q, p_q)
+    return Pose(float(t_query), u @ vt, p_q)
 
 
 @dataclass(frozen=True)
@@ -304,6 +325,7 @@ __all__ = [
     "DEFAULT_SECTIONS",
     "DEFAULT_SLICE_M",
     "MODEL_NONE",
+    "PREDICT_WINDOW",
     "PRESCRIPTION_MODELS",
     "Prescription",
     "RateTable",

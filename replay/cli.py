@@ -30,6 +30,8 @@ EXIT_BAD_INPUT = 2
 DEMO_SITE = "site3"
 DEMO_DURATION_S = 20.0
 DEMO_SEED = 7
+#: ``replay.prescription_stage.POSES``, named without importing it (tested).
+PRESCRIPTION_POSES = ("arrival", "predicted")
 NO_OUTPUT_WARNING = (
     "canopycorr replay: warning: no output asked for (--rrd, --spawn, --connect, --results, "
     "--summary, --prescription-out): nothing will be written"
@@ -63,6 +65,7 @@ def _replay(args: argparse.Namespace) -> int:
         raw=args.raw,
         prescription=prescription,
         prescription_out=args.prescription_out,
+        prescription_pose=args.prescription_pose,
     )
     print(files.report())
     return EXIT_OK
@@ -196,6 +199,13 @@ def build_parser(argv: Sequence[str] | None = ()) -> argparse.ArgumentParser:
         default=None,
         metavar="P.parquet",
         help="prescriptions per slice, nozzle and model to P.parquet (and P.csv); spray scores in --summary",
+    )
+    spray.add_argument(
+        "--prescription-pose",
+        choices=PRESCRIPTION_POSES,
+        default=PRESCRIPTION_POSES[0],
+        help="the INS pose each prescription is made with: at the nozzle's actual arrival, or "
+        "predicted as live from the newest two INS samples --lead-ms before it",
     )
     add_prescription_options(spray)
     p.set_defaults(func=_replay)

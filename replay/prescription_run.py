@@ -15,7 +15,7 @@ from canopycorr.prescription import MODEL_NONE
 from replay.config import ReplayConfig
 from replay.prescribe import PrescriptionConfig
 from replay.prescription_out import prescription_table, write_prescriptions
-from replay.prescription_stage import PrescriptionStage, mount_height
+from replay.prescription_stage import POSE_ARRIVAL, PrescriptionStage, mount_height
 from replay.source import DriveSource
 
 
@@ -48,19 +48,24 @@ def _pct(value: float | None) -> str:
 
 
 def prescription_stage(
-    source: DriveSource, config: ReplayConfig, prescription: PrescriptionConfig | None
+    source: DriveSource,
+    config: ReplayConfig,
+    prescription: PrescriptionConfig | None,
+    *,
+    pose: str = POSE_ARRIVAL,
 ) -> PrescriptionStage:
     """The stage for this drive, scored against the truth on simulated drives.
 
     ``prescription`` (default: the library's settings with the replay's distances and ``none``
-    plus the replay's models) takes the drive's own mount height: a fact of the drive.
+    plus the replay's models) takes the drive's own mount height: a fact of the drive. ``pose``:
+    :data:`~replay.prescription_stage.POSES`.
     """
     if prescription is None:
         prescription = PrescriptionConfig(
             distances_m=tuple(config.distances_m), models=(MODEL_NONE, *config.models)
         )
     return PrescriptionStage(
-        replace(prescription, mount_height_m=mount_height(source.info)), source.truth_window()
+        replace(prescription, mount_height_m=mount_height(source.info)), source.truth_window(), pose=pose
     )
 
 
@@ -83,6 +88,7 @@ def finish_prescriptions(
             "models": list(cfg.models),
             "lead_s": cfg.lead_s,
             "mount_height_m": cfg.mount_height_m,
+            "pose": stage.pose,
         },
     }
     paths = write_prescriptions(table, out, provenance) if out is not None else None

@@ -20,11 +20,13 @@ from numpy.typing import NDArray
 
 from canopycorr.correction import Pose
 from canopycorr.errors import CanopycorrError
-from canopycorr.prescription import Prescription, SprayScore, spray_score
+from canopycorr.frames import attitude_to_matrix
+from canopycorr.prescription import PREDICT_WINDOW, Prescription, SprayScore, predict_pose, spray_score
 from canopycorr.timeline import InsTimeline
 from recorder import logformat as lf
 from replay.band import BandScan
 from replay.drive_info import DriveFacts
+from replay.errors import ReplayInputError
 from replay.prescribe import DEFAULT_MOUNT_HEIGHT_M, PrescriptionConfig, prescribe_slice
 from replay.slices import SliceAccumulator, SliceCloud
 from replay.spray_truth import true_section_densities
@@ -54,11 +56,43 @@ class SprayCell:
     canopy: NDArray[np.bool_]
 
 
-class PrescriptionStage:
-    """A :class:`~replay.stages.BandStage` collecting the prescriptions of a whole drive."""
+#: Which pose a prescription is made with: the INS pose at the actual arrival (the twin), or the
+#: one the live prescriber would have, extrapolated from the newest two INS samples at the time
+#: the prescription is due (``lead_s`` before the arrival).
+POSE_ARRIVAL = "arrival"
+POSE_PREDICTED = "predicted"
+POSES = (POSE_ARRIVAL, POSE_PREDICTED)
 
-    def __init__(self, config: PrescriptionConfig, truth: TruthWindow | None = None) -> None:
+
+def predicted_pose(
+    timeline: InsTimeline, t_arrive_s: float, lead_s: float, *, window: int = PREDICT_WINDOW
+) -> tuple[Pose, float] | None:
+    """The pose at ``t_arrive_s`` as the live prescriber predicts it ``lead_s`` before, from the
+    newest ``window`` INS samples then (:func:`canopycorr.prescription.predict_pose`), and the
+    newest sample's time; None with fewer than two samples by then."""
+    k = int(np.searchsorted(timeline.t_s, t_arrive_s - lead_s, side="right"))
+    if k < 2:
+        return None
+    rows = slice(max(k - window, 0), k)
+    rot = attitude_to_matrix(timeline.roll_deg[rows], timeline.pitch_deg[rows], timeline.yaw_deg[rows])
+    pose = predict_pose(timeline.t_s[rows], rot, timeline.position_enu[rows], t_arrive_s, window=window)
+    return pose, float(timeline.t_s[k - 1])
+
+
+class PrescriptionStage:
+    """A :class:`~replay.stages.BandStage` collecting the prescriptions of a whole drive.
+
+    ``pose``: :data:`POSE_ARRIVAL` (the offline twin) or :data:`POSE_PREDICTED` (what the live
+    prescriber would send, without its delivery latencies).
+    """
+
+    def __init__(
+        self, config: PrescriptionConfig, truth: TruthWindow | None = None, *, pose: str = POSE_ARRIVAL
+    ) -> None:
+        if pose not in POSES:
+            raise ReplayInputError(f"prescription pose must be one of {', '.join(POSES)}, got {pose!r}")
         self.config = config
+        self.pose = pose
         # Every band point is kept: on the simulated slopes rigid moves points by up to 1.4 m in
         # height at 7.32 m, so no cut below the sections is safe for every model and distance.
         self._slices = SliceAccumulator(config.slice_m)
@@ -91,12 +125,11 @@ class PrescriptionStage:
         self.slices += 1
         cfg = self.config
         arrivals = self._arrivals(cloud, timeline)
-        if arrivals:
-            rotations, positions = timeline.poses_at(np.array(list(arrivals.values())))
-        for k, (d, t_arrive) in enumerate(arrivals.items()):
-            pose = Pose(t_arrive, rotations[k], positions[k])
+        first = len(self.prescriptions)
+        for d, (pose, pose_time) in self._poses(arrivals, timeline).items():
             for model in cfg.models:
-                self.prescriptions.append(prescribe_slice(cloud, d, model, pose, t_arrive, cfg))
+                p = prescribe_slice(cloud, d, model, pose, arrivals[d], cfg, pose_time_s=pose_time)
+                self.prescriptions.append(p)
         if self._truth is None or not arrivals:
             return
         truth = true_section_densities(self._truth, cloud, timeline, sorted(arrivals), cfg)
@@ -104,13 +137,30 @@ class PrescriptionStage:
             self._notes[truth] += 1
             return
         threshold = cfg.table.canopy_threshold_pts_m2
-        for p in self.prescriptions[-len(arrivals) * len(cfg.models) :]:
+        for p in self.prescriptions[first:]:
             dens = truth.get(p.distance_m)
             if dens is None:
                 continue
             self.true_density[(cloud.row_start_m, p.distance_m)] = dens
             sprayed = np.array([s.rate_pct > 0 for s in p.sections])
             self.cells.append(SprayCell(p.model, p.distance_m, sprayed, dens >= threshold))
+
+    def _poses(self, arrivals: dict[float, float], timeline: InsTimeline) -> dict[float, tuple[Pose, float]]:
+        """The pose of each arrival and the time of the newest INS sample it came from."""
+        if not arrivals:
+            return {}
+        if self.pose == POSE_ARRIVAL:
+            times = list(arrivals.values())
+            rotations, positions = timeline.poses_at(np.array(times))
+            return {d: (Pose(t, rotations[k], positions[k]), t) for k, (d, t) in enumerate(arrivals.items())}
+        out = {}
+        for d, t in arrivals.items():
+            got = predicted_pose(timeline, t, self.config.lead_s)
+            if got is None:
+                self._notes["slice-nozzle arrivals too early to predict (fewer than two INS samples)"] += 1
+            else:
+                out[d] = got
+        return out
 
     def _arrivals(self, cloud: SliceCloud, timeline: InsTimeline) -> dict[float, float]:
         """Each nozzle's arrival at the slice's start (device time) where the INS covers it."""
@@ -155,4 +205,13 @@ def score_entry(model: str, distance_m: float, s: SprayScore, slices: int) -> di
     }
 
 
-__all__ = ["PrescriptionStage", "SprayCell", "mount_height", "score_entry"]
+__all__ = [
+    "POSES",
+    "POSE_ARRIVAL",
+    "POSE_PREDICTED",
+    "PrescriptionStage",
+    "SprayCell",
+    "mount_height",
+    "predicted_pose",
+    "score_entry",
+]

@@ -17,6 +17,7 @@ from replay.drive_id import drive_identity
 from replay.engine import ReplayConfig, ReplayOutput, TreeOutcome, default_workers, run_replay
 from replay.prescribe import PrescriptionConfig
 from replay.prescription_run import PrescriptionFiles, finish_prescriptions, prescription_stage
+from replay.prescription_stage import POSE_ARRIVAL
 from replay.raw_mode import DEFAULT_RAW
 from replay.results import headline, results_table, summarize, write_results, write_summary
 from replay.settings import provenance
@@ -74,12 +75,14 @@ def replay_drive(
     raw: str = DEFAULT_RAW,
     prescription: PrescriptionConfig | None = None,
     prescription_out: str | Path | None = None,
+    prescription_pose: str = POSE_ARRIVAL,
 ) -> ReplayFiles:
     """Replay with the Rerun logger when a sink is asked for, then write the tables.
 
     With ``prescription`` (or ``prescription_out``) the offline prescription twin runs as a
     stage of the replay (:mod:`replay.prescription_stage`): its table goes to
-    ``prescription_out``, its spray scores (simulated drives) into the summary's ``spray``.
+    ``prescription_out``, its spray scores (simulated drives) into the summary's ``spray``;
+    ``prescription_pose`` is the pose they are made with (the actual arrival's, or predicted).
 
     ``on_recording_end(recording, outcomes)`` runs as the recording ends (e.g. its properties).
     ``raw`` is how much of each raw scan the recording holds (:mod:`replay.raw_mode`).
@@ -95,7 +98,7 @@ def replay_drive(
         on_ready()
     stage = None
     if prescription is not None or prescription_out is not None:
-        stage = prescription_stage(source, config, prescription)
+        stage = prescription_stage(source, config, prescription, pose=prescription_pose)
     with atomic_outputs(*([rrd] if rrd is not None else []), make_parents=True) as rrd_temps:
         out = _replay_logged(
             source,

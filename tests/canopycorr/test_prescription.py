@@ -114,11 +114,13 @@ vectors = arrays(np.float64, 3, elements=st.floats(-0.5, 0.5, allow_nan=False))
 
 
 @settings(max_examples=50)
-@given(vectors, vectors, st.floats(-1.0, 3.0, allow_nan=False))
-def test_predict_pose_is_exact_on_constant_rates(w: np.ndarray, v: np.ndarray, t_query: float) -> None:
+@given(vectors, vectors, st.floats(-1.0, 3.0, allow_nan=False), st.sampled_from([2, 3, 4, 10]))
+def test_predict_pose_is_exact_on_constant_rates(
+    w: np.ndarray, v: np.ndarray, t_query: float, window: int
+) -> None:
     ts = np.array([0.0, 0.02, 0.04, 0.06])
     r0, rot, pos = _constant_rate_samples(w, v, ts)
-    pose = predict_pose(ts, rot, pos, t_query)
+    pose = predict_pose(ts, rot, pos, t_query, window=window)
     expected = r0 @ Rotation.from_rotvec(w * t_query).as_matrix()
     assert pose.time_s == t_query
     np.testing.assert_allclose(pose.rotation, expected, atol=1e-9)
@@ -131,6 +133,19 @@ def test_predict_pose_at_the_newest_sample_is_that_sample() -> None:
     pose = predict_pose(ts, rot, pos, 10.02)
     np.testing.assert_allclose(pose.rotation, rot[-1], atol=1e-12)
     np.testing.assert_array_equal(pose.translation, pos[-1])
+
+
+def test_a_wider_window_averages_the_noise_of_the_samples() -> None:
+    rng = np.random.default_rng(3)
+    ts = np.arange(10) * 0.02
+    _, rot, pos = _constant_rate_samples(np.zeros(3), np.array([1.25, 0.0, 0.0]), ts)
+    pos = pos + rng.normal(0.0, 0.005, pos.shape)  # 5 mm of noise on every fix
+    truth = np.array([5.0, -6.0, 190.0]) + np.array([1.25, 0.0, 0.0]) * 0.3
+    two = np.linalg.norm(predict_pose(ts, rot, pos, 0.3).translation - truth)
+    ten = np.linalg.norm(predict_pose(ts, rot, pos, 0.3, window=10).translation - truth)
+    assert ten < two / 2
+    with pytest.raises(ConfigError, match="window"):
+        predict_pose(ts, rot, pos, 0.3, window=1)
 
 
 def test_predict_pose_refuses_one_sample_and_repeated_times() -> None:

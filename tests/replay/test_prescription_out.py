@@ -157,3 +157,29 @@ def test_a_score_without_cells_is_null_in_the_summary() -> None:
     entry = score_entry("rigid", 2.44, spray_score(np.zeros((3, 6), bool), np.zeros((3, 6), bool)), 3)
     assert entry["spray_on_canopy_pct"] is None and entry["spray_on_air_pct"] is None
     assert json.loads(json.dumps(entry)) == entry
+
+
+def test_predicted_poses_are_what_live_would_send(sim_cache: Path) -> None:
+    """The predicted twin: each pose from the two INS samples before the prescription is due,
+    within a few mm and hundredths of a degree of the pose at the arrival on the simulated drive."""
+    from canopycorr.timeline import InsTimeline as _T  # noqa: F401 - the type of the timeline below
+    from replay.cli import PRESCRIPTION_POSES
+    from replay.prescription_stage import POSE_PREDICTED, POSES, predicted_pose
+
+    assert PRESCRIPTION_POSES == POSES
+    out = run_replay(sim_drive(sim_cache, "site1"), ReplayConfig(workers=0))
+    timeline = out.timeline
+    assert timeline is not None
+    t = float(timeline.time_at_distance(5.0))
+    got = predicted_pose(timeline, t, 0.1)
+    assert got is not None
+    pose, newest = got
+    assert newest <= t - 0.1 < newest + 0.021  # the newest 50 Hz sample before the pose is due
+    actual = timeline.pose_at(t)
+    assert np.linalg.norm(pose.translation - actual.translation) < 0.01
+    angle = np.degrees(np.arccos(np.clip((np.trace(pose.rotation.T @ actual.rotation) - 1) / 2, -1, 1)))
+    assert angle < 0.2
+    assert predicted_pose(timeline, timeline.t_start + 0.01, 0.1) is None
+    with pytest.raises(Exception, match="prescription pose"):
+        PrescriptionStage(PrescriptionConfig(), pose="bogus")
+    assert POSE_PREDICTED in POSES
