@@ -30,6 +30,8 @@ EXIT_BAD_INPUT = 2
 DEMO_SITE = "site3"
 DEMO_DURATION_S = 20.0
 DEMO_SEED = 7
+#: The options of :func:`replay.prescription_options.add_prescription_options`.
+PRESCRIPTION_OPTIONS = ("--slice", "--sections", "--rate-table", "--lead-ms")
 #: ``replay.prescription_stage.POSES``, named without importing it (tested).
 PRESCRIPTION_POSES = ("arrival", "predicted")
 NO_OUTPUT_WARNING = (
@@ -39,6 +41,7 @@ NO_OUTPUT_WARNING = (
 
 
 def _replay(args: argparse.Namespace) -> int:
+    from replay.errors import ReplayInputError
     from replay.run import replay_drive
 
     if args.rrd is not None:
@@ -48,6 +51,13 @@ def _replay(args: argparse.Namespace) -> int:
     silent = not args.spawn and all(o is None for o in outputs)
     config = replay_config(args)
     prescription = None
+    given = [o for o in PRESCRIPTION_OPTIONS if getattr(args, o.lstrip("-").replace("-", "_")) is not None]
+    if args.prescription_pose != PRESCRIPTION_POSES[0]:
+        given.append("--prescription-pose")
+    if given and args.prescription_out is None:
+        raise ReplayInputError(
+            f"{', '.join(given)}: only with --prescription-out (how prescriptions are made)"
+        )
     if args.prescription_out is not None:
         prescription = prescription_config_from_args(
             args, distances_m=config.distances_m, models=config.models
@@ -205,7 +215,7 @@ def build_parser(argv: Sequence[str] | None = ()) -> argparse.ArgumentParser:
         choices=PRESCRIPTION_POSES,
         default=PRESCRIPTION_POSES[0],
         help="the INS pose each prescription is made with: at the nozzle's actual arrival, or "
-        "predicted as live from the newest two INS samples --lead-ms before it",
+        "predicted as live from the INS samples --lead-ms before it (velocities over 0.2 s)",
     )
     add_prescription_options(spray)
     p.set_defaults(func=_replay)

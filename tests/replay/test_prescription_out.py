@@ -183,3 +183,22 @@ def test_predicted_poses_are_what_live_would_send(sim_cache: Path) -> None:
     with pytest.raises(Exception, match="prescription pose"):
         PrescriptionStage(PrescriptionConfig(), pose="bogus")
     assert POSE_PREDICTED in POSES
+
+
+def test_prescription_options_without_the_output_are_refused(
+    sim_cache: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import argparse
+
+    from replay.cli import EXIT_BAD_INPUT, PRESCRIPTION_OPTIONS
+    from replay.prescription_options import add_prescription_options
+
+    p = argparse.ArgumentParser()
+    add_prescription_options(p)
+    assert tuple(a.option_strings[0] for a in p._actions if a.dest != "help") == PRESCRIPTION_OPTIONS
+    drive = str(sim_drive(sim_cache, "site1"))
+    assert (
+        main(["replay", drive, "--rate-table", "10:50", "--prescription-pose", "predicted"]) == EXIT_BAD_INPUT
+    )
+    err = capsys.readouterr().err
+    assert "--rate-table, --prescription-pose: only with --prescription-out" in err
