@@ -77,7 +77,7 @@ def main() -> None:
             st = timed.stage
             print(
                 f"repeat {k + 1}: plain {plain[-1]:.1f} s, with the stage {staged[-1]:.1f} s "
-                f"(stage's own calls {own[-1]:.1f} s CPU; {st.slices} slices, {len(st.prescriptions)} "
+                f"(stage's own calls {own[-1]:.1f} s CPU; {st.slices} slices, {len(st.block)} "
                 f"prescriptions, {out.stats.scans} scans)",
                 flush=True,
             )

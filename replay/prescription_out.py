@@ -3,18 +3,21 @@ section, written atomically with a CSV twin, and read back (for comparing live w
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import polars as pl
+from numpy.typing import NDArray
 
 from canopycorr.prescription import Prescription, SectionRate
 from replay.errors import ReplayError
 from replay.results import Column, read_table_file, write_results
 
 _NS = 1_000_000_000
+FloatArray = NDArray[np.float64]
 
 #: The prescriptions table, in column order (docs/prescription.md lists the same).
 PRESCRIPTION_TABLE: tuple[Column, ...] = (
@@ -45,32 +48,127 @@ class PrescriptionFileError(ReplayError):
     """A prescriptions file that cannot be read; the message names it."""
 
 
+@dataclass(frozen=True, eq=False)
+class PrescriptionBlock:
+    """Prescriptions as arrays, one row each (about 200 bytes a prescription, not a record and
+    six section records): what a whole drive's prescriptions are held as until written."""
+
+    row_start_m: FloatArray
+    row_end_m: FloatArray
+    distance_m: FloatArray
+    model: NDArray[np.str_]
+    t_arrive_s: FloatArray
+    pose_time_s: FloatArray
+    z_min_m: FloatArray  # (k,) the sections, shared by every row
+    z_max_m: FloatArray
+    rate_pct: FloatArray  # (n, k)
+    density_pts_m2: FloatArray  # (n, k)
+    true_density_pts_m2: FloatArray  # (n, k), NaN where there is no truth
+
+    def __len__(self) -> int:
+        return int(self.row_start_m.size)
+
+    @classmethod
+    def of(
+        cls, prescriptions: Sequence[Prescription], true_density: FloatArray | None = None
+    ) -> PrescriptionBlock:
+        """The prescriptions (all with the same sections) as a block; ``true_density`` (n, k)."""
+        first = prescriptions[0].sections if prescriptions else ()
+        k = len(first)
+
+        def col(name: str) -> FloatArray:
+            return np.array([getattr(p, name) for p in prescriptions], dtype=np.float64)
+
+        def sec(name: str) -> FloatArray:
+            return np.array(
+                [[getattr(s, name) for s in p.sections] for p in prescriptions], np.float64
+            ).reshape(len(prescriptions), k)
+
+        true = np.full((len(prescriptions), k), np.nan) if true_density is None else true_density
+        return cls(
+            col("row_start_m"),
+            col("row_end_m"),
+            col("distance_m"),
+            np.array([p.model for p in prescriptions], dtype=str),
+            col("t_arrive_s"),
+            col("pose_time_s"),
+            np.array([s.z_min_m for s in first]),
+            np.array([s.z_max_m for s in first]),
+            sec("rate_pct"),
+            sec("density_pts_m2"),
+            np.asarray(true, dtype=np.float64).reshape(len(prescriptions), k),
+        )
+
+    @classmethod
+    def concat(cls, blocks: Sequence[PrescriptionBlock]) -> PrescriptionBlock:
+        """One block of many (the sections of the first that holds rows)."""
+        full = [b for b in blocks if len(b)] or list(blocks[:1]) or [cls.of([])]
+        names = [f.name for f in fields(cls)]
+        shared = {"z_min_m", "z_max_m"}
+        parts = {n: np.concatenate([getattr(b, n) for b in full]) for n in names if n not in shared}
+        return cls(**parts, z_min_m=full[0].z_min_m, z_max_m=full[0].z_max_m)
+
+    def records(self) -> list[Prescription]:
+        """The rows as :class:`Prescription` records."""
+        out = []
+        for i in range(len(self)):
+            sections = tuple(
+                SectionRate(float(lo), float(hi), float(r), float(d))
+                for lo, hi, r, d in zip(
+                    self.z_min_m, self.z_max_m, self.rate_pct[i], self.density_pts_m2[i], strict=True
+                )
+            )
+            out.append(
+                Prescription(
+                    float(self.row_start_m[i]),
+                    float(self.row_end_m[i]),
+                    float(self.distance_m[i]),
+                    str(self.model[i]),
+                    float(self.t_arrive_s[i]),
+                    float(self.pose_time_s[i]),
+                    sections,
+                )
+            )
+        return out
+
+    def table(self) -> pl.DataFrame:
+        """The long table: one row per (prescription, section), sorted by slice, distance, model."""
+        n, k = self.rate_pct.shape if self.rate_pct.ndim == 2 else (0, 0)
+
+        def rows(a: np.ndarray) -> np.ndarray:
+            return np.repeat(a, k)
+
+        true = self.true_density_pts_m2.ravel()
+        cols: dict[str, Any] = {
+            "row_start_m": rows(self.row_start_m),
+            "row_end_m": rows(self.row_end_m),
+            "distance_m": rows(self.distance_m),
+            "model": rows(self.model).tolist(),
+            "t_arrive_ns": rows(np.round(self.t_arrive_s * _NS).astype(np.int64)),
+            "pose_time_ns": rows(np.round(self.pose_time_s * _NS).astype(np.int64)),
+            "section": np.tile(np.arange(k, dtype=np.int64), n),
+            "z_min_m": np.tile(self.z_min_m, n),
+            "z_max_m": np.tile(self.z_max_m, n),
+            "rate_pct": self.rate_pct.ravel(),
+            "density_pts_m2": self.density_pts_m2.ravel(),
+            "true_density_pts_m2": pl.Series(true, dtype=pl.Float64, nan_to_null=True),
+        }
+        return pl.DataFrame(cols, schema=_SCHEMA).sort(list(_KEYS))
+
+
 def prescription_table(
-    prescriptions: Iterable[Prescription],
+    prescriptions: Sequence[Prescription],
     true_density: Mapping[tuple[float, float], np.ndarray] | None = None,
 ) -> pl.DataFrame:
-    """The long table: one row per (prescription, section), sorted by slice, distance, model.
-
-    ``true_density`` maps (row_start_m, distance_m) to the true section densities.
-    """
-    cols: dict[str, list[Any]] = {c: [] for c in PRESCRIPTION_COLUMNS}
+    """The long table of ``prescriptions``: one row per (prescription, section), sorted by
+    slice, distance, model; ``true_density`` maps (row_start_m, distance_m) to the true section
+    densities."""
     truth = true_density or {}
-    for p in prescriptions:
-        true = truth.get((p.row_start_m, p.distance_m))
-        for k, s in enumerate(p.sections):
-            cols["row_start_m"].append(p.row_start_m)
-            cols["row_end_m"].append(p.row_end_m)
-            cols["distance_m"].append(p.distance_m)
-            cols["model"].append(p.model)
-            cols["t_arrive_ns"].append(round(p.t_arrive_s * _NS))
-            cols["pose_time_ns"].append(round(p.pose_time_s * _NS))
-            cols["section"].append(k)
-            cols["z_min_m"].append(s.z_min_m)
-            cols["z_max_m"].append(s.z_max_m)
-            cols["rate_pct"].append(s.rate_pct)
-            cols["density_pts_m2"].append(s.density_pts_m2)
-            cols["true_density_pts_m2"].append(None if true is None else float(true[k]))
-    return pl.DataFrame(cols, schema=_SCHEMA).sort(list(_KEYS))
+    k = len(prescriptions[0].sections) if prescriptions else 0
+    true = np.array(
+        [truth.get((p.row_start_m, p.distance_m), np.full(k, np.nan)) for p in prescriptions], np.float64
+    )
+    return PrescriptionBlock.of(prescriptions, true if prescriptions else None).table()
 
 
 def write_prescriptions(
@@ -113,6 +211,7 @@ def prescriptions_of(table: pl.DataFrame) -> list[Prescription]:
 __all__ = [
     "PRESCRIPTION_COLUMNS",
     "PRESCRIPTION_TABLE",
+    "PrescriptionBlock",
     "PrescriptionFileError",
     "prescription_table",
     "prescriptions_of",

@@ -14,7 +14,7 @@ from typing import Any
 from canopycorr.prescription import MODEL_NONE
 from replay.config import ReplayConfig
 from replay.prescribe import PrescriptionConfig
-from replay.prescription_out import prescription_table, write_prescriptions
+from replay.prescription_out import write_prescriptions
 from replay.prescription_stage import POSE_ARRIVAL, PrescriptionStage, mount_height
 from replay.source import DriveSource
 
@@ -73,7 +73,8 @@ def finish_prescriptions(
     stage: PrescriptionStage, summary: dict[str, Any], out: str | Path | None, record: dict[str, Any]
 ) -> PrescriptionFiles:
     """Write the table (when ``out`` is given) and add ``prescription`` and ``spray`` to the summary."""
-    table = prescription_table(stage.prescriptions, stage.true_density)
+    block = stage.block
+    table = block.table()
     cfg = stage.config
     provenance = {
         **record,
@@ -96,13 +97,13 @@ def finish_prescriptions(
     summary["prescription"] = {
         **provenance["prescription"],
         "slices": stage.slices,
-        "prescriptions": len(stage.prescriptions),
+        "prescriptions": len(block),
         "arrivals_outside_ins": stage.arrivals_outside,
         "notes": list(stage.notes),
     }
     if spray:
         summary["spray"] = list(spray)
-    return PrescriptionFiles(table.height, stage.slices, len(stage.prescriptions), spray, stage.notes, paths)
+    return PrescriptionFiles(table.height, stage.slices, len(block), spray, stage.notes, paths)
 
 
 __all__ = ["PrescriptionFiles", "finish_prescriptions", "prescription_stage"]

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 from collections import Counter
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -28,11 +27,15 @@ from replay.band import BandScan
 from replay.drive_info import DriveFacts
 from replay.errors import ReplayInputError
 from replay.prescribe import DEFAULT_MOUNT_HEIGHT_M, PrescriptionConfig, prescribe_slice
+from replay.prescription_out import PrescriptionBlock
 from replay.slices import SliceAccumulator, SliceCloud
 from replay.spray_truth import true_section_densities
 from replay.truth_window import TruthWindow
 
 FloatArray = NDArray[np.float64]
+#: Slices' prescription blocks merged into one every this many (their fixed overhead is a few
+#: hundred bytes a block).
+MERGE_SLICES = 256
 
 
 def mount_height(info: DriveFacts) -> float:
@@ -44,16 +47,6 @@ def mount_height(info: DriveFacts) -> float:
     except (KeyError, TypeError, ValueError):
         return DEFAULT_MOUNT_HEIGHT_M
     return float(height) - float(info.mount.translation[2])
-
-
-@dataclass(frozen=True)
-class SprayCell:
-    """A slice's sections for one model and distance: sprayed (rate > 0) and true canopy."""
-
-    model: str
-    distance_m: float
-    sprayed: NDArray[np.bool_]
-    canopy: NDArray[np.bool_]
 
 
 #: Which pose a prescription is made with: the INS pose at the actual arrival (the twin), or the
@@ -97,9 +90,7 @@ class PrescriptionStage:
         # height at 7.32 m, so no cut below the sections is safe for every model and distance.
         self._slices = SliceAccumulator(config.slice_m)
         self._truth = truth
-        self.prescriptions: list[Prescription] = []
-        self.true_density: dict[tuple[float, float], FloatArray] = {}  # (row_start_m, distance)
-        self.cells: list[SprayCell] = []
+        self._blocks: list[PrescriptionBlock] = []  # a slice each, merged every MERGE_SLICES
         self.slices = 0
         self.arrivals_outside = 0  # (slice, distance) pairs whose arrival the INS does not cover
         self._notes: Counter[str] = Counter()
@@ -125,25 +116,35 @@ class PrescriptionStage:
         self.slices += 1
         cfg = self.config
         arrivals = self._arrivals(cloud, timeline)
-        first = len(self.prescriptions)
-        for d, (pose, pose_time) in self._poses(arrivals, timeline).items():
-            for model in cfg.models:
-                p = prescribe_slice(cloud, d, model, pose, arrivals[d], cfg, pose_time_s=pose_time)
-                self.prescriptions.append(p)
-        if self._truth is None or not arrivals:
+        made = [
+            prescribe_slice(cloud, d, model, pose, arrivals[d], cfg, pose_time_s=pose_time)
+            for d, (pose, pose_time) in self._poses(arrivals, timeline).items()
+            for model in cfg.models
+        ]
+        if not made:
             return
-        truth = true_section_densities(self._truth, cloud, timeline, sorted(arrivals), cfg)
-        if isinstance(truth, str):
-            self._notes[truth] += 1
-            return
-        threshold = cfg.table.canopy_threshold_pts_m2
-        for p in self.prescriptions[first:]:
-            dens = truth.get(p.distance_m)
-            if dens is None:
-                continue
-            self.true_density[(cloud.row_start_m, p.distance_m)] = dens
-            sprayed = np.array([s.rate_pct > 0 for s in p.sections])
-            self.cells.append(SprayCell(p.model, p.distance_m, sprayed, dens >= threshold))
+        true = None
+        if self._truth is not None:
+            truth = true_section_densities(self._truth, cloud, timeline, sorted(arrivals), cfg)
+            if isinstance(truth, str):
+                self._notes[truth] += 1
+            else:
+                nan = np.full(len(cfg.sections), np.nan)
+                true = np.array([truth.get(p.distance_m, nan) for p in made])
+        self._blocks.append(PrescriptionBlock.of(made, true))
+        if len(self._blocks) >= MERGE_SLICES:
+            self._blocks = [PrescriptionBlock.concat(self._blocks)]
+
+    @property
+    def block(self) -> PrescriptionBlock:
+        """Every prescription so far, as one block of arrays."""
+        self._blocks = [PrescriptionBlock.concat(self._blocks)]
+        return self._blocks[0]
+
+    @property
+    def prescriptions(self) -> list[Prescription]:
+        """Every prescription so far, as records."""
+        return self.block.records()
 
     def _poses(self, arrivals: dict[float, float], timeline: InsTimeline) -> dict[float, tuple[Pose, float]]:
         """The pose of each arrival and the time of the newest INS sample it came from."""
@@ -177,14 +178,17 @@ class PrescriptionStage:
 
     def scores(self) -> list[dict[str, object]]:
         """Per model and distance: the spray score against the truth (simulated drives)."""
+        b = self.block
+        scored = ~np.isnan(b.true_density_pts_m2).any(axis=1) if len(b) else np.zeros(0, bool)
+        threshold = self.config.table.canopy_threshold_pts_m2
         out: list[dict[str, object]] = []
         for model in self.config.models:
             for d in self.config.distances_m:
-                cells = [c for c in self.cells if c.model == model and c.distance_m == d]
-                if not cells:
+                rows = scored & (b.model == model) & (b.distance_m == d)
+                if not rows.any():
                     continue
-                s = spray_score(np.stack([c.sprayed for c in cells]), np.stack([c.canopy for c in cells]))
-                out.append(score_entry(model, d, s, len(cells)))
+                s = spray_score(b.rate_pct[rows] > 0, b.true_density_pts_m2[rows] >= threshold)
+                out.append(score_entry(model, d, s, int(rows.sum())))
         return out
 
 
@@ -210,7 +214,6 @@ __all__ = [
     "POSE_ARRIVAL",
     "POSE_PREDICTED",
     "PrescriptionStage",
-    "SprayCell",
     "mount_height",
     "predicted_pose",
     "score_entry",

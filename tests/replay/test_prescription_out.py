@@ -124,7 +124,7 @@ def test_run_replay_hands_every_band_scan_to_its_stages(sim_cache: Path) -> None
     out = run_replay(drive, ReplayConfig(workers=0), stages=(seen, stage))
     assert seen.finished == 1 and len(seen.bands) > 0.9 * out.stats.scans
     assert seen.bands == sorted(seen.bands)
-    assert stage.prescriptions and not stage.cells  # no truth given: prescriptions, no scores
+    assert stage.prescriptions and not stage.scores()  # no truth given: prescriptions, no scores
     assert np.isfinite([p.t_arrive_s for p in stage.prescriptions]).all()
 
 
@@ -202,3 +202,25 @@ def test_prescription_options_without_the_output_are_refused(
     )
     err = capsys.readouterr().err
     assert "--rate-table, --prescription-pose: only with --prescription-out" in err
+
+
+def test_a_block_holds_the_prescriptions_as_they_were() -> None:
+    from canopycorr.prescription import Prescription, SectionRate
+    from replay.prescription_out import PrescriptionBlock, prescription_table
+
+    secs = (SectionRate(0.5, 1.0, 30.0, 1200.0), SectionRate(1.0, 1.5, 0.0, 10.0))
+    other = (SectionRate(0.5, 1.0, 0.0, 10.0), SectionRate(1.0, 1.5, 30.0, 1200.0))
+    made = [
+        Prescription(1.0, 1.25, 2.44, "none", 10.5, 10.48, secs),
+        Prescription(1.0, 1.25, 2.44, "rigid", 10.5, 10.48, other),
+    ]
+    block = PrescriptionBlock.of(made, np.array([[1500.0, 0.0], [1500.0, 0.0]]))
+    assert block.records()[1].sections[0].rate_pct == 0.0
+    both = PrescriptionBlock.concat([block, PrescriptionBlock.of(made[:1])])
+    assert len(both) == 3 and both.records()[:2] == block.records() and both.records()[2] == made[0]
+    table = both.table()
+    assert table.height == 6 and table["true_density_pts_m2"].null_count() == 2
+    plain = prescription_table(made)
+    assert plain["true_density_pts_m2"].null_count() == 4
+    assert prescriptions_of(plain) == sorted(made, key=lambda p: p.model)
+    assert prescription_table([]).height == 0
