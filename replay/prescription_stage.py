@@ -151,9 +151,14 @@ class PrescriptionStage:
         if not arrivals:
             return {}
         if self.pose == POSE_ARRIVAL:
-            times = list(arrivals.values())
-            rotations, positions = timeline.poses_at(np.array(times))
-            return {d: (Pose(t, rotations[k], positions[k]), t) for k, (d, t) in enumerate(arrivals.items())}
+            times = np.array(list(arrivals.values()))
+            rotations, positions = timeline.poses_at(times)
+            # interpolated between the samples around the arrival: the newer of them is its source
+            newest = timeline.t_s[np.minimum(np.searchsorted(timeline.t_s, times), len(timeline.t_s) - 1)]
+            return {
+                d: (Pose(t, rotations[k], positions[k]), float(newest[k]))
+                for k, (d, t) in enumerate(arrivals.items())
+            }
         out = {}
         for d, t in arrivals.items():
             got = predicted_pose(timeline, t, self.config.lead_s)

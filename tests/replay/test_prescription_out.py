@@ -224,3 +224,9 @@ def test_a_block_holds_the_prescriptions_as_they_were() -> None:
     assert plain["true_density_pts_m2"].null_count() == 4
     assert prescriptions_of(plain) == sorted(made, key=lambda p: p.model)
     assert prescription_table([]).height == 0
+
+
+def test_pose_times_are_ins_samples_around_the_arrival(site3_prescribed: tuple[Path, dict[str, Any]]) -> None:
+    table, _ = read_prescriptions(site3_prescribed[0])
+    lag = (table["pose_time_ns"] - table["t_arrive_ns"]).to_numpy()
+    assert lag.min() >= 0 and lag.max() <= 20_000_000  # the 50 Hz sample at or after the arrival
