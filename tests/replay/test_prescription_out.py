@@ -162,14 +162,16 @@ def test_a_score_without_cells_is_null_in_the_summary() -> None:
 def test_predicted_poses_are_what_live_would_send(sim_cache: Path) -> None:
     """The predicted twin: each pose from the two INS samples before the prescription is due,
     within a few mm and hundredths of a degree of the pose at the arrival on the simulated drive."""
-    from canopycorr.timeline import InsTimeline as _T  # noqa: F401 - the type of the timeline below
     from replay.cli import PRESCRIPTION_POSES
     from replay.prescription_stage import POSE_PREDICTED, POSES, predicted_pose
 
     assert PRESCRIPTION_POSES == POSES
-    out = run_replay(sim_drive(sim_cache, "site1"), ReplayConfig(workers=0))
-    timeline = out.timeline
-    assert timeline is not None
+    from replay.ins import build_timeline
+    from replay.source import DriveSource
+
+    ins = DriveSource.open(sim_drive(sim_cache, "site1")).times().ins
+    assert ins is not None
+    timeline = build_timeline(ins)
     t = float(timeline.time_at_distance(5.0))
     got = predicted_pose(timeline, t, 0.1)
     assert got is not None
