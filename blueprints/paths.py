@@ -32,6 +32,14 @@ millimetres, ``{model}`` = ``paper`` | ``so3`` | ``rigid``)::
     /top/track, /top/trees                   LineStrips2D / Points2D: the same in local ENU metres
     /legend                                  TextDocument (markdown): what every colour means
     /results                                 TextDocument (markdown): the results table (static)
+    /prescription/{d}/truth                  Image, section-slices holding true canopy (simulated
+                                             drives; static, only with prescriptions)
+    /prescription/{d}/{model}/rate           Image, sections (rows, top section up) x slices
+                                             (columns, along the row), coloured by rate_pct
+    /prescription/{d}/{model}/score          Image, against the truth: sprayed canopy, missed
+                                             canopy, spray on air (simulated drives)
+    /prescription/{d}/labels                 Points2D, each strip's name and the row axis ticks
+    /prescription/scores                     TextDocument (markdown): spray scores and colour rule
 
 The tree entities hold one row per tree, logged at the tree's reference time, with the points
 already in world coordinates: the canopy points (base_link at sensing) and the prediction (nozzle
@@ -82,6 +90,8 @@ TOP = "/top"
 TOP_TRACK = "/top/track"
 TOP_TREES = "/top/trees"
 LEGEND = "/legend"
+PRESCRIPTION = "/prescription"
+PRESCRIPTION_SCORES = "/prescription/scores"
 #: The figures plotted against the sensor-to-nozzle distance.
 BY_DISTANCE_FIGURES = ("offtarget", "error")
 
@@ -125,6 +135,27 @@ def density_after(model: str, distance_m: float) -> str:
 
 def boundary(model: str, distance_m: float) -> str:
     return f"{TREE_2D}/{distance_key(distance_m)}/boundary/{model}"
+
+
+def prescription_map(distance_m: float) -> str:
+    """The spray map of one sensor-to-nozzle distance: every model's strips under it."""
+    return f"{PRESCRIPTION}/{distance_key(distance_m)}"
+
+
+def prescription_truth(distance_m: float) -> str:
+    return f"{prescription_map(distance_m)}/truth"
+
+
+def prescription_rate(model: str, distance_m: float) -> str:
+    return f"{prescription_map(distance_m)}/{model}/rate"
+
+
+def prescription_score(model: str, distance_m: float) -> str:
+    return f"{prescription_map(distance_m)}/{model}/score"
+
+
+def prescription_labels(distance_m: float) -> str:
+    return f"{prescription_map(distance_m)}/labels"
 
 
 def attitude_series(axis: str) -> str:

@@ -19,9 +19,15 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from blueprints import paths
+from blueprints.prescription import (
+    DEFAULT_DISTANCES_M,
+    prescription_views,
+    save_layout,
+    scores_view,
+    side_panels,
+)
 from canopycorr.correction import MODEL_NAMES
 
-DEFAULT_DISTANCES_M = (2.44, 4.88, 7.32)
 #: The trees shown at once: those of the last 10 m of row, or of the last 8 s on the clock
 #: (10 m at the nominal 4.5 km/h), whichever timeline the time panel shows.
 TREES_WINDOW_MM = 10_000
@@ -68,10 +74,14 @@ def trees_window() -> list[rrb.VisibleTimeRange]:
 
 
 def build_blueprint(
-    distances_m: Sequence[float] = DEFAULT_DISTANCES_M, models: Sequence[str] = MODEL_NAMES
+    distances_m: Sequence[float] = DEFAULT_DISTANCES_M,
+    models: Sequence[str] = MODEL_NAMES,
+    *,
+    prescriptions: bool = False,
 ) -> rrb.Blueprint:
     """The review layout for the given sensor-to-nozzle distances (one density tab each) and
-    models (one density view each per distance)."""
+    models (one density view each per distance); with ``prescriptions`` the spray maps (a tab
+    each, beside the trees) and the spray scores (beside the results)."""
     if not distances_m:
         raise ValueError("build_blueprint needs at least one sensor-to-nozzle distance")
     if not models:
@@ -127,27 +137,27 @@ def build_blueprint(
     map_view = rrb.MapView(name="Drive map (GNSS)", origin=paths.MAP)
     legend_view = rrb.TextDocumentView(name="Legend", origin=paths.LEGEND)
     results_view = rrb.TextDocumentView(name="Results", origin=paths.RESULTS)
+    spray = prescription_views(distances_m) if prescriptions else []
+    texts = [legend_view, results_view, *([scores_view()] if prescriptions else [])]
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
                 # The trees first: the row view follows the vehicle up close, with the trees just
                 # passed behind the camera until one zooms out.
-                rrb.Tabs(trees_view, row_view),
+                rrb.Tabs(trees_view, row_view, *spray),
                 rrb.Tabs(*[_density_tab(d, models) for d in distances_m]),
                 row_shares=[1, 1],
             ),
             rrb.Vertical(
                 rrb.Tabs(offtarget_bars, error_bars),
                 rrb.Tabs(offtarget_view, error_view, tilt_view, heading_view),
-                rrb.Horizontal(rrb.Tabs(top_view, map_view), rrb.Tabs(legend_view, results_view)),
+                rrb.Horizontal(rrb.Tabs(top_view, map_view), rrb.Tabs(*texts)),
                 row_shares=[1, 1, 1],
             ),
             column_shares=[3, 2],
         ),
         # Opened at the end of the drive, every view holds data (the last trees); scrub back from there.
-        rrb.TimePanel(timeline=paths.TIMELINE_CLOCK, state="collapsed", play_state="following"),
-        rrb.SelectionPanel(state="collapsed"),
-        rrb.BlueprintPanel(state="collapsed"),
+        *side_panels(rrb.TimePanel(timeline=paths.TIMELINE_CLOCK, state="collapsed", play_state="following")),
         auto_views=False,
         collapse_panels=False,
     )
@@ -155,10 +165,7 @@ def build_blueprint(
 
 def save_blueprint(path: str | Path, distances_m: Sequence[float] = DEFAULT_DISTANCES_M) -> Path:
     """Write the layout as an ``.rbl`` tagged with :data:`blueprints.paths.APP_ID`."""
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    build_blueprint(distances_m).save(paths.APP_ID, out)
-    return out
+    return save_layout(build_blueprint(distances_m), path)
 
 
 def blueprint_views(path: str | Path) -> list[tuple[str, str, str]]:

@@ -111,12 +111,13 @@ def open_recording(
     distances_m: Sequence[float] = (2.44, 4.88, 7.32),
     recording_id: str | None = None,
     models: Sequence[str] = MODEL_NAMES,
+    prescriptions: bool = False,
 ) -> rr.RecordingStream:
-    """A recording stream with the review blueprint as default, to a file, a spawned or a remote viewer."""
+    """A recording stream with the review blueprint as default (with the spray maps when the
+    replay computes ``prescriptions``), to a file, a spawned or a remote viewer."""
     rec = rr.RecordingStream(paths.APP_ID, recording_id=recording_id or str(uuid.uuid4()))
-    attach_sink(
-        rec, build_blueprint(tuple(distances_m), tuple(models)), rrd=rrd, spawn=spawn, connect=connect
-    )
+    layout = build_blueprint(tuple(distances_m), tuple(models), prescriptions=prescriptions)
+    attach_sink(rec, layout, rrd=rrd, spawn=spawn, connect=connect)
     return rec
 
 

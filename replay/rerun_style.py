@@ -40,7 +40,8 @@ _VIRIDIS = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], 
 _INTENSITY = np.array([[30, 30, 120], [0, 160, 230], [120, 220, 120], [250, 220, 40], [230, 40, 30]], float)
 
 
-def _ramp(stops: NDArray[np.float64], f: ArrayLike) -> NDArray[np.uint8]:
+def ramp(stops: NDArray[np.float64], f: ArrayLike) -> NDArray[np.uint8]:
+    """RGB of each fraction in [0, 1] (clipped), linear between equally spaced colour stops."""
     x = np.clip(np.asarray(f, dtype=np.float64), 0.0, 1.0)
     knots = np.linspace(0.0, 1.0, stops.shape[0])
     rgb = np.stack([np.interp(x, knots, stops[:, j]) for j in range(3)], axis=-1)
@@ -48,19 +49,19 @@ def _ramp(stops: NDArray[np.float64], f: ArrayLike) -> NDArray[np.uint8]:
 
 
 #: Raw-scan colour per intensity value 0..255 (a lookup table: one gather per scan).
-INTENSITY_LUT = _ramp(_INTENSITY, np.sqrt(np.arange(256) / 255.0))
+INTENSITY_LUT = ramp(_INTENSITY, np.sqrt(np.arange(256) / 255.0))
 
 
 def density_colors(counts: ArrayLike) -> NDArray[np.uint8]:
     """Viridis colour of each count on the fixed scale 0..:data:`DENSITY_MAX` points per cell."""
-    return _ramp(_VIRIDIS, np.asarray(counts, dtype=np.float64) / DENSITY_MAX)
+    return ramp(_VIRIDIS, np.asarray(counts, dtype=np.float64) / DENSITY_MAX)
 
 
 def offtarget_colors(pct: ArrayLike) -> NDArray[np.uint8]:
     """Green (0 %) to yellow to red (:data:`OFFTARGET_MAX_PCT` and above); grey where unknown."""
     v = np.asarray(pct, dtype=np.float64)
     stops = np.array([[40, 200, 80], [250, 220, 40], [230, 40, 30]], float)
-    rgb = _ramp(stops, np.nan_to_num(v, nan=0.0) / OFFTARGET_MAX_PCT)
+    rgb = ramp(stops, np.nan_to_num(v, nan=0.0) / OFFTARGET_MAX_PCT)
     rgb[~np.isfinite(v)] = UNCORRECTED_COLOR
     return rgb
 
@@ -72,7 +73,8 @@ def series_color(model: str, k: int, n: int) -> tuple[int, int, int]:
     return (round(base[0] * f), round(base[1] * f), round(base[2] * f))
 
 
-def _hex(c: tuple[int, int, int]) -> str:
+def hex_color(c: tuple[int, int, int]) -> str:
+    """``#rrggbb`` of a colour (the legends name colours by it)."""
     return f"#{c[0]:02x}{c[1]:02x}{c[2]:02x}"
 
 
@@ -86,7 +88,7 @@ def legend_markdown(models: Sequence[str], simulated: bool) -> str:
         rows.append(("true canopy at spraying time", TRUE_COLOR))
     rows.append(("no correction (series, bars)", UNCORRECTED_COLOR))
     lines = ["# Legend", "", "| colour | what |", "|---|---|"]
-    lines += [f"| {COLOR_NAMES.get(c, '')} `{_hex(c)}` | {what} |" for what, c in rows]
+    lines += [f"| {COLOR_NAMES.get(c, '')} `{hex_color(c)}` | {what} |" for what, c in rows]
     lines += [
         "",
         "Series darken with distance (2.44 m brightest). Off-target per tree: against the truth "

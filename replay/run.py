@@ -17,7 +17,7 @@ from replay.drive_id import drive_identity
 from replay.engine import ReplayConfig, ReplayOutput, TreeOutcome, default_workers, run_replay
 from replay.prescribe import PrescriptionConfig
 from replay.prescription_run import PrescriptionFiles, finish_prescriptions, prescription_stage
-from replay.prescription_stage import POSE_ARRIVAL
+from replay.prescription_stage import POSE_ARRIVAL, PrescriptionStage
 from replay.raw_mode import DEFAULT_RAW
 from replay.results import headline, results_table, summarize, write_results, write_summary
 from replay.settings import provenance
@@ -145,9 +145,12 @@ def _replay_logged(
     raw: str = DEFAULT_RAW,
     stages: Sequence[BandStage] = (),
 ) -> ReplayOutput:
-    """The replay with its Rerun sink (to ``rrd_temp``, a viewer, or none) and progress bar."""
+    """The replay with its Rerun sink (to ``rrd_temp``, a viewer, or none) and progress bar; a
+    prescription stage's spray maps go to the recording once, at the end."""
     from replay.rerun_log import RecordingWriteError, RerunLogger, open_recording
+    from replay.rerun_prescription import log_prescriptions
 
+    presc = next((s for s in stages if isinstance(s, PrescriptionStage)), None)
     logger = None
     if rrd_temp is not None or spawn or connect is not None:
         logger = RerunLogger(
@@ -157,6 +160,7 @@ def _replay_logged(
                 connect=connect,
                 distances_m=config.distances_m,
                 models=config.models,
+                prescriptions=presc is not None,
             ),
             on_end=on_recording_end,
             raw=raw,
@@ -172,6 +176,8 @@ def _replay_logged(
     failed = True
     try:
         out = run_replay(source, config, logger, progress=tick, stages=stages)
+        if logger is not None and presc is not None:
+            log_prescriptions(logger.rec, presc.block, presc.config, presc.scores())
         failed = False
     except RecordingWriteError as exc:
         raise _not_written(rrd, exc) from None
