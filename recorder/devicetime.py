@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import calendar
 import datetime as dt
+import functools
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -34,6 +35,7 @@ from recorder.clock import (
     TOP_OF_HOUR_US_MAX,
     WEEK_MS,
     gps_time_to_utc_ns,
+    resolve_top_of_hour,
 )
 from recorder.protocols import ProtocolError
 from recorder.protocols.nmea import split_sentence
@@ -49,8 +51,13 @@ METHOD_NEAR_RECEIVE = "free-running: top-of-hour stamps resolved to the hour nea
 ENVELOPE_QUANTILE = 0.05
 
 
+@functools.lru_cache(maxsize=64)
 def gprmc_utc_ns(sentence: str) -> int | None:
-    """UTC ns of a valid (status ``A``, checksum good) ``$GPRMC``/``$GNRMC`` with date, else None."""
+    """UTC ns of a valid (status ``A``, checksum good) ``$GPRMC``/``$GNRMC`` with date, else None.
+
+    Cached: a VLP-16 repeats the sentence of the last PPS second in every position packet of that
+    second (about 150), so a drive's packets hold a few distinct sentences at a time.
+    """
     if not sentence:
         return None
     try:
@@ -108,7 +115,7 @@ def position_device_time(payload: bytes) -> tuple[str | None, int | None]:
     utc = gprmc_utc_ns(pkt.nmea) if pkt.pps_status == PpsStatus.LOCKED else None
     if utc is None:
         return pkt.pps_status.name, None
-    return pkt.pps_status.name, int(resolve_top_of_hour_array(np.array([pkt.toh_us]), np.array([utc]))[0])
+    return pkt.pps_status.name, resolve_top_of_hour(pkt.toh_us, utc)  # the scalar rule: one packet
 
 
 class AnchorCollector:

@@ -36,6 +36,11 @@ NO_OUTPUT_WARNING = (
 
 
 def _replay(args: argparse.Namespace) -> int:
+    config = replay_config(args)
+    if config.workers:
+        from replay.process_context import start_fork_server
+
+        start_fork_server()  # the tree workers' imports, on the other core while this one imports
     from replay.run import replay_drive
 
     if args.rrd is not None:
@@ -44,7 +49,7 @@ def _replay(args: argparse.Namespace) -> int:
     silent = not args.spawn and all(o is None for o in (args.rrd, args.connect, args.results, args.summary))
     files = replay_drive(
         Path(args.drive),
-        replay_config(args),
+        config,
         rrd=args.rrd,
         spawn=args.spawn,
         connect=args.connect,

@@ -9,7 +9,6 @@ the reader comes back as the same one-line message.
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import queue
 from collections.abc import Iterator
 from multiprocessing.context import BaseContext
@@ -22,17 +21,11 @@ from recorder.devicetime import LidarTimeBase
 from replay.errors import ReplayInputError
 from replay.lidar import Scan, iter_scans
 from replay.messages import DriveFile, DriveLike, drive_file
+from replay.process_context import context
 
 SLOTS = 6
 SLOT_POINTS = 160_000  # > a dual-return rotation at 300 RPM (about 116k points)
 _BYTES_PER_POINT = 16  # x, y, z, dt as float32
-
-
-def context() -> BaseContext:
-    """Processes forked from a clean server (none of the main process's threads, e.g. Rerun's)."""
-    ctx = mp.get_context("forkserver")
-    ctx.set_forkserver_preload(["replay.reader", "replay.engine", "replay.tree_worker"])
-    return ctx
 
 
 def _slot_views(shm: SharedMemory, slot: int, n: int) -> tuple[np.ndarray, np.ndarray]:
