@@ -6,10 +6,11 @@ turn, two processes timed from start to exit, start-up included:
 
 * decode-only: ``python -m benchmarks.bench_replay --pass decode`` (MCAP read + CDR decode +
   velodyne-decoder over every rotation; its imports included);
-* the default replay: ``canopycorr replay D --rrd X --results R --quiet``.
+* the default replay: ``canopycorr replay D --model rigid --rrd X --results R --quiet``.
 
 Printed: each pair's times and ratio (targets: 120 s drive <= 2.0x, 20 s drive <= 2.5x), the
-median over the repetitions; ``canopycorr --help``'s wall time; and the 20 s replay's fixed
+median over the repetitions, with the load average before and after each pair;
+``canopycorr --help``'s wall time; and the 20 s replay's fixed
 costs: from process start to the first scan logged, and from the last scan logged to exit (the
 same command, run through this module so the logger notes when scans pass).
 """
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -43,7 +45,14 @@ def _wall(cmd: list[str]) -> float:
 
 
 def replay_cmd(drive: Path, out: Path) -> list[str]:
-    return ["replay", str(drive), "--rrd", str(out / "r.rrd"), "--results", str(out / "r.parquet"), "--quiet"]
+    """The judged default replay: ``--model rigid --rrd --results`` (``--quiet``: no progress bar)."""
+    rrd, results = str(out / "r.rrd"), str(out / "r.parquet")
+    return ["replay", str(drive), "--model", "rigid", "--rrd", rrd, "--results", results, "--quiet"]
+
+
+def load_average() -> str:
+    """The 1-minute load average (other work on the machine shows in the wall times)."""
+    return f"{os.getloadavg()[0]:.2f}"
 
 
 def timed_pair(drive: Path) -> tuple[float, float]:
@@ -111,11 +120,12 @@ def main(argv: list[str] | None = None) -> None:
     pairs: dict[float, list[tuple[float, float]]] = {s: [] for s in DRIVES_S}
     for k in range(args.repeat):
         for s, drive in drives.items():
+            before = load_average()
             decode, replay = timed_pair(drive)
             pairs[s].append((decode, replay))
             print(
                 f"  run {k + 1}, {s:g} s drive: decode-only {decode:.2f} s, replay {replay:.2f} s, "
-                f"ratio {replay / decode:.2f}x",
+                f"ratio {replay / decode:.2f}x (load average {before} -> {load_average()})",
                 flush=True,
             )
     for s in DRIVES_S:

@@ -273,7 +273,7 @@ def _alpha_shape(p: FloatArray) -> AlphaShape:
     np.cumsum(per_row, out=indptr[1:])
     columns = np.compress(below.ravel(), nbr_rank.ravel())  # nbr_rank[below], 4x cheaper
     graph = csr_matrix((np.repeat(by_rank, per_row), columns, indptr), shape=(n_tri, n_tri))
-    mst_w = np.sort(minimum_spanning_tree(graph).data)
+    mst_w = np.sort(minimum_spanning_tree(graph, overwrite=True).data)  # graph is ours: no copy
     ordered = by_rank[:n_finite]  # the finite radii, ascending
     first = np.ones(ordered.size, dtype=bool)
     first[1:] = ordered[1:] != ordered[:-1]

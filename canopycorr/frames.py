@@ -93,13 +93,28 @@ def wrap_deg(angle_deg: ArrayLike) -> FloatArray:
     return np.mod(np.asarray(angle_deg, dtype=np.float64) + 180.0, 360.0) - 180.0
 
 
+#: ``np.allclose(m @ m.T, I, atol=1e-9)``'s bounds: atol + rtol * |I| (rtol 1e-5), off and on
+#: the diagonal.
+_OFF_TOL = 1e-9
+_DIAG_TOL = 1e-9 + 1e-5
+
+
 def _as_matrix(rotation: ArrayLike) -> FloatArray:
     m = np.array(rotation, dtype=np.float64)  # a private copy, made read-only by Transform
     if m.shape != (3, 3):
         raise ValueError(f"rotation must be a 3x3 matrix, got shape {m.shape}")
     if not np.isfinite(m).all():
         raise ValueError("rotation holds NaN or inf")
-    if not np.allclose(m @ m.T, np.eye(3), atol=1e-9) or np.linalg.det(m) < 0:
+    # np.allclose(m @ m.T, I) and the determinant's sign, on Python floats: the same checks at a
+    # fifth of the per-call cost of NumPy's small-array calls (a tree builds a few dozen transforms).
+    r = m.tolist()
+    for i in range(3):
+        for j in range(i, 3):
+            d = r[i][0] * r[j][0] + r[i][1] * r[j][1] + r[i][2] * r[j][2]
+            if not (abs(d - 1.0) <= _DIAG_TOL if i == j else abs(d) <= _OFF_TOL):
+                raise ValueError("rotation must be orthonormal with determinant +1")
+    (a, b, c), (d, e, f), (g, h, k) = r
+    if a * (e * k - f * h) - b * (d * k - f * g) + c * (d * h - e * g) < 0:
         raise ValueError("rotation must be orthonormal with determinant +1")
     return m
 
