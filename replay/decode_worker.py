@@ -2,9 +2,10 @@
 
 Decoding (MCAP read, decompression, velodyne-decoder) is about half of a replay's work; running it
 beside the main process (which logs, cuts bands and finds trees) uses the second core. Scans travel
-through a small ring of shared-memory slots (points and time offsets written once, copied out
-once), not through pickles; only a few scans are in flight, so memory stays bounded. An error in
-the reader comes back as the same one-line message.
+through a small ring of shared-memory slots (points, time offsets, intensities and rings written
+once, copied out once), not through pickles, so a scan read here is the scan decoded there; only a
+few scans are in flight, so memory stays bounded. An error in the reader comes back as the same
+one-line message.
 """
 
 from __future__ import annotations
@@ -25,14 +26,17 @@ from replay.process_context import context
 
 SLOTS = 6
 SLOT_POINTS = 160_000  # > a dual-return rotation at 300 RPM (about 116k points)
-_BYTES_PER_POINT = 16  # x, y, z, dt as float32
+_BYTES_PER_POINT = 18  # x, y, z, dt as float32; intensity, ring as uint8
 
 
-def _slot_views(shm: SharedMemory, slot: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+def _slot_views(shm: SharedMemory, slot: int, n: int) -> tuple[np.ndarray, ...]:
+    """Points, time offsets, intensities and rings of the first ``n`` points of a slot."""
     base = slot * SLOT_POINTS * _BYTES_PER_POINT
     pts = np.ndarray((n, 3), np.float32, shm.buf, base)
     dt = np.ndarray((n,), np.float32, shm.buf, base + SLOT_POINTS * 12)
-    return pts, dt
+    intensity = np.ndarray((n,), np.uint8, shm.buf, base + SLOT_POINTS * 16)
+    ring = np.ndarray((n,), np.uint8, shm.buf, base + SLOT_POINTS * 17)
+    return pts, dt, intensity, ring
 
 
 def _produce(shm_name: str, free: Any, ready: Any, drive: DriveFile, kwargs: dict[str, Any]) -> None:
@@ -40,13 +44,15 @@ def _produce(shm_name: str, free: Any, ready: Any, drive: DriveFile, kwargs: dic
     try:
         for scan in iter_scans(drive, **kwargs):
             n = scan.points.shape[0]
-            if n > SLOT_POINTS:  # too big for a slot: send it whole (rare, never wrong)
-                ready.put(("scan", scan))
+            if n > SLOT_POINTS or scan.intensity is None or scan.ring is None:
+                ready.put(("scan", scan))  # too big for a slot, or not decoded here: whole (rare)
                 continue
             slot = free.get()
-            pts, dt = _slot_views(shm, slot, n)
+            pts, dt, intensity, ring = _slot_views(shm, slot, n)
             pts[...] = scan.points
             dt[...] = scan.dt_s
+            intensity[...] = scan.intensity
+            ring[...] = scan.ring
             ready.put(("slot", (slot, n, scan.index, scan.stamp_ns, scan.t0_s, scan.n_packets)))
         ready.put(("end", None))
     except (ValueError, OSError) as exc:  # every reader error is a ValueError naming the problem
@@ -108,9 +114,11 @@ def scans_in_worker(
             kind, payload = _next(ready, proc)
             if kind == "slot":
                 slot, n, index, stamp_ns, t0_s, n_packets = payload
-                pts, dt = _slot_views(shm, slot, n)
-                scan = Scan(index, stamp_ns, pts.copy(), t0_s, dt.copy(), n_packets)
-                del pts, dt
+                pts, dt, intensity, ring = _slot_views(shm, slot, n)
+                scan = Scan(
+                    index, stamp_ns, pts.copy(), t0_s, dt.copy(), n_packets, intensity.copy(), ring.copy()
+                )
+                del pts, dt, intensity, ring
                 free.put(slot)
                 yield scan
             elif kind == "scan":

@@ -54,7 +54,7 @@ COLUMN_BLOCK = 4096
 #: Trees whose density maps and boundaries are buffered before one send_columns per entity.
 TREE_BLOCK = 32
 RAW_RADIUS = 0.02
-#: Raw scans without intensity (a scan handed over shared memory) in a neutral grey.
+#: Raw scans without intensity (a scan built without it) in a neutral grey.
 RAW_COLOR = (150, 150, 150)
 TREE_RADIUS = 0.025
 #: Density cells drawn as points of half the smaller cell side (0.15 x 0.19 m cells).

@@ -36,7 +36,7 @@ from replay.tree_stage import TreeJob, TreeOutcome, score_tree
 
 #: Tree jobs queued per worker (about 0.3 MB each) before the main process runs one itself: enough
 #: that a worker never waits while the main process is busy decoding or running a tree.
-JOBS_QUEUED_PER_WORKER = 8
+JOBS_QUEUED_PER_WORKER = 24
 #: A worker notes its resident memory every this many trees (the report shows it stays flat).
 RSS_EVERY_JOBS = 25
 _POLL_S = 0.5

@@ -1,4 +1,5 @@
-"""Decoding in a second process: the same scans as in this one, and a reader that dies is an error."""
+"""Decoding in a second process: the same scans as in this one (intensities and rings included),
+and a reader that dies is an error."""
 
 from __future__ import annotations
 
@@ -22,6 +23,9 @@ def test_scans_from_the_second_process_equal_the_ones_decoded_here(sim_cache: Pa
     for a, b in zip(here, there, strict=True):
         assert (a.index, a.stamp_ns, a.t0_s, a.n_packets) == (b.index, b.stamp_ns, b.t0_s, b.n_packets)
         assert np.array_equal(a.points, b.points) and np.array_equal(a.dt_s, b.dt_s)
+        # intensities and rings too: a raw scan decoded there is drawn in the same colours
+        assert a.intensity is not None and b.intensity is not None and a.ring is not None
+        assert np.array_equal(a.intensity, b.intensity) and np.array_equal(a.ring, b.ring)
 
 
 @pytest.mark.slow
