@@ -74,12 +74,15 @@ def _cpu_s() -> float:
 def full_replay(
     drive: Path,
     *,
-    decode_in_worker: bool = False,
+    decode_in_worker: bool | None = None,
     boundary_thin_m: float | None = None,
     workers: int | None = None,
     raw: str | None = None,
 ) -> dict[str, Any]:
-    """Everything: decode, trees, correction, density, off-target, .rrd (raw scans per ``raw``)."""
+    """Everything: decode, trees, correction, density, off-target, .rrd (raw scans per ``raw``).
+
+    ``decode_in_worker`` None: as ``canopycorr replay`` does, in a process of its own beside tree
+    workers."""
     from replay.engine import ReplayConfig, default_workers, run_replay
     from replay.memory import rss_mb
     from replay.raw_mode import DEFAULT_RAW
@@ -96,9 +99,10 @@ def full_replay(
         rrd = Path(tmp) / "bench.rrd"
         t0, c0 = time.perf_counter(), _cpu_s()
         logger = RerunLogger(open_recording(rrd=rrd), raw=raw or DEFAULT_RAW)
+        n_workers = default_workers() if workers is None else workers
         config = ReplayConfig(
-            workers=default_workers() if workers is None else workers,
-            decode_in_worker=decode_in_worker,
+            workers=n_workers,
+            decode_in_worker=n_workers > 0 if decode_in_worker is None else decode_in_worker,
             boundary_thin_m=boundary_thin_m,
         )
         out = run_replay(DriveSource.open(drive), config, logger, progress=sample)
@@ -113,6 +117,7 @@ def full_replay(
         "trees": out.stats.trees_processed,
         "trees_in_main": out.stats.trees_in_main,
         "workers": config.workers,
+        "decode_in_worker": config.decode_in_worker,
         "rows": len(out.outcomes),
         "rrd_mb": size / 1e6,
         "tree_worker_peak_mb": out.stats.worker_peak_mb,
@@ -192,7 +197,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--minutes", type=float, default=10.0, help="length of the long drive")
     parser.add_argument("--short-minutes", type=float, default=2.0, help="length of the memory-check drive")
     parser.add_argument("--site", default="site3")
-    parser.add_argument("--variant", action="store_true", help="also time decoding in a second process")
+    parser.add_argument("--variant", action="store_true", help="also time decoding in the main process")
     parser.add_argument(
         "--boundary-thin",
         type=float,
@@ -212,7 +217,7 @@ def main(argv: list[str] | None = None) -> None:
         else:
             result = full_replay(
                 args.drive,
-                decode_in_worker=args.kind == "full2",
+                decode_in_worker=False if args.kind == "full2" else None,
                 boundary_thin_m=args.boundary_thin,
                 workers=args.workers,
                 raw=args.raw,
@@ -247,12 +252,17 @@ def main(argv: list[str] | None = None) -> None:
         f"(+ largest tree worker {full['worker_peak_mb']:.0f} MB)"
     )
     print(f"ratio full / decode-only: {ratio:.2f}x (target <= 1.5x)")
+    # The decoding process reports no CPU time: the decode-only pass's stands in for it.
+    decoder = base["cpu_s"] if full["decode_in_worker"] else 0.0
+    work = full["cpu_s"] + decoder
     print(
-        f"CPU work: full {full['cpu_s']:.1f} s (main {full['main_cpu_s']:.1f} s + tree workers "
-        f"{full['worker_cpu_s']:.1f} s) vs decode-only {base['cpu_s']:.1f} s "
-        f"= {full['cpu_s'] / base['cpu_s']:.2f}x; on {os.cpu_count()} free cores the wall-clock floor is "
-        f"about {max(full['main_cpu_s'], full['cpu_s'] / (os.cpu_count() or 1)) / base['cpu_s']:.2f}x "
-        "(the main process or the work shared out, against decode-only; other load shows in wall times)"
+        f"CPU work: full {work:.1f} s (main {full['main_cpu_s']:.1f} s + tree workers "
+        f"{full['worker_cpu_s']:.1f} s"
+        + (f" + decoding, about the decode-only pass's {decoder:.1f} s" if decoder else "")
+        + f") vs decode-only {base['cpu_s']:.1f} s = {work / base['cpu_s']:.2f}x; on {os.cpu_count()} "
+        f"free cores the wall-clock floor is about "
+        f"{max(full['main_cpu_s'], decoder, work / (os.cpu_count() or 1)) / base['cpu_s']:.2f}x "
+        "(the busiest process or the work shared out, against decode-only; other load shows in wall times)"
     )
     print(f"real-time factor: {span / full['seconds']:.1f}x (target >= 20x)", flush=True)
     if args.boundary_thin is not None:
@@ -267,7 +277,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.variant:
         alt = _run_pass("full2", long_drive)
         print(
-            f"variant, decoding in a second process: {alt['seconds']:.1f} s, "
+            f"variant, decoding in the main process: {alt['seconds']:.1f} s, "
             f"ratio {alt['seconds'] / base['seconds']:.2f}x, peak {alt['peak_mb']:.0f} MB",
             flush=True,
         )

@@ -65,20 +65,21 @@ def timed_pair(drive: Path) -> tuple[float, float]:
 
 
 def timed_variant(drive: Path) -> float:
-    """Wall seconds of the default replay with the decoding in a process of its own."""
+    """Wall seconds of the default replay with the decoding in the main process (as before it
+    had a process of its own)."""
     with tempfile.TemporaryDirectory(prefix="canopycorr-bench-") as tmp:
         cmd = [sys.executable, "-m", "benchmarks.bench_startup", "--pass-variant", "--"]
         return _wall(cmd + replay_cmd(drive, Path(tmp)))
 
 
 def _variant_replay(argv: list[str]) -> None:
-    """``canopycorr ARGV`` with ``decode_in_worker`` set (no option of the command sets it)."""
+    """``canopycorr ARGV`` with ``decode_in_worker`` off (no option of the command sets it)."""
     from dataclasses import replace
 
     from replay import cli
 
     config = cli.replay_config
-    cli.replay_config = lambda args: replace(config(args), decode_in_worker=True)
+    cli.replay_config = lambda args: replace(config(args), decode_in_worker=False)
     sys.argv = ["canopycorr", *argv]
     cli.entry()
 
@@ -126,7 +127,7 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=3, help="repetitions of each pair")
     parser.add_argument("--site", default="site3")
-    parser.add_argument("--variant", action="store_true", help="also time decoding in a second process")
+    parser.add_argument("--variant", action="store_true", help="also time decoding in the main process")
     parser.add_argument("--pass", dest="marks", type=Path, help=argparse.SUPPRESS)
     parser.add_argument("--pass-variant", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("rest", nargs="*", help=argparse.SUPPRESS)
@@ -149,7 +150,7 @@ def main(argv: list[str] | None = None) -> None:
             pairs[s].append((decode, replay))
             alt = ""
             if args.variant:
-                alt = f", decoding in a second process {timed_variant(drive) / decode:.2f}x"
+                alt = f", decoding in the main process {timed_variant(drive) / decode:.2f}x"
             print(
                 f"  run {k + 1}, {s:g} s drive: decode-only {decode:.2f} s, replay {replay:.2f} s, "
                 f"ratio {replay / decode:.2f}x{alt} (load average {before} -> {load_average()})",

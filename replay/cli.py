@@ -14,6 +14,7 @@ import argparse
 import os
 import sys
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -40,7 +41,10 @@ def _replay(args: argparse.Namespace) -> int:
     if config.workers:
         from replay.process_context import start_fork_server
 
-        start_fork_server()  # the tree workers' imports, on the other core while this one imports
+        start_fork_server()  # the workers' imports, on the other core while this one imports
+        # Beside tree workers the decoding runs in a process of its own too: this process (Rerun
+        # logging, bands, tree finding) is then no longer the bound (benchmarks/README.md).
+        config = replace(config, decode_in_worker=True)
     from replay.run import replay_drive
 
     if args.rrd is not None:

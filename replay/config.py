@@ -41,7 +41,7 @@ class ReplayConfig:
     seed: int = 0
     boundary_thin_m: float | None = None
     workers: int = 1
-    decode_in_worker: bool = False
+    decode_in_worker: bool = False  # decoding in a process of its own (the CLI's, with tree workers)
     keep_points: bool = False
     lookahead_spacings: float = 3.0
     ins_max_gap_s: float = DEFAULT_MAX_GAP_S  # longest INS gap a query may fall in (--ins-max-gap)

@@ -10,7 +10,9 @@ one-line message.
 
 from __future__ import annotations
 
+import os
 import queue
+import signal
 from collections.abc import Iterator
 from multiprocessing.context import BaseContext
 from multiprocessing.shared_memory import SharedMemory
@@ -22,7 +24,7 @@ from recorder.devicetime import LidarTimeBase
 from replay.errors import ReplayInputError
 from replay.lidar import Scan, iter_scans
 from replay.messages import DriveFile, DriveLike, drive_file
-from replay.process_context import context
+from replay.process_context import context, watch_parent
 
 SLOTS = 6
 SLOT_POINTS = 160_000  # > a dual-return rotation at 300 RPM (about 116k points)
@@ -39,7 +41,13 @@ def _slot_views(shm: SharedMemory, slot: int, n: int) -> tuple[np.ndarray, ...]:
     return pts, dt, intensity, ring
 
 
-def _produce(shm_name: str, free: Any, ready: Any, drive: DriveFile, kwargs: dict[str, Any]) -> None:
+def _produce(
+    shm_name: str, free: Any, ready: Any, drive: DriveFile, kwargs: dict[str, Any], parent_pid: int
+) -> None:
+    # Ctrl-C reaches the whole process group: the main process stops this one (and ends it when
+    # the scans are closed), so it never dies with a traceback of its own half-way through a put.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    watch_parent(parent_pid)
     shm = SharedMemory(name=shm_name)
     try:
         for scan in iter_scans(drive, **kwargs):
@@ -107,7 +115,7 @@ def scans_in_worker(
         "model": model,
         "time_base": time_base,
     }
-    proc = ctx.Process(target=_produce, args=(shm.name, free, ready, f, kwargs), daemon=True)  # type: ignore[attr-defined]
+    proc = ctx.Process(target=_produce, args=(shm.name, free, ready, f, kwargs, os.getpid()), daemon=True)  # type: ignore[attr-defined]
     proc.start()
     try:
         while True:

@@ -9,11 +9,15 @@ on the other core while the main process imports, reads the INS and opens the re
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
+import threading
+import time
 from multiprocessing.context import BaseContext
 
-#: The fork server's imports: the tree worker's modules (the pipeline, the truth scoring), not the
-#: reader or the engine, which a worker running trees never uses.
-PRELOAD = ("replay.tree_worker",)
+#: The fork server's imports: the tree worker's modules (the pipeline, the truth scoring) and the
+#: decoding process's (the reader, velodyne-decoder), not the engine or Rerun, which neither uses.
+PRELOAD = ("replay.tree_worker", "replay.decode_worker")
+_POLL_S = 0.5
 
 
 def context() -> BaseContext:
@@ -31,4 +35,19 @@ def start_fork_server() -> None:
     forkserver.ensure_running()
 
 
-__all__ = ["PRELOAD", "context", "start_fork_server"]
+def watch_parent(parent_pid: int) -> None:
+    """End this worker process when the main process is gone (it may not have ended the worker:
+    SIGKILL), instead of waiting forever on a pipe or queue whose other end it holds too."""
+
+    def watch() -> None:
+        while True:
+            time.sleep(_POLL_S)
+            try:
+                os.kill(parent_pid, 0)
+            except (ProcessLookupError, PermissionError):  # gone (or another user's process now)
+                os._exit(1)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
+__all__ = ["PRELOAD", "context", "start_fork_server", "watch_parent"]

@@ -139,7 +139,7 @@ class DriveSource:
         in_worker: bool = False,
     ) -> Iterator[Scan]:
         """Decoded rotations; ``in_worker`` decodes them in a process of its own
-        (:mod:`replay.decode_worker`, the benchmark variant)."""
+        (:mod:`replay.decode_worker`; ``canopycorr replay`` does beside tree workers)."""
         if not in_worker:
             return iter_scans(self.file, start_ns=start_ns, end_ns=end_ns, model=model, time_base=time_base)
         return scans_in_worker(self.file, start_ns=start_ns, end_ns=end_ns, model=model, time_base=time_base)

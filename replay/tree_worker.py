@@ -32,11 +32,12 @@ from canopycorr.pipeline import PipelineConfig
 from canopycorr.timeline import InsTimeline
 from replay.errors import ReplayError
 from replay.memory import peak_rss_mb, release_free_memory, rss_mb
+from replay.process_context import watch_parent
 from replay.tree_stage import TreeJob, TreeOutcome, score_tree
 
 #: Tree jobs queued per worker (about 0.3 MB each) before the main process runs one itself: enough
 #: that a worker never waits while the main process is busy decoding or running a tree.
-JOBS_QUEUED_PER_WORKER = 24
+JOBS_QUEUED_PER_WORKER = 8
 #: A worker notes its resident memory every this many trees (the report shows it stays flat).
 RSS_EVERY_JOBS = 25
 _POLL_S = 0.5
@@ -66,24 +67,11 @@ class TreeSetup:
     pipeline: PipelineConfig
 
 
-def _watch_parent(parent_pid: int) -> None:
-    """End this worker when the main process is gone (it may not have closed the pool: SIGKILL),
-    instead of waiting forever on a pipe whose other end this worker holds too."""
-    while True:
-        time.sleep(_POLL_S)
-        try:
-            os.kill(parent_pid, 0)
-        except ProcessLookupError:
-            os._exit(1)
-        except PermissionError:  # another user's process under the same pid: ours is gone
-            os._exit(1)
-
-
 def _serve(setup: TreeSetup, inbox: Any, outbox: Any, parent_pid: int) -> None:
     # Ctrl-C reaches the whole process group: the main process coordinates the stop (it ends
     # the workers when it closes the pool), so a worker never dies half-way through a put.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    threading.Thread(target=_watch_parent, args=(parent_pid,), name="parent-watch", daemon=True).start()
+    watch_parent(parent_pid)
     try:
         # Rebuilding the timeline from its pickle leaves freed temporaries of a few times its size
         # (its interpolator): handed back, so the worker's memory is what it holds.
