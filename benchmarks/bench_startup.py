@@ -73,13 +73,10 @@ def timed_variant(drive: Path) -> float:
 
 
 def _variant_replay(argv: list[str]) -> None:
-    """``canopycorr ARGV`` with ``decode_in_worker`` off (no option of the command sets it)."""
-    from dataclasses import replace
-
+    """``canopycorr ARGV`` decoding in the main process (no option of the command sets it)."""
     from replay import cli
 
-    config = cli.replay_config
-    cli.replay_config = lambda args: replace(config(args), decode_in_worker=False)
+    cli.decode_apart = lambda config: config
     sys.argv = ["canopycorr", *argv]
     cli.entry()
 

@@ -16,13 +16,16 @@ import sys
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from recorder.cli import HelpFormatter, add_version, exit_quickly, run_command
 from recorder.cli import register as register_recorder
 from recorder.stopping import STOP
 from replay.options import add_replay_options, given_options, replay_config
 from replay.raw_mode import DEFAULT_RAW, RAW_MODES, raw_rule
+
+if TYPE_CHECKING:
+    from replay.config import ReplayConfig
 
 EXIT_OK = 0
 EXIT_DRIFT = 1
@@ -36,15 +39,19 @@ NO_OUTPUT_WARNING = (
 )
 
 
+def decode_apart(config: ReplayConfig) -> ReplayConfig:
+    """Beside tree workers the decoding runs in a process of its own too: this process (Rerun
+    logging, bands, tree finding) is then no longer the bound (benchmarks/README.md)."""
+    return replace(config, decode_in_worker=True)
+
+
 def _replay(args: argparse.Namespace) -> int:
     config = replay_config(args)
     if config.workers:
         from replay.process_context import start_fork_server
 
         start_fork_server()  # the workers' imports, on the other core while this one imports
-        # Beside tree workers the decoding runs in a process of its own too: this process (Rerun
-        # logging, bands, tree finding) is then no longer the bound (benchmarks/README.md).
-        config = replace(config, decode_in_worker=True)
+        config = decode_apart(config)
     from replay.run import replay_drive
 
     if args.rrd is not None:
