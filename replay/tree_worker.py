@@ -1,7 +1,8 @@
 """The per-tree stages of a replay in worker processes: tree jobs in, tree outcomes out.
 
-The main process reads, decodes and logs every rotation, cuts out the target-row band and finds
-the trees; each tree then becomes a :class:`~replay.tree_stage.TreeJob` (its reference scan's points)
+The main process reads, decodes (or, in ``canopycorr replay``, receives from the decoding process:
+:mod:`replay.decode_worker`) and logs every rotation, cuts out the target-row band and finds the
+trees; each tree then becomes a :class:`~replay.tree_stage.TreeJob` (its reference scan's points)
 and goes to a pool of worker processes, which run the pipeline (crop, ground, correction,
 density, boundaries, off-target) and, on simulated drives, score it against the stretch of the
 truth track the job carries (read once, in the main process: :mod:`replay.truth_window`). The per-tree
