@@ -14,8 +14,9 @@ import argparse
 import os
 import sys
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from recorder.cli import HelpFormatter, add_version, exit_quickly, run_command
 from recorder.cli import register as register_recorder
@@ -23,6 +24,9 @@ from recorder.stopping import STOP
 from replay.options import add_replay_options, given_options, replay_config
 from replay.prescription_options import add_prescription_options, prescription_config_from_args
 from replay.raw_mode import DEFAULT_RAW, RAW_MODES, raw_rule
+
+if TYPE_CHECKING:
+    from replay.config import ReplayConfig
 
 EXIT_OK = 0
 EXIT_DRIFT = 1
@@ -40,8 +44,21 @@ NO_OUTPUT_WARNING = (
 )
 
 
+def decode_apart(config: ReplayConfig) -> ReplayConfig:
+    """Beside tree workers the decoding runs in a process of its own too: this process (Rerun
+    logging, bands, tree finding) is then no longer the bound (benchmarks/README.md)."""
+    return replace(config, decode_in_worker=True)
+
+
 def _replay(args: argparse.Namespace) -> int:
     from replay.errors import ReplayInputError
+
+    config = replay_config(args)
+    if config.workers:
+        from replay.process_context import start_fork_server
+
+        start_fork_server()  # the workers' imports, on the other core while this one imports
+        config = decode_apart(config)
     from replay.run import replay_drive
 
     if args.rrd is not None:
@@ -49,7 +66,6 @@ def _replay(args: argparse.Namespace) -> int:
         os.environ.setdefault("RUST_LOG", "off")
     outputs = (args.rrd, args.connect, args.results, args.summary, args.prescription_out)
     silent = not args.spawn and all(o is None for o in outputs)
-    config = replay_config(args)
     prescription = None
     given = [o for o in PRESCRIPTION_OPTIONS if getattr(args, o.lstrip("-").replace("-", "_")) is not None]
     if args.prescription_pose != PRESCRIPTION_POSES[0]:

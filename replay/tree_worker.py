@@ -1,7 +1,8 @@
 """The per-tree stages of a replay in worker processes: tree jobs in, tree outcomes out.
 
-The main process reads, decodes and logs every rotation, cuts out the target-row band and finds
-the trees; each tree then becomes a :class:`~replay.tree_stage.TreeJob` (its reference scan's points)
+The main process reads, decodes (or, in ``canopycorr replay``, receives from the decoding process:
+:mod:`replay.decode_worker`) and logs every rotation, cuts out the target-row band and finds the
+trees; each tree then becomes a :class:`~replay.tree_stage.TreeJob` (its reference scan's points)
 and goes to a pool of worker processes, which run the pipeline (crop, ground, correction,
 density, boundaries, off-target) and, on simulated drives, score it against the stretch of the
 truth track the job carries (read once, in the main process: :mod:`replay.truth_window`). The per-tree
@@ -32,6 +33,7 @@ from canopycorr.pipeline import PipelineConfig
 from canopycorr.timeline import InsTimeline
 from replay.errors import ReplayError
 from replay.memory import peak_rss_mb, release_free_memory, rss_mb
+from replay.process_context import watch_parent
 from replay.tree_stage import TreeJob, TreeOutcome, score_tree
 
 #: Tree jobs queued per worker (about 0.3 MB each) before the main process runs one itself: enough
@@ -66,24 +68,11 @@ class TreeSetup:
     pipeline: PipelineConfig
 
 
-def _watch_parent(parent_pid: int) -> None:
-    """End this worker when the main process is gone (it may not have closed the pool: SIGKILL),
-    instead of waiting forever on a pipe whose other end this worker holds too."""
-    while True:
-        time.sleep(_POLL_S)
-        try:
-            os.kill(parent_pid, 0)
-        except ProcessLookupError:
-            os._exit(1)
-        except PermissionError:  # another user's process under the same pid: ours is gone
-            os._exit(1)
-
-
 def _serve(setup: TreeSetup, inbox: Any, outbox: Any, parent_pid: int) -> None:
     # Ctrl-C reaches the whole process group: the main process coordinates the stop (it ends
     # the workers when it closes the pool), so a worker never dies half-way through a put.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    threading.Thread(target=_watch_parent, args=(parent_pid,), name="parent-watch", daemon=True).start()
+    watch_parent(parent_pid)
     try:
         # Rebuilding the timeline from its pickle leaves freed temporaries of a few times its size
         # (its interpolator): handed back, so the worker's memory is what it holds.
