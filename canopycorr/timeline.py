@@ -104,7 +104,9 @@ class InsTimeline:
 
     ``t_s`` strictly increasing seconds; ``roll_deg``, ``pitch_deg``, ``yaw_deg`` in the INS
     convention of :mod:`canopycorr.frames`; ``position_enu`` (M, 3) metres of base_link in the world
-    frame. ``distance_m`` is derived: the cumulative 3D arc length of ``position_enu``.
+    frame. ``distance_m`` is derived: the cumulative 3D arc length of ``position_enu``, unless
+    given (``distance_m=``: a caller that keeps one odometer running over a rolling window of
+    samples, e.g. a live stream, whose distances must stay continuous from window to window).
     """
 
     t_s: FloatArray
@@ -130,6 +132,7 @@ class InsTimeline:
         max_gap_s: float = DEFAULT_MAX_GAP_S,
         origin: LocalTangentPlane | None = None,
         min_step_m: float = 0.0,
+        distance_m: ArrayLike | None = None,
     ) -> None:
         t = _as_1d(t_s, "t_s")
         roll = _as_1d(roll_deg, "roll_deg")
@@ -156,7 +159,9 @@ class InsTimeline:
             raise ConfigError(f"max_gap_s must be a positive number of seconds, got {max_gap_s!r}")
         if not (np.isfinite(min_step_m) and min_step_m >= 0):
             raise ConfigError(f"min_step_m must be >= 0 metres, got {min_step_m!r}")
-        distance = _cumulative_distance(t, pos, float(min_step_m))
+        distance = (
+            _cumulative_distance(t, pos, float(min_step_m)) if distance_m is None else _given(distance_m, t)
+        )
         arrays = {"t_s": t, "roll_deg": roll, "pitch_deg": pitch, "yaw_deg": yaw}
         arrays |= {"position_enu": pos, "distance_m": distance}
         for name, a in arrays.items():
@@ -173,7 +178,7 @@ class InsTimeline:
     def __reduce__(self) -> tuple[object, ...]:
         """Pickle as the samples and rebuild (re-validated, read-only) on load, e.g. in a worker."""
         args = (self.t_s, self.roll_deg, self.pitch_deg, self.yaw_deg, self.position_enu)
-        return (_rebuild, (args, self.max_gap_s, self.origin, self.min_step_m))
+        return (_rebuild, (args, self.max_gap_s, self.origin, self.min_step_m, self.distance_m))
 
     def __repr__(self) -> str:
         return (
@@ -195,6 +200,7 @@ class InsTimeline:
         origin: LocalTangentPlane | None = None,
         max_gap_s: float = DEFAULT_MAX_GAP_S,
         min_step_m: float = 0.0,
+        distance_m: ArrayLike | None = None,
     ) -> InsTimeline:
         """Timeline from geodetic fixes; ENU about ``origin`` (default: the first fix)."""
         t = _as_1d(t_s, "t_s")
@@ -218,6 +224,7 @@ class InsTimeline:
             max_gap_s=max_gap_s,
             origin=origin,
             min_step_m=min_step_m,
+            distance_m=distance_m,
         )
 
     # ------------------------------------------------------------------ coverage
@@ -397,7 +404,26 @@ class InsTimeline:
         return tuple(out)
 
 
+def _given(distance_m: ArrayLike, t: FloatArray) -> FloatArray:
+    """A given along-track distance per sample: finite, one per sample, never decreasing."""
+    d = _as_1d(distance_m, "distance_m")
+    if len(d) != len(t):
+        raise InsTimelineError(f"length mismatch: t_s has {len(t)} samples, distance_m has {len(d)}")
+    if (np.diff(d) < 0).any():
+        i = int(np.flatnonzero(np.diff(d) < 0)[0])
+        raise InsTimelineError(
+            f"distance_m decreases at sample {i + 1}: {float(d[i + 1])!r} after {float(d[i])!r}"
+        )
+    return d
+
+
 def _rebuild(
-    args: tuple[FloatArray, ...], max_gap_s: float, origin: LocalTangentPlane | None, min_step_m: float
+    args: tuple[FloatArray, ...],
+    max_gap_s: float,
+    origin: LocalTangentPlane | None,
+    min_step_m: float,
+    distance_m: FloatArray | None = None,
 ) -> InsTimeline:
-    return InsTimeline(*args, max_gap_s=max_gap_s, origin=origin, min_step_m=min_step_m)
+    return InsTimeline(
+        *args, max_gap_s=max_gap_s, origin=origin, min_step_m=min_step_m, distance_m=distance_m
+    )

@@ -389,6 +389,11 @@ class DriveWriter:
                 lf.TOPIC_RECORDER_STATUS, receive_ns, receive_ns, lf.encode_recorder_status(status)
             )
 
+    def write_prescription(self, sent_ns: int, msg: lf.PrescriptionMsg) -> bool:
+        """One ``/prescription``: log time when it was sent (host), publish time the arrival (device)."""
+        with self._lock:
+            return self._write(lf.TOPIC_PRESCRIPTION, sent_ns, msg.stamp_ns, lf.encode_prescription(msg))
+
     def write_malformed(self, receive_ns: int, payload: bytes, stream: str) -> bool:
         """Keep bytes that failed validation (``stream`` names where they came from)."""
         with self._lock:

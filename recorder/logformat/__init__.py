@@ -13,6 +13,7 @@ everything:
 * :mod:`~recorder.logformat.schemas` - the ``ros2msg`` message definitions;
 * :mod:`~recorder.logformat.messages` - the records of decoded messages;
 * :mod:`~recorder.logformat.codecs` - per-message CDR encode and decode;
+* :mod:`~recorder.logformat.prescription` - the ``/prescription`` record and codec;
 * :mod:`~recorder.logformat.batch` - many messages of one topic decoded at once;
 * :mod:`recorder.protocols.vlp16` - the VLP-16 packet fields (re-exported with a ``vlp16`` prefix).
 """
@@ -135,6 +136,7 @@ from recorder.logformat.names import (
     SCHEMA_INS_SOLUTION,
     SCHEMA_NAVSATFIX,
     SCHEMA_POSE_STAMPED,
+    SCHEMA_PRESCRIPTION,
     SCHEMA_RAW_PACKET,
     SCHEMA_RECORDER_STATS,
     SCHEMA_RECORDER_STATUS,
@@ -144,6 +146,7 @@ from recorder.logformat.names import (
     TOPIC_INS_IMU,
     TOPIC_INS_RAW,
     TOPIC_INS_SOLUTION,
+    TOPIC_PRESCRIPTION,
     TOPIC_RECORDER_MALFORMED,
     TOPIC_RECORDER_STATS,
     TOPIC_RECORDER_STATUS,
@@ -152,11 +155,13 @@ from recorder.logformat.names import (
     TOPIC_VELODYNE_PACKETS,
     TOPIC_VELODYNE_POSITION,
 )
+from recorder.logformat.prescription import PrescriptionMsg, decode_prescription, encode_prescription
 from recorder.logformat.schemas import (
     MSGDEF_IMU,
     MSGDEF_INS_SOLUTION,
     MSGDEF_NAVSATFIX,
     MSGDEF_POSE_STAMPED,
+    MSGDEF_PRESCRIPTION,
     MSGDEF_RAW_PACKET,
     MSGDEF_RECORDER_STATS,
     MSGDEF_RECORDER_STATUS,
@@ -232,6 +237,7 @@ __all__ = [
     "MSGDEF_INS_SOLUTION",
     "MSGDEF_NAVSATFIX",
     "MSGDEF_POSE_STAMPED",
+    "MSGDEF_PRESCRIPTION",
     "MSGDEF_RAW_PACKET",
     "MSGDEF_RECORDER_STATS",
     "MSGDEF_RECORDER_STATUS",
@@ -251,6 +257,7 @@ __all__ = [
     "SCHEMA_INS_SOLUTION",
     "SCHEMA_NAVSATFIX",
     "SCHEMA_POSE_STAMPED",
+    "SCHEMA_PRESCRIPTION",
     "SCHEMA_RAW_PACKET",
     "SCHEMA_RECORDER_STATS",
     "SCHEMA_RECORDER_STATUS",
@@ -261,6 +268,7 @@ __all__ = [
     "TOPIC_INS_IMU",
     "TOPIC_INS_RAW",
     "TOPIC_INS_SOLUTION",
+    "TOPIC_PRESCRIPTION",
     "TOPIC_RECORDER_MALFORMED",
     "TOPIC_RECORDER_STATS",
     "TOPIC_RECORDER_STATUS",
@@ -287,6 +295,7 @@ __all__ = [
     "NavSatFixMsg",
     "PoseArrays",
     "PoseMsg",
+    "PrescriptionMsg",
     "RawPacketMsg",
     "RecorderStats",
     "RecorderStatus",
@@ -303,6 +312,7 @@ __all__ = [
     "decode_pose_stamped",
     "decode_pose_stamped_batch",
     "decode_pose_stamped_rows",
+    "decode_prescription",
     "decode_raw_packet",
     "decode_recorder_stats",
     "decode_recorder_status",
@@ -313,6 +323,7 @@ __all__ = [
     "encode_navsatfix",
     "encode_navsatfix_from_solution",
     "encode_pose_stamped",
+    "encode_prescription",
     "encode_raw_packet",
     "encode_recorder_stats",
     "encode_recorder_status",

@@ -49,11 +49,13 @@ from recorder.logformat.names import (
     SCHEMA_INS_SOLUTION,
     SCHEMA_NAVSATFIX,
     SCHEMA_POSE_STAMPED,
+    SCHEMA_PRESCRIPTION,
     SCHEMA_RAW_PACKET,
     SCHEMA_RECORDER_STATS,
     SCHEMA_RECORDER_STATUS,
     SCHEMA_VELODYNE_SCAN,
 )
+from recorder.logformat.prescription import decode_prescription
 from recorder.protocols.vlp16 import DATA_SIZE as VLP16_DATA_SIZE
 from recorder.records import InsSolution
 
@@ -419,5 +421,6 @@ DECODERS: dict[str, Callable[[bytes], Any]] = {
     SCHEMA_POSE_STAMPED: decode_pose_stamped,
     SCHEMA_RECORDER_STATS: decode_recorder_stats,
     SCHEMA_RECORDER_STATUS: decode_recorder_status,
+    SCHEMA_PRESCRIPTION: decode_prescription,
 }
 """Decoder per schema name; replay and info decode through this table."""

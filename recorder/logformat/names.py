@@ -6,7 +6,7 @@ The one home of these constants; everything that writes or reads a drive names t
 
 from __future__ import annotations
 
-LOG_FORMAT_VERSION = "1.2"
+LOG_FORMAT_VERSION = "1.3"
 """Version of this format; bumped on any change to topics, message definitions or metadata keys."""
 
 PROFILE = "ros2"
@@ -24,6 +24,7 @@ TOPIC_RECORDER_STATS = "/recorder/stats"
 TOPIC_RECORDER_STATUS = "/recorder/status"
 TOPIC_RECORDER_MALFORMED = "/recorder/malformed"
 TOPIC_TRUTH_POSE = "/truth/pose"
+TOPIC_PRESCRIPTION = "/prescription"
 
 # --- schema names ---------------------------------------------------------------------------------
 SCHEMA_VELODYNE_SCAN = "velodyne_msgs/msg/VelodyneScan"
@@ -35,6 +36,7 @@ SCHEMA_RAW_PACKET = "canopycorr_msgs/msg/RawPacket"
 SCHEMA_INS_SOLUTION = "canopycorr_msgs/msg/InsSolution"
 SCHEMA_RECORDER_STATS = "canopycorr_msgs/msg/RecorderStats"
 SCHEMA_RECORDER_STATUS = "canopycorr_msgs/msg/RecorderStatus"
+SCHEMA_PRESCRIPTION = "canopycorr_msgs/msg/Prescription"
 
 # --- raw stream / protocol names (RawPacket.protocol) ------------------------------------------------
 PROTOCOL_VLP16_POSITION = "vlp16_position"
@@ -109,5 +111,6 @@ TOPIC_SCHEMAS: dict[str, str] = {
     TOPIC_RECORDER_STATUS: SCHEMA_RECORDER_STATUS,
     TOPIC_RECORDER_MALFORMED: SCHEMA_RAW_PACKET,
     TOPIC_TRUTH_POSE: SCHEMA_POSE_STAMPED,
+    TOPIC_PRESCRIPTION: SCHEMA_PRESCRIPTION,
 }
 """The schema each topic of the format carries."""

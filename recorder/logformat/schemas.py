@@ -10,6 +10,7 @@ from recorder.logformat.names import (
     SCHEMA_INS_SOLUTION,
     SCHEMA_NAVSATFIX,
     SCHEMA_POSE_STAMPED,
+    SCHEMA_PRESCRIPTION,
     SCHEMA_RAW_PACKET,
     SCHEMA_RECORDER_STATS,
     SCHEMA_RECORDER_STATUS,
@@ -111,6 +112,16 @@ MSGDEF_RECORDER_STATUS = (
     "string[] warnings\n" + _SEP + _HEADER + _SEP + _TIME
 )
 
+MSGDEF_PRESCRIPTION = (
+    "std_msgs/Header header\nfloat64 row_start_m\nfloat64 row_end_m\nfloat64 distance_m\nstring model\n"
+    "int64 slice_index\nint64 t_arrive_ns\nint64 sent_ns\nfloat64 lead_ms\nfloat64 pose_age_ms\n"
+    "float64[] z_min_m\nfloat64[] z_max_m\nfloat64[] rate_pct\nfloat64[] density_pts_m2\n"
+    + _SEP
+    + _HEADER
+    + _SEP
+    + _TIME
+)
+
 MSGDEFS: dict[str, str] = {
     SCHEMA_VELODYNE_SCAN: MSGDEF_VELODYNE_SCAN,
     SCHEMA_VELODYNE_PACKET: MSGDEF_VELODYNE_PACKET,
@@ -121,4 +132,5 @@ MSGDEFS: dict[str, str] = {
     SCHEMA_INS_SOLUTION: MSGDEF_INS_SOLUTION,
     SCHEMA_RECORDER_STATS: MSGDEF_RECORDER_STATS,
     SCHEMA_RECORDER_STATUS: MSGDEF_RECORDER_STATUS,
+    SCHEMA_PRESCRIPTION: MSGDEF_PRESCRIPTION,
 }

@@ -4,6 +4,13 @@ An observer is called from the session's writer loop, so it must return at once 
 (copy a reference into a bounded queue, drop when it is full): the loop writes the file. What it
 receives is immutable (``bytes``, frozen records). An observer that raises is detached with a note;
 the recording goes on. The recorder knows nothing of what an observer does with it (no rerun here).
+
+Three hooks are optional (called only when an observer has them): ``status_part()`` (a short text
+for the status line), ``label`` (its name in the report's notes), ``on_position_packet`` (a VLP-16
+position packet, just written: the live correction's clock anchors) and ``on_end`` (the sources
+are closed and every received item written; the observer finishes, in bounded time, and what it
+hands to :meth:`~recorder.sources.session.RecordingSession.submit` until it returns is still
+written before the file closes).
 """
 
 from __future__ import annotations

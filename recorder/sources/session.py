@@ -43,7 +43,7 @@ from recorder.writer import DEVICE_INS, DEVICE_LIDAR, DriveWriter
 STREAM_LIDAR = "lidar"
 STREAM_POSITION = "position"
 STREAM_INS = "ins"
-_LIDAR, _POSITION, _INS_RAW, _INS_SOL, _WAKE = range(5)
+_LIDAR, _POSITION, _INS_RAW, _INS_SOL, _WAKE, _PRESCRIPTION = range(6)
 #: Put into the queue by :meth:`RecordingSession.stop`: the writer loop wakes at once. A timed
 #: ``SimpleQueue.get`` alone can wait forever once a signal interrupted it past its deadline
 #: (CPython recomputes a negative timeout as "no timeout"), so a stop must never rely on it.
@@ -179,6 +179,8 @@ class RecordingSession:
             self._close_sources()  # e.g. an unwritable output: release the bound ports
             raise
         self._start_ns = 0
+        self.prescriptions_written = 0
+        self.submitted_late = 0
         self.last_stats: lf.RecorderStats | None = None
         self.last_status: lf.RecorderStatus | None = None
         self._field = self._new_field(time.monotonic())
@@ -204,7 +206,20 @@ class RecordingSession:
         """An observer that raised: no longer called; the recording goes on (said in the report)."""
         if observer in self._observers:
             self._observers.remove(observer)
-            self._notes.append(f"live view stopped: {type(error).__name__}: {error}")
+            name = getattr(observer, "label", "live view")
+            self._notes.append(f"{name} stopped: {type(error).__name__}: {error}")
+
+    def submit(self, message: lf.PrescriptionMsg) -> None:
+        """Have the writer loop write ``message`` (``/prescription``, log time its ``sent_ns``).
+
+        For live consumers (the live correction): thread-safe and never blocking (one put into
+        the session's unbounded queue). Messages submitted until the observers' ``on_end`` hooks
+        have returned are written; later ones are counted in :attr:`submitted_late`.
+        """
+        if self.writer.closed:
+            self.submitted_late += 1
+            return
+        self._queue.put((_PRESCRIPTION, message.sent_ns, message))
 
     def written(self, stream: str) -> int:
         """Messages of ``stream`` (``lidar``, ``position``, ``ins``) written so far."""
@@ -260,6 +275,13 @@ class RecordingSession:
                     counter.written += 1
                     if not lidar:
                         field.on_position(payload)
+                        for o in observers:
+                            hook = getattr(o, "on_position_packet", None)  # optional
+                            if hook is not None:
+                                try:
+                                    hook(t, payload)
+                                except Exception as e:
+                                    self._detach(o, e)
                     elif observers:
                         for o in observers:
                             try:
@@ -268,6 +290,10 @@ class RecordingSession:
                                 self._detach(o, e)
                 elif outcome == "malformed":
                     counter.malformed += 1
+            elif kind == _PRESCRIPTION:
+                assert isinstance(payload, lf.PrescriptionMsg)
+                if w.write_prescription(t, payload):
+                    self.prescriptions_written += 1
             elif kind == _INS_RAW:
                 assert isinstance(payload, bytes)
                 w.write_ins_raw(t, payload, self.config.ins_protocol)
@@ -356,6 +382,10 @@ class RecordingSession:
             text += f" off {1e3 * ss.clock_offset_s:+.1f}ms" if ss.offset_valid else ""
             parts.append(text)
         parts.append(f"rot {s.rotations_written} {s.bytes_written / 1e6:.1f} MB")
+        for o in self._observers:  # optional: a live consumer's own counters (e.g. prescriptions)
+            part = getattr(o, "status_part", None)
+            if part is not None:
+                parts.append(part())
         warnings = status.warnings if status is not None else ()
         return one_line(f"{s.uptime_s:7.1f} s", warnings, parts, width=STATUS_LINE_MAX)
 
@@ -391,6 +421,9 @@ class RecordingSession:
             self._close_sources()
             while self._drain(0.0):
                 pass
+            self._end_observers()
+            while self._drain(0.0):
+                pass
             now_mono = time.monotonic()
             final = self._emit_stats(self.clock.now_ns(), now_mono - last_stats_mono)
             self.writer.close()
@@ -408,6 +441,18 @@ class RecordingSession:
             self.writer.last_error,
             tuple(notes),
         )
+
+    def _end_observers(self) -> None:
+        """The sources are closed and drained: each observer's optional ``on_end`` finishes its
+        work (bounded by the observer) and may still :meth:`submit` messages, written after it."""
+        for o in list(self._observers):
+            hook = getattr(o, "on_end", None)
+            if hook is None:
+                continue
+            try:
+                hook()
+            except Exception as e:
+                self._detach(o, e)
 
     def _emit_stats(self, now_ns: int, dt_s: float) -> lf.RecorderStats:
         s = self.stats(now_ns, dt_s)
