@@ -125,6 +125,14 @@ def cmd_record(a: argparse.Namespace) -> int:
         return _fail("record", e)
     if lidar is None and ins is None:
         return _fail("record", "nothing to record: give --lidar and/or --ins")
+    wants_correct = bool(getattr(a, "correct", False))  # the options exist under the canopycorr command
+    open_correct = getattr(a, "live_correct", None)  # set by the canopycorr command (replay.live_correct)
+    if wants_correct and open_correct is None:
+        return _fail("record", "--correct needs the canopycorr command")
+    if wants_correct and (lidar is None or ins is None):
+        return _fail("record", "--correct needs both --lidar and --ins")
+    if not wants_correct and getattr(a, "prescription", None) is not None:
+        return _fail("record", "--prescription needs --correct")
     wants_view = a.spawn or a.connect is not None or a.view_rrd is not None
     open_view = getattr(a, "live_view", None)  # set by the canopycorr command (replay.live_view)
     if wants_view and open_view is None:
@@ -139,15 +147,21 @@ def cmd_record(a: argparse.Namespace) -> int:
         compression=a.compression,
         site=a.site,
     )
+    correction = open_correct(a, cfg) if wants_correct and open_correct is not None else None
     view = open_view(a) if wants_view and open_view is not None else None  # before the ports are bound
     try:
         session = RecordingSession(cfg, status=None if a.quiet else default_status_stream())
     except (OSError, ValueError) as e:
         if view is not None:
             view.close()
+        if correction is not None:
+            correction.close()
         return _fail("record", e)
     if view is not None:
         session.add_observer(view)
+    if correction is not None:
+        correction.attach(session.clock.now_ns, session.submit)
+        session.add_observer(correction)
     STOP.closing(f"{cfg.out} (the MCAP summary; the file stays recoverable with info --repair)")
     STOP.on_stop(session.stop)  # wakes the writer loop at once; at once too if a signal came already
     try:
@@ -155,6 +169,8 @@ def cmd_record(a: argparse.Namespace) -> int:
     finally:
         if view is not None:
             view.close()
+        if correction is not None:
+            correction.close()
     st = report.stats
     print(f"wrote {report.path} ({report.seconds:.1f} s, {st.rotations_written} rotations)")
     for ss in st.streams:
@@ -166,6 +182,9 @@ def cmd_record(a: argparse.Namespace) -> int:
         print(f"  note: {note}")
     if view is not None:
         print(f"  {view.summary()}")
+    if correction is not None:
+        print("\n".join(f"  {line}" for line in correction.summary()))
+        print(f"  /prescription: {session.prescriptions_written} written")
     if report.write_errors:
         print(
             f"  WRITE ERRORS: {report.write_errors} ({report.last_error}); file readable up to the last flush"

@@ -20,6 +20,7 @@ from typing import Any
 from recorder.cli import HelpFormatter, add_version, exit_quickly, run_command
 from recorder.cli import register as register_recorder
 from recorder.stopping import STOP
+from replay.live_options import add_correct_options
 from replay.options import add_replay_options, given_options, replay_config
 from replay.raw_mode import DEFAULT_RAW, RAW_MODES, raw_rule
 
@@ -135,6 +136,13 @@ def _live_view(args: argparse.Namespace) -> Any:
     return live_view_from_args(args)
 
 
+def _live_correct(args: argparse.Namespace, record: Any) -> Any:
+    """``record --correct``'s live correction (replay.live_correct, loaded only when asked for)."""
+    from replay.live_correct import live_correction_from_args
+
+    return live_correction_from_args(args, record)
+
+
 def _command_of(argv: Sequence[str] | None) -> str | None:
     """The subcommand named in ``argv`` (the first word that is no option), if any."""
     words = list(sys.argv[1:] if argv is None else argv)
@@ -153,7 +161,8 @@ def build_parser(argv: Sequence[str] | None = ()) -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     register_recorder(sub)
-    sub.choices["record"].set_defaults(live_view=_live_view)
+    sub.choices["record"].set_defaults(live_view=_live_view, live_correct=_live_correct)
+    add_correct_options(sub.choices["record"])
     _mount_simulate(sub, full=_command_of(argv) == "simulate")
     from replay.batch.cli import register as register_batch  # light: the engines load when run
 

@@ -45,6 +45,7 @@ class ReplayConfig:
     keep_points: bool = False
     lookahead_spacings: float = 3.0
     ins_max_gap_s: float = DEFAULT_MAX_GAP_S  # longest INS gap a query may fall in (--ins-max-gap)
+    trees: bool = True  # False: no tree finding or pipeline, only the band stages (live correction)
 
     def __post_init__(self) -> None:
         bad = [m for m in self.models if m not in MODEL_NAMES]

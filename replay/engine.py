@@ -206,12 +206,14 @@ def run_replay(
             if n_scans % RELEASE_EVERY_SCANS == 0:
                 release_free_memory()
             n_points += scan.points.shape[0]
+            timeline = source.scan_timeline(timeline)  # a file's: the one built above; a live one grows
             if sink is not None:
                 sink.scan(scan, math.nan if timeline is None else scan_distance(timeline, scan))
             if timeline is not None:
                 band = band_scan(scan, info.mount, timeline, config)
                 if band is not None:
-                    dispatch(tracker.add(*band))
+                    if config.trees:
+                        dispatch(tracker.add(*band))
                     for stage in stages:
                         stage.add(band[0], timeline)
                 if pool is not None:
@@ -220,7 +222,8 @@ def run_replay(
             if progress is not None:
                 progress(n_scans, scan.points.shape[0])
         if timeline is not None:
-            dispatch(tracker.finish())
+            if config.trees:
+                dispatch(tracker.finish())
             for stage in stages:
                 stage.finish(timeline)
         if pool is not None:

@@ -133,6 +133,15 @@ class LidarDecoder:
         self._patch: int | None = None
         self.model: vd.Model | None = None
 
+    @property
+    def time_base(self) -> LidarTimeBase | None:
+        """How packet stamps become device time (None: receive time); a live stream updates it."""
+        return self._time_base
+
+    @time_base.setter
+    def time_base(self, base: LidarTimeBase | None) -> None:
+        self._time_base = base
+
     def _start(self, packets: list[bytes]) -> vd.StreamDecoder:
         choice = choose_model(packets, self._override)
         config = vd.Config()

@@ -67,7 +67,14 @@ class LiveTimeline:
         return len(self._t)
 
     def add(
-        self, t_s: float, roll_deg: float, pitch_deg: float, yaw_deg: float, lat: float, lon: float, alt: float
+        self,
+        t_s: float,
+        roll_deg: float,
+        pitch_deg: float,
+        yaw_deg: float,
+        lat: float,
+        lon: float,
+        alt: float,
     ) -> bool:
         """One sample; False (counted in :attr:`dropped`) when its time is not after the last one
         or a value is not finite."""
@@ -148,10 +155,13 @@ class LiveTimeline:
             t0, d0 = self._counted_t[-2], self._counted_d[-2]
         return (d1 - d0) / (t1 - t0) if t1 > t0 else 0.0
 
-    def settled_distance(self) -> tuple[float, float]:
-        """(time, distance) of the last counted sample: the newest final odometer reading."""
+    def odometer(self) -> tuple[float, float, FloatArray]:
+        """(time, distance, ENU position) of the last counted sample: the newest final reading."""
         self._place()
-        return self._counted_t[-1], self._counted_d[-1]
+        assert self._last_counted is not None, "no INS sample yet"
+        position = self._last_pos if self.min_step_m <= 0.0 else self._last_counted
+        assert position is not None
+        return self._counted_t[-1], self._counted_d[-1], position.copy()
 
     def newest(self, k: int = 2) -> tuple[FloatArray, FloatArray, FloatArray]:
         """The newest ``k`` samples: times (s), attitudes (k, 3) deg, ENU positions (k, 3)."""

@@ -12,7 +12,9 @@ engine serves a recorded drive and, later, a live one (the recorder's stream):
 - ``window_ns(window)``: a relative ``--start``/``--end`` as absolute log times;
 - ``scans(...)``: the decoded rotations in order, with device times;
 - ``truth_window()``: the lazy window over the truth poses the trees are scored against;
-- ``lidar_count()``: rotations to expect (None: unknown), for progress.
+- ``lidar_count()``: rotations to expect (None: unknown), for progress;
+- ``scan_timeline(built)``: the INS timeline for the scan just read: a file's is the one the
+  engine built from ``times()`` (``built``, the same for every scan), a live stream's grows.
 
 :class:`DriveSource` is the recorded drive: :meth:`DriveSource.open` opens the file once (summary,
 metadata, integrity) and keeps what it read in a frozen :class:`~replay.messages.DriveFile`
@@ -28,6 +30,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Protocol
 
+from canopycorr.timeline import InsTimeline
 from recorder import logformat as lf
 from recorder.devicetime import LidarTimeBase
 from recorder.reading import DriveReadError, drive_integrity, open_drive
@@ -71,6 +74,8 @@ class ScanSource(Protocol):
     def truth_window(self) -> TruthWindow | None: ...
 
     def lidar_count(self) -> int | None: ...
+
+    def scan_timeline(self, built: InsTimeline | None) -> InsTimeline | None: ...
 
 
 class DriveSource:
@@ -147,6 +152,10 @@ class DriveSource:
     def truth_window(self) -> TruthWindow | None:
         """A fresh lazy window over the truth poses; None on a drive without truth."""
         return TruthWindow(self.file) if self.simulated else None
+
+    def scan_timeline(self, built: InsTimeline | None) -> InsTimeline | None:
+        """The timeline built from all the drive's INS samples, for every scan."""
+        return built
 
     def lidar_count(self) -> int | None:
         """Rotations in the file from the summary (None in recover mode)."""
