@@ -62,7 +62,8 @@ def encode_prescription(msg: PrescriptionMsg, frame_id: str = "") -> bytes:
     out.pack(F64, 8, float(msg.pose_age_ms))
     for values in (msg.z_min_m, msg.z_max_m, msg.rate_pct, msg.density_pts_m2):
         out.pack(U32, 4, len(values))
-        out.f64s(values)
+        if values:  # an empty sequence has no element to align (as the ROS 2 serializer)
+            out.f64s(values)
     return out.done()
 
 
@@ -78,5 +79,5 @@ def decode_prescription(data: bytes) -> PrescriptionMsg:
     arrays = []
     for name in ("z_min_m", "z_max_m", "rate_pct", "density_pts_m2"):
         (n,) = r.unpack(U32, 4, f"{name}.length")
-        arrays.append(tuple(r.f64s(n, name)))
+        arrays.append(tuple(r.f64s(n, name)) if n else ())
     return PrescriptionMsg(stamp_ns, start, end, distance, model, index, arrive, sent, lead, age, *arrays)

@@ -369,7 +369,9 @@ class RecordingSession:
             streams=tuple(streams),
         )
 
-    def status_line(self, s: lf.RecorderStats, status: lf.RecorderStatus | None = None) -> str:
+    def status_line(
+        self, s: lf.RecorderStats, status: lf.RecorderStatus | None = None, extra: Sequence[str] = ()
+    ) -> str:
         """One line, most important first (a cut drops the tail): uptime, warnings, write errors, the
         field state, per-stream rates (drops, malformed, disconnects when any; clock offsets), the file."""
         parts = [f"WRITE ERRORS {s.write_errors}" if s.write_errors else ""]
@@ -382,10 +384,7 @@ class RecordingSession:
             text += f" off {1e3 * ss.clock_offset_s:+.1f}ms" if ss.offset_valid else ""
             parts.append(text)
         parts.append(f"rot {s.rotations_written} {s.bytes_written / 1e6:.1f} MB")
-        for o in self._observers:  # optional: a live consumer's own counters (e.g. prescriptions)
-            part = getattr(o, "status_part", None)
-            if part is not None:
-                parts.append(part())
+        parts.extend(extra)  # the observers' own counters (e.g. the live correction's)
         warnings = status.warnings if status is not None else ()
         return one_line(f"{s.uptime_s:7.1f} s", warnings, parts, width=STATUS_LINE_MAX)
 
@@ -468,7 +467,8 @@ class RecordingSession:
         self.last_stats, self.last_status = s, status
         if self._status is not None:
             width = shutil.get_terminal_size((STATUS_LINE_WIDTH + 1, 24)).columns - 1
-            self._status.write("\r" + one_line_fit(self.status_line(s, status), width))
+            extra = [part() for o in self._observers if (part := getattr(o, "status_part", None))]
+            self._status.write("\r" + one_line_fit(self.status_line(s, status, extra), width))
             self._status.flush()
         snapshot = StatusSnapshot(s, status)
         for o in list(self._observers):
