@@ -36,6 +36,7 @@ from replay.live_timeline import LiveTimeline
 from replay.prescribe import PrescriptionConfig
 from replay.prescription_options import prescription_config_from_args
 from replay.prescription_sender import SendScheduler, UdpSender, parse_target
+from replay.prescription_stage import mount_height
 
 #: Seconds the end waits for the engine to finish the last scans.
 END_TIMEOUT_S = 20.0
@@ -60,10 +61,11 @@ class LiveCorrection:
             parse_target(settings.target)
         if record.lidar is None or record.ins is None:
             raise ReplayInputError("record --correct needs both --lidar and --ins")
-        self.settings = settings
         self.feed = LiveFeed()
         self.timeline = LiveTimeline(max_gap_s=ReplayConfig().ins_max_gap_s)
         self.source = LiveSource(self.feed, record, timeline=self.timeline)
+        height = mount_height(self.source.info)  # as the offline twin takes it from the drive
+        self.settings = replace(settings, prescription=replace(settings.prescription, mount_height_m=height))
         self.sender = UdpSender(settings.target) if settings.target else None
         # the writer loop calls these directly: no extra frame per packet
         self.on_lidar_packet = self.feed.on_lidar_packet
@@ -145,7 +147,7 @@ class LiveCorrection:
             age = percentiles(c.pose_age_ms)
             lines.append(
                 f"live correction ({self.settings.model}): {c.total} prescriptions ({per}; {c.empty} empty), "
-                f"{c.late} late (lead < {1e3 * c.lead_s:g} ms)"
+                f"{c.late} late (lead < {1e3 * c.lead_s:g} ms), {c.unsent} not yet due at the end (not sent)"
             )
             lines.append(
                 f"  lead_ms p50/p99/max {lead[0]:.1f}/{lead[1]:.1f}/{lead[2]:.1f}, "

@@ -15,8 +15,10 @@ when to close its valves) and every nozzle distance ``d``:
    computes the prescription (:func:`replay.prescribe.prescribe_slice`), stamps ``sent_ns``,
    sends the datagram and hands the record to the recording session (``/prescription``).
 
-If the vehicle slowed so the arrival moved later, the job waits again; a prescription that cannot
-make its lead is sent at once and counted late. Closing sends everything still waiting.
+A job looks again half way to its due time until it is near, so a change of speed is seen in
+time; a prescription that cannot make its lead is sent at once and counted late. While the INS
+is silent (:data:`INS_SILENT_S`) or the vehicle stands, a job waits. When the recording ends,
+the prescriptions not yet due are not sent (no pose will come for them): counted as ``unsent``.
 """
 
 from __future__ import annotations
@@ -36,22 +38,24 @@ from replay.live_feed import LiveFeed
 from replay.live_timeline import LiveTimeline
 from replay.prescribe import PrescriptionConfig, prescribe_slice
 from replay.prescription_sender import SendScheduler, UdpSender, datagram
+from replay.prescription_stage import CANOPY_MARGIN_M
 from replay.slices import SliceAccumulator, SliceCloud
 
 #: Sent this long (s) before the lead is due, for the wake-up and the work of sending.
 SEND_MARGIN_S = 0.050
 #: The pose is extrapolated from the newest INS sample and the one this long (s) before it.
 PREDICT_SPAN_S = 0.2
-#: A job first runs this long (s) before its due time, predicts the arrival again from the newest
-#: samples and waits for the exact due time (within :data:`WAKE_TOLERANCE_S`), then sends.
+#: A job looks at the newest samples half way to its predicted due time, again and again until
+#: the due time is within this long (s); then it waits for it exactly (within
+#: :data:`WAKE_TOLERANCE_S`), predicts once more and sends.
 PREPARE_S = 0.050
 WAKE_TOLERANCE_S = 0.001
 #: Below this speed (m/s) no arrival is predicted: the job looks again after :data:`RETRY_S`.
 MIN_SPEED_MPS = 0.1
 RETRY_S = 0.02
-#: With no INS sample for this long (s) no prescription is sent (it waits for the INS); those
-#: still waiting when the recording ends are not sent and are counted (``unsent``).
-INS_SILENT_S = 0.25
+#: With no INS sample for this long (s, five samples at 50 Hz) no prescription is sent: it waits
+#: for the INS (a pose older than this is no pose to spray by).
+INS_SILENT_S = 0.1
 #: Live, a slice is complete once the sensor is this far (m) past its end. Band points reach at
 #: most about 0.8 m behind the earliest point of their scan (simulated site3); the offline twin
 #: waits 2 m, so live slices hold the same points while the nozzle at 2.44 m still has ~0.9 s.
@@ -112,7 +116,9 @@ class LivePrescriber:
         self.scheduler = scheduler
         self.sender = sender
         self.submit = submit
-        self.accumulator = SliceAccumulator(config.slice_m, reach_m=reach_m)
+        lowest = min(s.z_min_m for s in config.sections)  # the offline twin's canopy cut
+        floor = lowest - config.mount_height_m - CANOPY_MARGIN_M
+        self.accumulator = SliceAccumulator(config.slice_m, reach_m=reach_m, min_z_m=floor)
         self.counts = LiveCounts(config.lead_s)
         self._odometer: Odometer | None = None
         self._next_index: int | None = None
@@ -140,9 +146,9 @@ class LivePrescriber:
         start = cloud.index if self._next_index is None else self._next_index
         for index in range(start, cloud.index + 1):
             slice_ = cloud if index == cloud.index else SliceCloud(index, *self._span(index), ())
+            now = self.clock()
             for d in self.config.distances_m:
-                first = self._due_ns(slice_.row_start_m + d) - round(PREPARE_S * _NS)
-                self.scheduler.at(first, self._job(slice_, d))
+                self.scheduler.at(next_look(now, self._due_ns(slice_.row_start_m + d)), self._job(slice_, d))
         self._next_index = max(cloud.index + 1, start)
 
     def _span(self, index: int) -> tuple[float, float]:
@@ -200,21 +206,22 @@ class LivePrescriber:
     # --- the sender's side ---------------------------------------------------------------------------
     def _job(self, cloud: SliceCloud, distance_m: float) -> Callable[[bool], int | None]:
         def run(final: bool) -> int | None:
+            if final:  # the recording ended before this one was due
+                self.counts.unsent += 1
+                return None
             now = self.clock()
             retry = now + round(RETRY_S * _NS)
             samples = self.newest_samples()
             if samples is None or now - self.host_ns(float(samples[0][-1])) > INS_SILENT_S * _NS:
-                self.counts.unsent += final
-                return None if final else retry  # no fresh INS: wait for it
+                return retry  # no fresh INS: wait for it
             t, rot, pos = samples
             t_arrive = self.arrival_s(cloud.row_start_m + distance_m, float(t[-1]), pos[-1])
             if t_arrive is None:  # standing
-                self.counts.unsent += final
-                return None if final else retry
+                return retry
             due = self.host_ns(t_arrive) - round((self.config.lead_s + SEND_MARGIN_S) * _NS)
-            if not final and due > now + round(WAKE_TOLERANCE_S * _NS):
+            if due > now + round(WAKE_TOLERANCE_S * _NS):
                 self.counts.waited_again += 1
-                return due  # not yet: wake at the due time of the newest prediction
+                return next_look(now, due)  # not yet: look again, at the due time at the latest
             pose = predict_pose(t, rot, pos, t_arrive)
             presc = prescribe_slice(
                 cloud, distance_m, self.model, pose, t_arrive, self.config, pose_time_s=float(t[-1])
@@ -256,6 +263,16 @@ class LivePrescriber:
         c.lead_ms.append(msg.lead_ms)
         c.pose_age_ms.append(msg.pose_age_ms)
         c.compute_ms.append((sent_ns - decided_ns) / 1e6)
+
+
+def next_look(now_ns: int, due_ns: int) -> int:
+    """When a job looks again: at its due time once that is within :data:`PREPARE_S`, else half
+    way there (at least :data:`PREPARE_S` on), so a change of speed is seen in time."""
+    ahead = due_ns - now_ns
+    prepare = round(PREPARE_S * _NS)
+    if ahead <= prepare:
+        return due_ns
+    return now_ns + max(prepare, ahead // 2)
 
 
 def percentiles(values: list[float]) -> tuple[float, float, float]:

@@ -16,6 +16,7 @@ from canopycorr.timeline import InsTimeline
 from replay.band import BandScan
 from replay.cli import EXIT_OK, main
 from replay.engine import ReplayConfig, run_replay
+from replay.prescribe import PrescriptionConfig
 from replay.prescription_out import (
     PRESCRIPTION_COLUMNS,
     PRESCRIPTION_TABLE,
@@ -23,7 +24,6 @@ from replay.prescription_out import (
     prescriptions_of,
     read_prescriptions,
 )
-from replay.prescribe import PrescriptionConfig
 from replay.prescription_stage import PrescriptionStage
 
 MODELS = ("none", "rigid", "so3")

@@ -220,11 +220,16 @@ def test_a_slice_too_close_is_sent_at_once_and_counted_late(stream):
     assert p.counts.late == 1 and p.counts.total == 1
 
 
-def test_the_empty_slices_between_two_full_ones_are_sent_too(stream):
+def test_the_empty_slices_between_two_full_ones_are_sent_too_and_those_not_due_at_the_end_are_not(stream):
     sent: list[lf.PrescriptionMsg] = []
     p, sched = prescriber(stream, sent)
-    first = math.floor((stream.distance_at(time.time_ns()) - 2.44) / 0.25) + 8
+    first = math.floor((stream.distance_at(time.time_ns() + 300_000_000) - 2.44) / 0.25)
     p._schedule(SliceCloud(first, first * 0.25, (first + 1) * 0.25, ()))
     p._schedule(SliceCloud(first + 3, (first + 3) * 0.25, (first + 4) * 0.25, ()))
-    assert sched.close()  # everything now (final)
+    p._schedule(SliceCloud(first + 40, (first + 40) * 0.25, (first + 41) * 0.25, ()))  # 8 s away
+    deadline = time.monotonic() + 5
+    while len(sent) < 4 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert sched.close()
     assert sorted(m.slice_index for m in sent) == [first, first + 1, first + 2, first + 3]
+    assert p.counts.unsent == 37 and p.counts.late == 0  # the 37 slices up to first + 40 were not due
