@@ -87,7 +87,8 @@ class TwinMatch:
         return (
             f"offline twin: {self.paired} of {self.live} live prescriptions paired ({self.live_only} "
             f"without a twin, {self.after_ins} arriving after the last INS sample), "
-            f"{self.sections_equal} of {self.sections} sections at the same rate ({100 * self.equal_share:.1f} %)"
+            f"{self.sections_equal} of {self.sections} sections at the same rate "
+            f"({100 * self.equal_share:.1f} %)"
         )
 
 

@@ -85,7 +85,7 @@ def test_section_arrays_of_different_lengths_are_refused():
 
 def test_a_truncated_prescription_names_the_field():
     data = lf.encode_prescription(message())
-    with pytest.raises(lf.LogFormatError, match="rate_pct|z_max_m|density"):
+    with pytest.raises(lf.LogFormatError, match=r"rate_pct|z_max_m|density"):
         lf.decode_prescription(data[:-20])
 
 

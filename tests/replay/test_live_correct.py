@@ -87,8 +87,8 @@ def test_live_prescriptions_arrive_in_time_are_in_the_file_and_match_the_offline
     assert session.lidar is not None and session.position is not None
     assert session.lidar.received == sent and session.written("lidar") == sent
     assert session.lidar.kernel_dropped == 0 and session.position.kernel_dropped == 0
-    with open_drive(out) as d:
-        packets = sum(len(m.data) > 0 for m in d.messages(["/velodyne_packets"]))
+    with open_drive(out) as drive:
+        packets = sum(len(m.data) > 0 for m in drive.messages(["/velodyne_packets"]))
     assert packets == session.writer.rotations_written
 
     # the offline twin of the recorded drive: the same slices, the same rates (live predicts the pose)
