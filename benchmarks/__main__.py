@@ -20,6 +20,7 @@ BENCHMARKS = (
     "rrd",
     "startup",
     "live_twin",
+    "live_correct",
     "batch",
 )
 

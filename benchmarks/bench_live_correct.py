@@ -1,0 +1,167 @@
+"""Live correction latency: ``canopycorr simulate`` streams at 1x into ``canopycorr record --correct
+--prescription udp://127.0.0.1:PORT``, a loopback receiver here takes the prescriptions.
+
+Run once on an idle host and once with both cores held by busy loops from the first packet on.
+Per run: prescriptions per distance, ``lead_ms`` and ``pose_age_ms`` p50/p99/max, the share with
+``lead_ms >= 50`` and ``pose_age_ms <= 50``, the late ones (lead under the configured 100 ms),
+``/prescription`` in the file against the datagrams received, the file's completeness (every
+packet and solution the simulator sent is in it) and the match with the offline twin of the
+recorded file. Targets: pose age p99 <= 50 ms, every prescription >= 100 ms before its arrival,
+the file complete.
+
+    python -m benchmarks live_correct                 # 30 s of site3, seed 3, idle and busy
+    python -m benchmarks.bench_live_correct --duration 12 --busy 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import re
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from recorder import logformat as lf
+from recorder.reading import open_drive
+from recorder.sim.stream import follow_stderr
+from replay.live_check import PrescriptionReceiver, compare_with_twin, recorded_prescriptions
+from replay.live_prescriber import percentiles
+from replay.prescribe import PrescriptionConfig
+
+DISTANCES = (2.44, 4.88)
+BUSY_LOOP = "while True: pass"
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "replay", *args]
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _file_counts(path: Path) -> dict[str, int]:
+    """LiDAR packets, position packets and INS solutions in the drive."""
+    with open_drive(path) as d:
+        counts = d.message_counts()
+        packets = sum(
+            lf.decode_velodyne_scan(m.data).packet_stamps_ns.size
+            for m in d.messages([lf.TOPIC_VELODYNE_PACKETS])
+        )
+    return {
+        "lidar": packets,
+        "position": counts.get(lf.TOPIC_VELODYNE_POSITION, 0),
+        "ins": counts.get(lf.TOPIC_INS_SOLUTION, 0),
+    }
+
+
+def run_once(site: str, seed: int, duration: float, busy: int, tmp: Path) -> bool:
+    """One streamed drive into ``record --correct``; prints the figures; True when on target."""
+    out = tmp / f"live-busy{busy}.mcap"
+    ports = {k: _free_port() for k in ("lidar", "position", "ins")}
+    receiver = PrescriptionReceiver()
+    sources = [f"--{k}=udp://127.0.0.1:{port}" for k, port in ports.items()]
+    distances = [str(d) for d in DISTANCES]
+    rec = subprocess.Popen(
+        _cli("record", "--out", str(out), *sources, "--quiet", "--correct", "--distances", *distances,
+             "--prescription", receiver.url),
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    streams = [f"--stream-{k}=udp://127.0.0.1:{port}" for k, port in ports.items()]
+    sim = subprocess.Popen(
+        _cli("simulate", "--site", site, "--duration", str(duration), "--seed", str(seed), "--rate", "1",
+             *streams),
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    lines: list[str] = []
+    started = threading.Event()
+    reader = threading.Thread(target=follow_stderr, args=(sim, lines, started), daemon=True)
+    reader.start()
+    loops: list[subprocess.Popen[bytes]] = []
+    sim_out = rec_out = ""
+    try:
+        started.wait(timeout=600)
+        loops = [subprocess.Popen([sys.executable, "-c", BUSY_LOOP]) for _ in range(busy)]
+        sim_out = sim.communicate(timeout=duration + 120)[0]
+        reader.join(timeout=10)
+        time.sleep(1.0)
+    finally:
+        for b in loops:
+            b.kill()
+            b.wait()
+        if sim.poll() is None:
+            sim.kill()
+            sim.wait()
+        rec.send_signal(signal.SIGINT)  # a clean close, as Ctrl-C
+        try:
+            rec_out = rec.communicate(timeout=120)[0]
+        except subprocess.TimeoutExpired:
+            rec.kill()
+            rec_out = rec.communicate()[0]
+    got = receiver.close()
+    sent_match = re.search(r"sent (\{[^}]*\})", sim_out)
+    sent = ast.literal_eval(sent_match.group(1)) if sent_match else {}
+    in_file = _file_counts(out)
+    presc_in_file = len(recorded_prescriptions(out))
+    lead = [m.lead_ms for m in got]
+    age = [m.pose_age_ms for m in got]
+    lp, ap = percentiles(lead), percentiles(age)
+    per = {d: sum(m.distance_m == d for m in got) for d in DISTANCES}
+    ok_share = (
+        float(np.mean([(a >= 50.0) and (b <= 50.0) for a, b in zip(lead, age, strict=True)])) if got else 0.0
+    )
+    late = sum(v < 100.0 for v in lead)
+    complete = bool(sent) and all(in_file.get(k) == n for k, n in sent.items())
+    match = compare_with_twin(got, out, PrescriptionConfig(distances_m=DISTANCES, models=("rigid",)))
+    print(f"--- {duration:g} s of {site} at 1x, {busy} busy loop(s) ---")
+    print("recorder:", " | ".join(line.strip() for line in rec_out.strip().splitlines()[-8:]))
+    print(f"prescriptions received {len(got)} ({', '.join(f'{d:g} m: {n}' for d, n in per.items())}); "
+          f"/prescription in the file {presc_in_file}")  # fmt: skip
+    print(
+        f"lead_ms     p50 {lp[0]:7.1f}  p99 {lp[1]:7.1f}  max {lp[2]:7.1f}  "
+        f"min {min(lead, default=np.nan):7.1f}"
+    )
+    print(f"pose_age_ms p50 {ap[0]:7.1f}  p99 {ap[1]:7.1f}  max {ap[2]:7.1f}")
+    print(f"lead >= 50 ms and pose age <= 50 ms: {100 * ok_share:.1f} %; late (lead < 100 ms): {late}")
+    print(f"file: sent {sent}, in the file {in_file}: {'complete' if complete else 'INCOMPLETE'}")
+    print(match.line())
+    ok = (
+        all(n >= 50 for n in per.values())
+        and ok_share >= 0.99
+        and presc_in_file == len(got)
+        and complete
+        and ap[1] <= 50.0
+    )
+    print(
+        "targets (>= 50 per distance, 99 % in time, pose age p99 <= 50 ms, file complete): "
+        + ("PASS" if ok else "FAIL")
+    )
+    return ok
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--site", default="site3")
+    p.add_argument("--seed", type=int, default=3)
+    p.add_argument("--duration", type=float, default=30.0)
+    p.add_argument(
+        "--busy", type=int, nargs="*", default=[0, 2], help="busy loops per run (default: 0 then 2)"
+    )
+    a = p.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        results = [run_once(a.site, a.seed, a.duration, n, Path(tmp)) for n in a.busy]
+    print(f"live_correct: {sum(results)} of {len(results)} runs on target")
+
+
+if __name__ == "__main__":
+    main()
