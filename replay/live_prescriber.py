@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from canopycorr.correction import MODEL_RIGID, Pose
 from canopycorr.frames import attitude_to_matrix
 from canopycorr.prescription import Prescription, predict_pose
 from canopycorr.timeline import InsTimeline
@@ -39,7 +40,7 @@ from replay.live_timeline import LiveTimeline
 from replay.prescribe import PrescriptionConfig, prescribe_slice
 from replay.prescription_sender import SendScheduler, UdpSender, datagram
 from replay.prescription_stage import CANOPY_MARGIN_M
-from replay.slices import SliceAccumulator, SliceCloud
+from replay.slices import SliceAccumulator, SliceCloud, SlicePart
 
 #: Sent this long (s) before the lead is due, for the wake-up and the work of sending.
 SEND_MARGIN_S = 0.050
@@ -50,6 +51,11 @@ PREDICT_SPAN_S = 0.2
 #: :data:`WAKE_TOLERANCE_S`), predicts once more and sends.
 PREPARE_S = 0.050
 WAKE_TOLERANCE_S = 0.001
+#: At the due time a pose older than :data:`POSE_FRESH_S` waits for the next INS sample (50 Hz),
+#: polling every :data:`POSE_POLL_S`, at most :data:`POSE_WAIT_S` (within the send margin).
+POSE_FRESH_S = 0.015
+POSE_WAIT_S = 0.025
+POSE_POLL_S = 0.002
 #: Below this speed (m/s) no arrival is predicted: the job looks again after :data:`RETRY_S`.
 MIN_SPEED_MPS = 0.1
 RETRY_S = 0.02
@@ -143,6 +149,7 @@ class LivePrescriber:
 
     def _schedule(self, cloud: SliceCloud) -> None:
         """The slice and the empty ones before it since the last; each nozzle's send scheduled."""
+        cloud = in_world(cloud) if self.model == MODEL_RIGID else cloud
         start = cloud.index if self._next_index is None else self._next_index
         for index in range(start, cloud.index + 1):
             slice_ = cloud if index == cloud.index else SliceCloud(index, *self._span(index), ())
@@ -222,6 +229,9 @@ class LivePrescriber:
             if due > now + round(WAKE_TOLERANCE_S * _NS):
                 self.counts.waited_again += 1
                 return next_look(now, due)  # not yet: look again, at the due time at the latest
+            wait_until = due + round(POSE_WAIT_S * _NS)
+            if now - self.host_ns(float(t[-1])) > POSE_FRESH_S * _NS and now < wait_until:
+                return min(wait_until, now + round(POSE_POLL_S * _NS))  # the next INS sample is near
             pose = predict_pose(t, rot, pos, t_arrive)
             presc = prescribe_slice(
                 cloud, distance_m, self.model, pose, t_arrive, self.config, pose_time_s=float(t[-1])
@@ -263,6 +273,24 @@ class LivePrescriber:
         c.lead_ms.append(msg.lead_ms)
         c.pose_age_ms.append(msg.pose_age_ms)
         c.compute_ms.append((sent_ns - decided_ns) / 1e6)
+
+
+def in_world(cloud: SliceCloud) -> SliceCloud:
+    """The slice's parts as one, in world coordinates (ENU) with an identity sensing pose.
+
+    For the rigid model this is the same correction (``nozzle_T_world @ world_T_body_sense @ p``)
+    with one transform at sending instead of one per scan: done once, when the slice completes,
+    it keeps the work at sending (and so the pose's age) small. Not for ``none``, ``so3`` or
+    ``paper``, which use the sensing attitude itself.
+    """
+    if len(cloud.parts) == 0:
+        return cloud
+    world = np.concatenate(
+        [p.points_body @ p.pose_sense.rotation.T + p.pose_sense.translation for p in cloud.parts]
+    )
+    times = np.concatenate([p.times_s for p in cloud.parts])
+    part = SlicePart(Pose(cloud.parts[0].pose_sense.time_s), world, times)
+    return SliceCloud(cloud.index, cloud.row_start_m, cloud.row_end_m, (part,))
 
 
 def next_look(now_ns: int, due_ns: int) -> int:
