@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import os
 import re
 import signal
 import socket
@@ -67,6 +68,7 @@ def _file_counts(path: Path) -> dict[str, int]:
 
 def run_once(site: str, seed: int, duration: float, busy: int, tmp: Path) -> bool:
     """One streamed drive into ``record --correct``; prints the figures; True when on target."""
+    load = os.getloadavg()[0]  # the host is shared: say how busy it was before this run
     out = tmp / f"live-busy{busy}.mcap"
     ports = {k: _free_port() for k in ("lidar", "position", "ins")}
     receiver = PrescriptionReceiver()
@@ -123,7 +125,13 @@ def run_once(site: str, seed: int, duration: float, busy: int, tmp: Path) -> boo
     late = sum(v < 100.0 for v in lead)
     complete = bool(sent) and all(in_file.get(k) == n for k, n in sent.items())
     match = compare_with_twin(got, out, PrescriptionConfig(distances_m=DISTANCES, models=("rigid",)))
-    print(f"--- {duration:g} s of {site} at 1x, {busy} busy loop(s) ---")
+    print(f"--- {duration:g} s of {site} at 1x, {busy} busy loop(s); load average {load:.1f} before ---")
+    behind = [line.strip() for line in lines if "behind real time" in line]
+    paced = re.search(r"in ([\d.]+) s \(drive ([\d.]+) s", sim_out)
+    print(
+        f"simulator: {paced.group(0) if paced else sim_out.strip()[-200:]}; "
+        f"{len(behind)} lapse(s) behind real time{': ' + behind[0] if behind else ''}"
+    )
     print("recorder:", " | ".join(line.strip() for line in rec_out.strip().splitlines()[-8:]))
     print(f"prescriptions received {len(got)} ({', '.join(f'{d:g} m: {n}' for d, n in per.items())}); "
           f"/prescription in the file {presc_in_file}")  # fmt: skip

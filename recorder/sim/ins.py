@@ -26,6 +26,10 @@ from recorder.sim.vehicle import Drive
 FloatArray = NDArray[np.float64]
 STATUS_OK = 0
 RTK_FIXED = 4
+#: OPVT GNSS info (block 0x36) of a converged RTK fix: info 1 position type 5 (RTK narrow-int,
+#: i.e. fixed), info 2 bits 0-1 = 0 (solution computed), as recorder.fieldstatus reads them.
+SIM_GNSS_INFO1 = 0x05
+SIM_GNSS_INFO2 = 0x1C
 _G = 9.80665
 
 
@@ -109,6 +113,9 @@ def simulate_ins(
                 gyro_dps=(float(gyro[0]), float(gyro[1]), float(gyro[2])),
                 accel_g=(float(accel[0]), float(accel[1]), float(accel[2])),
                 new_gps=1 if k % max(1, round(config.ins_rate_hz / 10)) == 0 else 0,
+                # GNSS info 1 type 5 (RTK narrow-int: fixed), info 2 solution computed (bits 0-1 = 0)
+                gnss_info1=SIM_GNSS_INFO1,
+                gnss_info2=SIM_GNSS_INFO2,
             )
             payload = encode_opvt(sol, extras)
         else:
