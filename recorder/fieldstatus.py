@@ -22,8 +22,10 @@ distance between the last two positions over their device time.
 from __future__ import annotations
 
 import math
+import re
 import shutil
 from collections import deque
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 from recorder import logformat as lf
@@ -247,3 +249,17 @@ def one_line_fit(line: str, width: int) -> str:
     """``line`` cut (``...``) or padded to exactly ``width`` characters (it overwrites the last)."""
     width = max(width, 20)
     return line.ljust(width) if len(line) <= width else line[: width - 3] + "..."
+
+
+_COUNTS = re.compile(r"[0-9.]+")
+
+
+def warning_summary(seconds: Iterable[Sequence[str]]) -> tuple[str, ...]:
+    """The warnings of a recording's ``/recorder/status`` seconds, each once as first said, with
+    the seconds it was said: a count that only grows (``lidar silent 3 s`` -> ``4 s``) is one."""
+    seen: dict[str, tuple[str, int]] = {}
+    for warnings in seconds:
+        for w in warnings:
+            first, n = seen.get(_COUNTS.sub("#", w), (w, 0))
+            seen[_COUNTS.sub("#", w)] = (first, n + 1)
+    return tuple(f"{first} ({n} s)" for first, n in seen.values())

@@ -33,6 +33,7 @@ from recorder.devicetime import (
     position_device_time,
     resolve_ms_of_week_array,
 )
+from recorder.fieldstatus import warning_summary
 from recorder.reading import DamagedDriveError, Drive, DriveMessage, DriveReadError, open_drive
 
 _DEVICE_STAMPED = {lf.TOPIC_VELODYNE_POSITION, lf.TOPIC_INS_SOLUTION, lf.TOPIC_INS_IMU, lf.TOPIC_INS_FIX}
@@ -102,6 +103,8 @@ class DriveInfo:
     """One line per damaged chunk or record (offset, why, time span lost), in file order."""
     data_crc_ok: bool | None = None
     """The data-section CRC check: None when the file stores none."""
+    status_warnings: tuple[str, ...] = ()
+    """The live recording's warnings (``/recorder/status``): each once, with the seconds it lasted."""
 
     @property
     def intact(self) -> bool:
@@ -148,6 +151,7 @@ class _Tally:
     lidar_rx: list[int] = field(default_factory=list)
     anchors: AnchorCollector = field(default_factory=AnchorCollector)
     ins_ms: list[int] = field(default_factory=list)
+    status_warnings: list[tuple[str, ...]] = field(default_factory=list)
 
     def add(self, m: DriveMessage) -> lf.RecorderStats | None:
         """Count one message in; the decoded stats when it is a stats message."""
@@ -172,9 +176,15 @@ class _Tally:
             self.receive.setdefault(m.topic, []).append(m.log_time_ns)
         else:
             self.receive.setdefault(m.topic, []).append(m.log_time_ns)
+        if m.topic == lf.TOPIC_RECORDER_STATUS:
+            self.status_warnings.append(lf.decode_recorder_status(m.data).warnings)
         if m.topic == lf.TOPIC_RECORDER_STATS:
             return lf.decode_recorder_stats(m.data)
         return None
+
+    def warning_lines(self) -> tuple[str, ...]:
+        """Each status warning as first said, with the seconds it was said."""
+        return warning_summary(self.status_warnings)
 
     def lidar_base(self) -> LidarTimeBase:
         """GPS anchors when the position packets carry them, else the stamps near the receive time."""
@@ -330,6 +340,7 @@ def drive_info(path: str | Path, *, gap_factor: float = 3.0, recover: bool | Non
         tuple(warnings),
         tuple(damage),
         crc_ok,
+        tally.warning_lines(),
     )
 
 
@@ -405,6 +416,8 @@ def format_info(info: DriveInfo) -> str:
             f"(the fastest 5 % within {c.delivery_spread_s * 1e3:.1f} ms)"
         )
     lines += [f"  {w}" for w in info.warnings]
+    if info.status_warnings:
+        lines.append(f"  recorder warnings: {'; '.join(info.status_warnings)}")
     if info.last_stats is not None:
         st = info.last_stats
         lines.append(

@@ -26,6 +26,7 @@ from recorder.devicetime import (
     lidar_time_base,
     position_anchors,
 )
+from recorder.fieldstatus import warning_summary
 from replay.errors import NoInsError, ReplayInputError
 from replay.ins import InsSamples, read_ins
 from replay.messages import DriveFile, DriveLike, drive_file
@@ -73,6 +74,17 @@ def read_data_stamps(drive: DriveFile) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(toh, dtype=np.int64), stamps
 
 
+def recorder_warnings(drive: DriveFile) -> tuple[str, ...]:
+    """What a live recording's status line warned about (``/recorder/status``), each once."""
+    seconds = []
+    for raw in drive.messages([lf.TOPIC_RECORDER_STATUS]):
+        try:
+            seconds.append(lf.decode_recorder_status(raw.data).warnings)
+        except lf.LogFormatError:
+            continue
+    return warning_summary(seconds)
+
+
 def drive_times(drive: DriveLike, *, recover: bool = False) -> DriveTimes:
     """Resolve the drive's device times (see the module docstring); ``recover`` is used only
     when ``drive`` is a path."""
@@ -108,6 +120,9 @@ def drive_times(drive: DriveLike, *, recover: bool = False) -> DriveTimes:
                 f"(offset {base.free_offset_ns / _NS:+.3f} s; delivery spread "
                 f"{base.uncertainty_s * 1e3:.2f} ms, plus the links' unknown fixed latencies)"
             )
+    warned = recorder_warnings(f)
+    if warned:
+        notes.append(f"the recorder warned while recording: {'; '.join(warned)}")
     if ins is None:
         notes.append(NO_INS_NOTE)
     elif lidar_range is not None:

@@ -137,3 +137,23 @@ def test_an_observer_ending_after_the_sources_still_gets_its_messages_written(tm
     assert session.prescriptions_written == 5
     with open_drive(out) as d:
         assert d.message_counts()[lf.TOPIC_PRESCRIPTION] == 5
+
+
+def test_info_lists_the_recorders_warnings_once_each_with_their_seconds(tmp_path):
+    from recorder.info import drive_info, format_info
+    from recorder.writer import DriveWriter
+
+    out = tmp_path / "drive.mcap"
+    with DriveWriter(out) as w:
+        for k, warnings in enumerate(
+            [(), ("lidar silent 2 s",), ("lidar silent 3 s", "PPS lock lost (synchronizing)"), ()]
+        ):
+            w.write_status(
+                1_000_000_000 * (k + 1), lf.RecorderStatus(1_000_000_000 * (k + 1), warnings=warnings)
+            )
+        w.write_prescription(5_000_000_000, message())
+    info = drive_info(out)
+    assert info.status_warnings == ("lidar silent 2 s (2 s)", "PPS lock lost (synchronizing) (1 s)")
+    text = format_info(info)
+    assert "recorder warnings: lidar silent 2 s (2 s); PPS lock lost (synchronizing) (1 s)" in text
+    assert "/prescription" in text and "canopycorr_msgs/msg/Prescription" in text

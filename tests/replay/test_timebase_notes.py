@@ -41,3 +41,18 @@ def test_a_capture_without_ins_replays_its_scans_and_says_why_there_are_no_trees
     assert NO_INS_NOTE in out.stats.time_notes
     unlocked = [n for n in out.stats.time_notes if n.startswith("VLP-16 clock not GPS-locked")]
     assert len(unlocked) == 1 and "PPS ABSENT" in unlocked[0]
+
+
+def test_the_recorders_warnings_are_a_replay_note(tmp_path: Path) -> None:
+    from recorder import logformat as lf
+    from recorder.writer import DriveWriter
+    from replay.source import DriveSource
+    from replay.timebase import recorder_warnings
+
+    out = tmp_path / "drive.mcap"
+    with DriveWriter(out) as w:
+        for k in range(3):
+            w.write_status(k + 1, lf.RecorderStatus(k + 1, warnings=(f"ins silent {k + 1} s",)))
+    assert recorder_warnings(DriveSource.open(out).file) == ("ins silent 1 s (3 s)",)
+    notes = DriveSource.open(out).times().notes
+    assert "the recorder warned while recording: ins silent 1 s (3 s)" in notes
