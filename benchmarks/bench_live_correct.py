@@ -19,30 +19,20 @@ import argparse
 import ast
 import os
 import re
-import signal
 import socket
-import subprocess
-import sys
 import tempfile
-import threading
-import time
 from pathlib import Path
 
 import numpy as np
 
+from benchmarks.live_run import KINDS, stream_into_recorder
 from recorder import logformat as lf
 from recorder.reading import open_drive
-from recorder.sim.stream import follow_stderr
 from replay.live_check import PrescriptionReceiver, compare_with_twin, recorded_prescriptions
 from replay.live_prescriber import percentiles
 from replay.prescribe import PrescriptionConfig
 
 DISTANCES = (2.44, 4.88)
-BUSY_LOOP = "while True: pass"
-
-
-def _cli(*args: str) -> list[str]:
-    return [sys.executable, "-m", "replay", *args]
 
 
 def _free_port() -> int:
@@ -70,46 +60,26 @@ def run_once(site: str, seed: int, duration: float, busy: int, tmp: Path) -> boo
     """One streamed drive into ``record --correct``; prints the figures; True when on target."""
     load = os.getloadavg()[0]  # the host is shared: say how busy it was before this run
     out = tmp / f"live-busy{busy}.mcap"
-    ports = {k: _free_port() for k in ("lidar", "position", "ins")}
+    ports = {k: _free_port() for k in KINDS}
     receiver = PrescriptionReceiver()
-    sources = [f"--{k}=udp://127.0.0.1:{port}" for k, port in ports.items()]
     distances = [str(d) for d in DISTANCES]
-    rec = subprocess.Popen(
-        _cli("record", "--out", str(out), *sources, "--quiet", "--correct", "--distances", *distances,
-             "--prescription", receiver.url),
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-    )  # fmt: skip
-    streams = [f"--stream-{k}=udp://127.0.0.1:{port}" for k, port in ports.items()]
-    sim = subprocess.Popen(
-        _cli("simulate", "--site", site, "--duration", str(duration), "--seed", str(seed), "--rate", "1",
-             *streams),
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    lines: list[str] = []
-    started = threading.Event()
-    reader = threading.Thread(target=follow_stderr, args=(sim, lines, started), daemon=True)
-    reader.start()
-    loops: list[subprocess.Popen[bytes]] = []
-    sim_out = rec_out = ""
-    try:
-        started.wait(timeout=600)
-        loops = [subprocess.Popen([sys.executable, "-c", BUSY_LOOP]) for _ in range(busy)]
-        sim_out = sim.communicate(timeout=duration + 120)[0]
-        reader.join(timeout=10)
-        time.sleep(1.0)
-    finally:
-        for b in loops:
-            b.kill()
-            b.wait()
-        if sim.poll() is None:
-            sim.kill()
-            sim.wait()
-        rec.send_signal(signal.SIGINT)  # a clean close, as Ctrl-C
-        try:
-            rec_out = rec.communicate(timeout=120)[0]
-        except subprocess.TimeoutExpired:
-            rec.kill()
-            rec_out = rec.communicate()[0]
+    run = stream_into_recorder(
+        ports,
+        [
+            "--out",
+            str(out),
+            "--quiet",
+            "--correct",
+            "--distances",
+            *distances,
+            "--prescription",
+            receiver.url,
+        ],
+        ["--site", site, "--duration", str(duration), "--seed", str(seed), "--rate", "1"],
+        duration_s=duration,
+        busy=busy,
+    )
+    sim_out, lines, rec_out = run.sim_out, run.sim_err, run.rec_out
     got = receiver.close()
     sent_match = re.search(r"sent (\{[^}]*\})", sim_out)
     sent = ast.literal_eval(sent_match.group(1)) if sent_match else {}

@@ -13,18 +13,14 @@ from __future__ import annotations
 
 import argparse
 import re
-import signal
-import subprocess
-import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
 
+from benchmarks.live_run import stream_into_recorder
 from recorder.sim import SimConfig, write_drive
-from recorder.sim.stream import follow_stderr
 from replay.engine import ReplayConfig, run_replay
 from replay.results import results_table
 from replay.source import DriveSource
@@ -32,10 +28,6 @@ from replay.source import DriveSource
 PORTS = {"lidar": 42368, "position": 48308, "ins": 48500}
 LIMITS = {"t_ref": 1e-3, "d_roll_deg": 0.05, "d_pitch_deg": 0.05, "d_yaw_deg": 0.05}
 LIMITS.update({c: 0.005 for c in ("mean_abs_dx_m", "mean_abs_dy_m", "mean_abs_dz_m")})
-
-
-def _cli(*args: str) -> list[str]:
-    return [sys.executable, "-m", "replay", *args]
 
 
 def main() -> None:
@@ -48,51 +40,21 @@ def main() -> None:
     config = SimConfig(site=a.site, duration_s=a.duration, seed=a.seed)
     with tempfile.TemporaryDirectory() as tmp:
         twin, live = Path(tmp) / "sim.mcap", Path(tmp) / "live.mcap"
-        sources = [f"--{k}=udp://127.0.0.1:{port}" for k, port in PORTS.items()]
-        # the recorder listens first, as in the field; the simulator precomputes meanwhile
-        rec = subprocess.Popen(
-            _cli("record", "--out", str(live), *sources, "--ins-protocol", "inertiallabs", "--quiet"),
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-        )
-        streams = [f"--stream-{k}=udp://127.0.0.1:{port}" for k, port in PORTS.items()]
-        sim = subprocess.Popen(
-            _cli(
-                "simulate", "--site", a.site, "--duration", str(a.duration), "--seed", str(a.seed), *streams
-            ),
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        lines: list[str] = []
-        started = threading.Event()
-        reader = threading.Thread(target=follow_stderr, args=(sim, lines, started), daemon=True)
-        reader.start()
-        busy: list[subprocess.Popen[bytes]] = []
-        rec_out = ""
-        try:
+
+        def simulate_file() -> None:  # while the simulator precomputes its own
             t0 = time.monotonic()
             write_drive(config, twin)
             print(f"simulator file: {a.duration:g} s of {a.site} written in {time.monotonic() - t0:.1f} s")
-            started.wait(timeout=600)
-            busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(a.busy)]
-            out = sim.communicate(timeout=a.duration + 120)[0]
-            reader.join(timeout=10)
-            time.sleep(1.0)
-        finally:
-            for b in busy:
-                b.kill()
-                b.wait()
-            if sim.poll() is None:
-                sim.kill()
-                sim.wait()
-            rec.send_signal(signal.SIGINT)  # a clean close, as Ctrl-C
-            try:
-                rec_out = rec.communicate(timeout=60)[0]
-            except subprocess.TimeoutExpired:
-                rec.kill()
-                rec_out = rec.communicate()[0]
+
+        run = stream_into_recorder(
+            PORTS,
+            ["--out", str(live), "--ins-protocol", "inertiallabs", "--quiet"],
+            ["--site", a.site, "--duration", str(a.duration), "--seed", str(a.seed)],
+            duration_s=a.duration,
+            busy=a.busy,
+            meanwhile=simulate_file,
+        )
+        rec_out, lines, out = run.rec_out, run.sim_err, run.sim_out
         print("recorder:", " | ".join(rec_out.strip().splitlines()[-4:]))
         print("".join(line for line in lines if "canopycorr simulate" in line).strip())
         print(out.strip())

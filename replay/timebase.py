@@ -44,18 +44,24 @@ class DriveTimes:
     notes: tuple[str, ...] = field(default_factory=tuple)
 
 
-def read_anchors(drive: DriveFile) -> PositionAnchors:
-    """GPS anchors from the drive's position packets."""
+def read_anchors(drive: DriveFile) -> tuple[PositionAnchors, tuple[str, ...]]:
+    """GPS anchors from the drive's position packets, and in the same pass what a live
+    recording's status line warned about (``/recorder/status``, each warning once)."""
+    seconds: list[tuple[str, ...]] = []
 
     def packets() -> Iterator[tuple[int, bytes]]:
-        for raw in drive.messages([lf.TOPIC_VELODYNE_POSITION]):
+        for raw in drive.messages([lf.TOPIC_VELODYNE_POSITION, lf.TOPIC_RECORDER_STATUS]):
             try:
+                if raw.topic == lf.TOPIC_RECORDER_STATUS:
+                    seconds.append(lf.decode_recorder_status(raw.data).warnings)
+                    continue
                 pkt = lf.decode_raw_packet(raw.data)
             except lf.LogFormatError:
                 continue
             yield pkt.receive_ns, pkt.data
 
-    return position_anchors(packets())
+    anchors = position_anchors(packets())
+    return anchors, warning_summary(seconds)
 
 
 def read_data_stamps(drive: DriveFile) -> tuple[np.ndarray, np.ndarray]:
@@ -74,22 +80,11 @@ def read_data_stamps(drive: DriveFile) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(toh, dtype=np.int64), stamps
 
 
-def recorder_warnings(drive: DriveFile) -> tuple[str, ...]:
-    """What a live recording's status line warned about (``/recorder/status``), each once."""
-    seconds = []
-    for raw in drive.messages([lf.TOPIC_RECORDER_STATUS]):
-        try:
-            seconds.append(lf.decode_recorder_status(raw.data).warnings)
-        except lf.LogFormatError:
-            continue
-    return warning_summary(seconds)
-
-
 def drive_times(drive: DriveLike, *, recover: bool = False) -> DriveTimes:
     """Resolve the drive's device times (see the module docstring); ``recover`` is used only
     when ``drive`` is a path."""
     f = drive_file(drive, recover)
-    anchors = read_anchors(f)
+    anchors, warned = read_anchors(f)
     notes: list[str] = []
     ins: InsSamples | None
     lidar_range: tuple[int, int] | None
@@ -120,7 +115,6 @@ def drive_times(drive: DriveLike, *, recover: bool = False) -> DriveTimes:
                 f"(offset {base.free_offset_ns / _NS:+.3f} s; delivery spread "
                 f"{base.uncertainty_s * 1e3:.2f} ms, plus the links' unknown fixed latencies)"
             )
-    warned = recorder_warnings(f)
     if warned:
         notes.append(f"the recorder warned while recording: {'; '.join(warned)}")
     if ins is None:

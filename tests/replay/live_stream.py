@@ -9,6 +9,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -84,3 +85,51 @@ def wait_for_lidar(session: object, packets: int, timeout_s: float = 10.0) -> No
     deadline = time.monotonic() + timeout_s
     while session.lidar.received < packets and time.monotonic() < deadline:  # type: ignore[attr-defined]
         time.sleep(0.05)
+
+
+@dataclass(frozen=True)
+class StreamedDrive:
+    """What the simulator reported: its stdout (counts, pacing) and the LiDAR packets sent."""
+
+    out: str
+    sent_lidar: int
+
+
+def record_streamed_drive(
+    session: object,
+    site: str,
+    seconds: float,
+    seed: int,
+    *,
+    meanwhile: Callable[[], object] | None = None,
+    on_first_packet: Callable[[], object] | None = None,
+) -> StreamedDrive:
+    """Run ``session`` (in a thread) while the simulator streams a drive into it; then stop it.
+
+    ``meanwhile`` runs while the simulator precomputes its drive, ``on_first_packet`` as streaming
+    starts (e.g. load the cores). The simulator must end cleanly and every LiDAR packet it sent be
+    received; the simulator and the session are ended whatever fails.
+    """
+    runner = threading.Thread(target=session.run)  # type: ignore[attr-defined]
+    runner.start()
+    sim = None
+    try:
+        sim = StreamingSimulator.start(session, site, seconds, seed)
+        if meanwhile is not None:
+            meanwhile()
+        assert sim.started.wait(timeout=120), sim.stderr
+        if on_first_packet is not None:
+            on_first_packet()
+        out = sim.finish(timeout_s=seconds + 60)
+        assert sim.process.returncode == 0, sim.stderr
+        sent = sent_lidar_packets(out)
+        assert sent is not None, out
+        wait_for_lidar(session, sent)
+        time.sleep(0.2)
+    finally:
+        if sim is not None:
+            sim.kill()
+        session.stop()  # type: ignore[attr-defined]
+        runner.join(timeout=60)
+    assert not runner.is_alive()
+    return StreamedDrive(out, sent)

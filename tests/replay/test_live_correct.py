@@ -8,12 +8,10 @@ from __future__ import annotations
 
 import json
 import os
-import threading
-import time
 
 import numpy as np
 import pytest
-from live_stream import StreamingSimulator, loopback_config, sent_lidar_packets, wait_for_lidar
+from live_stream import loopback_config, record_streamed_drive
 
 from recorder.reading import open_drive
 from recorder.sources.session import RecordingSession
@@ -37,26 +35,12 @@ def test_live_prescriptions_arrive_in_time_are_in_the_file_and_match_the_offline
     session = RecordingSession(record)
     correction.attach(session.clock.now_ns, session.submit)
     session.add_observer(correction)
-    runner = threading.Thread(target=session.run)
-    runner.start()
-    sim = None
     try:
-        sim = StreamingSimulator.start(session, SITE, SECONDS, SEED)
-        assert sim.started.wait(timeout=120), sim.stderr
-        stream_out = sim.finish(timeout_s=SECONDS + 60)
-        assert sim.process.returncode == 0, sim.stderr
-        sent = sent_lidar_packets(stream_out)
-        assert sent is not None, stream_out
-        wait_for_lidar(session, sent)
-        time.sleep(0.2)
+        sent = record_streamed_drive(session, SITE, SECONDS, SEED).sent_lidar
     finally:
-        if sim is not None:
-            sim.kill()
-        session.stop()
-        runner.join(timeout=60)
         correction.close()
     got = receiver.close()
-    assert not runner.is_alive() and correction.error is None, correction.summary()
+    assert correction.error is None, correction.summary()
 
     # every field, host-clock integers, sane values
     raw = [json.loads(d) for _, d in receiver.datagrams]

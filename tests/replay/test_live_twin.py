@@ -12,14 +12,12 @@ from __future__ import annotations
 import re
 import subprocess
 import sys
-import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
-from live_stream import StreamingSimulator, loopback_config, sent_lidar_packets, wait_for_lidar
+from live_stream import loopback_config, record_streamed_drive
 
 from recorder.sim import SimConfig, write_drive
 from recorder.sources.session import RecordingSession
@@ -69,26 +67,17 @@ def test_a_live_recording_on_a_loaded_host_replays_like_its_simulated_twin(tmp_p
     live = tmp_path / "live.mcap"
     session = RecordingSession(loopback_config(live))
     assert session.lidar is not None and session.position is not None and session.ins is not None
-    runner = threading.Thread(target=session.run)
-    runner.start()
-    sim = None
-    try:
-        sim = StreamingSimulator.start(session, SITE, SECONDS, SEED)
-        twin = write_drive(config, tmp_path / "sim.mcap")  # while the simulator precomputes its drive
-        # the drive is precomputed unloaded; the cores are busy from the first packet on
-        assert sim.started.wait(timeout=120), sim.stderr
-        busy_cores.start()
-        out = sim.finish(timeout_s=60)
-        assert sim.process.returncode == 0, sim.stderr
-        sent = sent_lidar_packets(out)
-        assert sent is not None, out
-        wait_for_lidar(session, sent)
-        time.sleep(0.2)
-    finally:
-        if sim is not None:
-            sim.kill()
-        session.stop()
-        runner.join(timeout=30)
+    twin = tmp_path / "sim.mcap"
+    # the drive is precomputed unloaded (the twin meanwhile); the cores are busy from the first packet on
+    streamed = record_streamed_drive(
+        session,
+        SITE,
+        SECONDS,
+        SEED,
+        meanwhile=lambda: write_drive(config, twin),
+        on_first_packet=busy_cores.start,
+    )
+    out, sent = streamed.out, streamed.sent_lidar
     busy_cores.stop()  # loaded while streaming and recording; the replays need no load
     paced = re.search(r"in ([\d.]+) s \(drive ([\d.]+) s", out)
     assert paced is not None, out

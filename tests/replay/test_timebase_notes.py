@@ -47,12 +47,12 @@ def test_the_recorders_warnings_are_a_replay_note(tmp_path: Path) -> None:
     from recorder import logformat as lf
     from recorder.writer import DriveWriter
     from replay.source import DriveSource
-    from replay.timebase import recorder_warnings
+    from replay.timebase import read_anchors
 
     out = tmp_path / "drive.mcap"
     with DriveWriter(out) as w:
         for k in range(3):
             w.write_status(k + 1, lf.RecorderStatus(k + 1, warnings=(f"ins silent {k + 1} s",)))
-    assert recorder_warnings(DriveSource.open(out).file) == ("ins silent 1 s (3 s)",)
+    assert read_anchors(DriveSource.open(out).file)[1] == ("ins silent 1 s (3 s)",)
     notes = DriveSource.open(out).times().notes
     assert "the recorder warned while recording: ins silent 1 s (3 s)" in notes
