@@ -22,6 +22,7 @@ BENCHMARKS = (
     "live_twin",
     "live_correct",
     "batch",
+    "prescription",
 )
 
 

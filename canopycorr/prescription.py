@@ -17,15 +17,16 @@ from __future__ import annotations
 import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
 from canopycorr.checks import as_coords
-from canopycorr.correction import MODEL_NAMES, Pose, correct
+from canopycorr.correction import MODEL_NAMES, MODEL_PAPER, MODEL_RIGID, MODEL_SO3, Pose, correct
 from canopycorr.errors import ConfigError
-from canopycorr.frames import Transform
+from canopycorr.frames import Transform, matrix_to_attitude, rot_x, rot_y, rot_z, wrap_deg
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -34,6 +35,10 @@ BoolArray = NDArray[np.bool_]
 DEFAULT_SLICE_M = 0.25
 #: A prescription is due this long (s) before its nozzle arrives at the slice.
 DEFAULT_LEAD_S = 0.100
+#: INS samples to fit the velocities of a predicted pose over (:func:`predict_pose` ``window``):
+#: at 50 Hz, 0.2 s. 100 ms ahead on the simulated drives the pose is then 9 mm and 0.10 deg off
+#: (median), against 39 mm and 0.41 deg from the newest two samples, whose noise it extrapolates.
+PREDICT_WINDOW = 10
 #: The no-correction model: the nozzle passes exactly where the sensor was at sensing, so the
 #: points keep their base_link coordinates (shifted only by the lever arm across and up).
 MODEL_NONE = "none"
@@ -155,19 +160,25 @@ class Prescription:
     sections: tuple[SectionRate, ...]
 
 
+@lru_cache(maxsize=32)
+def _section_edges(sections: tuple[Section, ...]) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(edges for the lookup, bottoms, tops) of checked sections."""
+    secs = check_sections(sections)
+    lo = np.array([s.z_min_m for s in secs])
+    hi = np.array([s.z_max_m for s in secs])
+    return np.concatenate([lo, [hi[-1]]]), lo, hi
+
+
 def section_densities(heights_m: ArrayLike, slice_m: float, sections: Sequence[Section]) -> FloatArray:
     """Points per m^2 of each section's face (``slice_m`` x section height); (k,)."""
     h = np.asarray(heights_m, dtype=np.float64).ravel()
     if not (np.isfinite(slice_m) and slice_m > 0):
         raise ConfigError(f"slice length must be > 0 m, got {slice_m!r}")
-    secs = check_sections(sections)
-    lo = np.array([s.z_min_m for s in secs])
-    hi = np.array([s.z_max_m for s in secs])
-    edges = np.concatenate([lo, [hi[-1]]])
+    edges, lo, hi = _section_edges(tuple(sections))
     k = np.searchsorted(edges, h, side="right") - 1  # the section whose z_min is at or below h
-    inside = (k >= 0) & (k < len(secs))
+    inside = (k >= 0) & (k < lo.size)
     inside[inside] &= h[inside] < hi[k[inside]]  # gaps between sections hold no section
-    counts = np.bincount(k[inside], minlength=len(secs)).astype(np.float64)
+    counts = np.bincount(k[inside], minlength=lo.size).astype(np.float64)
     return counts / (slice_m * (hi - lo))
 
 
@@ -201,13 +212,53 @@ def carry_to_nozzle(
     return correct(model, points_body, pose_sense, pose_spray, body_T_nozzle)
 
 
-def predict_pose(t_s: ArrayLike, rotations: ArrayLike, positions: ArrayLike, t_query: float) -> Pose:
-    """The pose at ``t_query`` with constant linear and angular velocity from the newest two samples.
+def part_transforms(
+    model: str,
+    rotations_sense: ArrayLike,
+    positions_sense: ArrayLike,
+    pose_spray: Pose,
+    body_T_nozzle: Transform,
+) -> tuple[FloatArray, FloatArray]:
+    """``nozzle(spray)_T_body(sense)`` for many sensing poses at once: (R (m, 3, 3), t (m, 3)).
+
+    The same transforms :func:`carry_to_nozzle` applies (``p_nozzle = R @ p_body + t``), written
+    out on arrays so that a slice holding points of many scans costs one pass, not one
+    :class:`~canopycorr.frames.Transform` per scan. ``rotations_sense`` (m, 3, 3) are
+    ``R_world_body`` at sensing, ``positions_sense`` (m, 3) their ENU positions.
+    """
+    r_sense = np.asarray(rotations_sense, dtype=np.float64).reshape(-1, 3, 3)
+    p_sense = np.asarray(positions_sense, dtype=np.float64).reshape(-1, 3)
+    m = r_sense.shape[0]
+    if model == MODEL_NONE:
+        shift = np.array([0.0, body_T_nozzle.translation[1], body_T_nozzle.translation[2]])
+        return np.broadcast_to(np.eye(3), (m, 3, 3)).copy(), np.broadcast_to(-shift, (m, 3)).copy()
+    r_spray = pose_spray.rotation
+    if model == MODEL_SO3:
+        return np.einsum("ji,mjk->mik", r_spray, r_sense), np.zeros((m, 3))
+    if model == MODEL_PAPER:
+        r0, p0, y0 = matrix_to_attitude(r_sense)
+        r1, p1, y1 = pose_spray.attitude_deg
+        d = np.deg2rad(wrap_deg(np.stack([r1 - r0, p1 - p0, y1 - y0], -1)))
+        return rot_x(d[:, 0]) @ rot_y(d[:, 1]) @ rot_z(d[:, 2]), np.zeros((m, 3))
+    if model == MODEL_RIGID:
+        rot_wn = r_spray @ body_T_nozzle.rotation  # world_T_nozzle at spraying
+        t_wn = r_spray @ body_T_nozzle.translation + pose_spray.translation
+        return np.einsum("ji,mjk->mik", rot_wn, r_sense), (p_sense - t_wn) @ rot_wn
+    raise ConfigError(f"unknown prescription model {model!r}; expected one of {PRESCRIPTION_MODELS}")
+
+
+def predict_pose(
+    t_s: ArrayLike, rotations: ArrayLike, positions: ArrayLike, t_query: float, *, window: int = 2
+) -> Pose:
+    """The pose at ``t_query`` with constant linear and angular velocity from the newest samples.
 
     ``t_s`` (k,) strictly increasing seconds, ``rotations`` (k, 3, 3) ``R_world_body``,
-    ``positions`` (k, 3) ENU metres, k >= 2. The body rate is the relative rotation of the last
-    two samples, ``R_{k-1}^T R_k``, applied as a rotation vector scaled by time: exact for a
-    constant body rate and constant velocity. ``t_query`` may lie before, between or after them.
+    ``positions`` (k, 3) ENU metres, k >= 2. With ``window`` 2 (the default) the body rate is the
+    relative rotation of the last two samples, ``R_{k-1}^T R_k``, applied as a rotation vector
+    scaled by time, and the velocity their difference; with more, both are fitted by least
+    squares over the newest ``window`` samples (rotation vectors relative to the newest), which
+    averages the samples' noise instead of extrapolating it. Exact for a constant body rate and
+    constant velocity either way. ``t_query`` may lie before, between or after the samples.
     """
     t = np.asarray(t_s, dtype=np.float64).ravel()
     rot = np.asarray(rotations, dtype=np.float64)
@@ -219,18 +270,30 @@ def predict_pose(t_s: ArrayLike, rotations: ArrayLike, positions: ArrayLike, t_q
         )
     if not (np.isfinite(t).all() and np.isfinite(t_query)):
         raise ConfigError("predict_pose: sample or query time is NaN or inf")
-    t0, t1 = float(t[-2]), float(t[-1])
-    if not t1 > t0:
-        raise ConfigError(f"predict_pose: the newest two sample times must increase, got {t0!r}, {t1!r}")
-    f = (float(t_query) - t1) / (t1 - t0)
-    r0, r1 = rot[-2], rot[-1]
-    step = Rotation.from_matrix(r0.T @ r1).as_rotvec()
-    r_q = r1 @ Rotation.from_rotvec(step * f).as_matrix()
+    if int(window) < 2:
+        raise ConfigError(f"predict_pose: window must be >= 2 samples, got {window!r}")
+    n = min(int(window), t.size)
+    t, rot, pos = t[-n:], rot[-n:], pos[-n:]
+    if np.any(np.diff(t) <= 0):
+        raise ConfigError(f"predict_pose: the newest {n} sample times must increase, got {t.tolist()}")
+    r1 = rot[-1]
+    if n == 2:
+        f = (float(t_query) - t[1]) / (t[1] - t[0])
+        step = Rotation.from_matrix(rot[0].T @ r1).as_rotvec()
+        r_q = r1 @ Rotation.from_rotvec(step * f).as_matrix()
+        p_q = pos[-1] + (pos[-1] - pos[-2]) * f
+    else:
+        tau = t - t[-1]
+        design = np.stack([np.ones(n), tau], -1)
+        rel = Rotation.from_matrix(np.einsum("ji,njk->nik", r1, rot)).as_rotvec()  # R_k^T R_i
+        (c_rot, w), *_ = np.linalg.lstsq(design, rel, rcond=None)
+        (c_pos, v), *_ = np.linalg.lstsq(design, pos, rcond=None)
+        tq = float(t_query) - t[-1]
+        r_q = r1 @ Rotation.from_rotvec(c_rot + w * tq).as_matrix()
+        p_q = c_pos + v * tq
     # Re-orthonormalise: the product carries round-off the Pose check would refuse over time.
     u, _, vt = np.linalg.svd(r_q)
-    r_q = u @ vt
-    p_q = pos[-1] + (pos[-1] - pos[-2]) * f
-    return Pose(float(t_query), r_q, p_q)
+    return Pose(float(t_query), u @ vt, p_q)
 
 
 @dataclass(frozen=True)
@@ -262,6 +325,7 @@ __all__ = [
     "DEFAULT_SECTIONS",
     "DEFAULT_SLICE_M",
     "MODEL_NONE",
+    "PREDICT_WINDOW",
     "PRESCRIPTION_MODELS",
     "Prescription",
     "RateTable",
@@ -270,6 +334,7 @@ __all__ = [
     "SprayScore",
     "carry_to_nozzle",
     "check_sections",
+    "part_transforms",
     "predict_pose",
     "section_densities",
     "section_rates",

@@ -31,6 +31,10 @@ EXIT_BAD_INPUT = 2
 DEMO_SITE = "site3"
 DEMO_DURATION_S = 20.0
 DEMO_SEED = 7
+#: The options of :func:`replay.prescription_options.add_prescription_options`.
+PRESCRIPTION_OPTIONS = ("--slice", "--sections", "--rate-table", "--lead-ms")
+#: ``replay.prescription_stage.POSES``, named without importing it (tested).
+PRESCRIPTION_POSES = ("arrival", "predicted")
 NO_OUTPUT_WARNING = (
     "canopycorr replay: warning: no output asked for (--rrd, --spawn, --connect, --results, "
     "--summary, --prescription-out): nothing will be written"
@@ -38,6 +42,7 @@ NO_OUTPUT_WARNING = (
 
 
 def _replay(args: argparse.Namespace) -> int:
+    from replay.errors import ReplayInputError
     from replay.run import replay_drive
 
     if args.rrd is not None:
@@ -47,6 +52,13 @@ def _replay(args: argparse.Namespace) -> int:
     silent = not args.spawn and all(o is None for o in outputs)
     config = replay_config(args)
     prescription = None
+    given = [o for o in PRESCRIPTION_OPTIONS if getattr(args, o.lstrip("-").replace("-", "_")) is not None]
+    if args.prescription_pose != PRESCRIPTION_POSES[0]:
+        given.append("--prescription-pose")
+    if given and args.prescription_out is None:
+        raise ReplayInputError(
+            f"{', '.join(given)}: only with --prescription-out (how prescriptions are made)"
+        )
     if args.prescription_out is not None:
         prescription = prescription_config_from_args(
             args, distances_m=config.distances_m, models=config.models
@@ -64,6 +76,7 @@ def _replay(args: argparse.Namespace) -> int:
         raw=args.raw,
         prescription=prescription,
         prescription_out=args.prescription_out,
+        prescription_pose=args.prescription_pose,
     )
     print(files.report())
     return EXIT_OK
@@ -205,6 +218,13 @@ def build_parser(argv: Sequence[str] | None = ()) -> argparse.ArgumentParser:
         default=None,
         metavar="P.parquet",
         help="prescriptions per slice, nozzle and model to P.parquet (and P.csv); spray scores in --summary",
+    )
+    spray.add_argument(
+        "--prescription-pose",
+        choices=PRESCRIPTION_POSES,
+        default=PRESCRIPTION_POSES[0],
+        help="the INS pose each prescription is made with: at the nozzle's actual arrival, or "
+        "predicted as live from the INS samples --lead-ms before it (velocities over 0.2 s)",
     )
     add_prescription_options(spray)
     p.set_defaults(func=_replay)

@@ -14,8 +14,8 @@ from typing import Any
 from canopycorr.prescription import MODEL_NONE
 from replay.config import ReplayConfig
 from replay.prescribe import PrescriptionConfig
-from replay.prescription_out import prescription_table, write_prescriptions
-from replay.prescription_stage import PrescriptionStage, mount_height
+from replay.prescription_out import write_prescriptions
+from replay.prescription_stage import POSE_ARRIVAL, PrescriptionStage, mount_height
 from replay.source import DriveSource
 
 
@@ -48,19 +48,24 @@ def _pct(value: float | None) -> str:
 
 
 def prescription_stage(
-    source: DriveSource, config: ReplayConfig, prescription: PrescriptionConfig | None
+    source: DriveSource,
+    config: ReplayConfig,
+    prescription: PrescriptionConfig | None,
+    *,
+    pose: str = POSE_ARRIVAL,
 ) -> PrescriptionStage:
     """The stage for this drive, scored against the truth on simulated drives.
 
     ``prescription`` (default: the library's settings with the replay's distances and ``none``
-    plus the replay's models) takes the drive's own mount height: a fact of the drive.
+    plus the replay's models) takes the drive's own mount height: a fact of the drive. ``pose``:
+    :data:`~replay.prescription_stage.POSES`.
     """
     if prescription is None:
         prescription = PrescriptionConfig(
             distances_m=tuple(config.distances_m), models=(MODEL_NONE, *config.models)
         )
     return PrescriptionStage(
-        replace(prescription, mount_height_m=mount_height(source.info)), source.truth_window()
+        replace(prescription, mount_height_m=mount_height(source.info)), source.truth_window(), pose=pose
     )
 
 
@@ -68,7 +73,8 @@ def finish_prescriptions(
     stage: PrescriptionStage, summary: dict[str, Any], out: str | Path | None, record: dict[str, Any]
 ) -> PrescriptionFiles:
     """Write the table (when ``out`` is given) and add ``prescription`` and ``spray`` to the summary."""
-    table = prescription_table(stage.prescriptions, stage.true_density)
+    block = stage.block
+    table = block.table()
     cfg = stage.config
     provenance = {
         **record,
@@ -83,6 +89,7 @@ def finish_prescriptions(
             "models": list(cfg.models),
             "lead_s": cfg.lead_s,
             "mount_height_m": cfg.mount_height_m,
+            "pose": stage.pose,
         },
     }
     paths = write_prescriptions(table, out, provenance) if out is not None else None
@@ -90,13 +97,13 @@ def finish_prescriptions(
     summary["prescription"] = {
         **provenance["prescription"],
         "slices": stage.slices,
-        "prescriptions": len(stage.prescriptions),
+        "prescriptions": len(block),
         "arrivals_outside_ins": stage.arrivals_outside,
         "notes": list(stage.notes),
     }
     if spray:
         summary["spray"] = list(spray)
-    return PrescriptionFiles(table.height, stage.slices, len(stage.prescriptions), spray, stage.notes, paths)
+    return PrescriptionFiles(table.height, stage.slices, len(block), spray, stage.notes, paths)
 
 
 __all__ = ["PrescriptionFiles", "finish_prescriptions", "prescription_stage"]

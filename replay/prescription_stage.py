@@ -13,27 +13,29 @@ from __future__ import annotations
 
 import json
 from collections import Counter
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from canopycorr.correction import Pose
 from canopycorr.errors import CanopycorrError
-from canopycorr.prescription import Prescription, SprayScore, spray_score
+from canopycorr.frames import attitude_to_matrix
+from canopycorr.prescription import PREDICT_WINDOW, Prescription, SprayScore, predict_pose, spray_score
 from canopycorr.timeline import InsTimeline
 from recorder import logformat as lf
 from replay.band import BandScan
 from replay.drive_info import DriveFacts
+from replay.errors import ReplayInputError
 from replay.prescribe import DEFAULT_MOUNT_HEIGHT_M, PrescriptionConfig, prescribe_slice
+from replay.prescription_out import PrescriptionBlock
 from replay.slices import SliceAccumulator, SliceCloud
 from replay.spray_truth import true_section_densities
 from replay.truth_window import TruthWindow
 
 FloatArray = NDArray[np.float64]
-
-#: Band points more than this far (m) below the lowest section in base_link are no canopy in
-#: any model: a correction moves a point by well under a metre in height.
-CANOPY_MARGIN_M = 1.0
+#: Slices' prescription blocks merged into one every this many (their fixed overhead is a few
+#: hundred bytes a block).
+MERGE_SLICES = 256
 
 
 def mount_height(info: DriveFacts) -> float:
@@ -47,29 +49,48 @@ def mount_height(info: DriveFacts) -> float:
     return float(height) - float(info.mount.translation[2])
 
 
-@dataclass(frozen=True)
-class SprayCell:
-    """A slice's sections for one model and distance: sprayed (rate > 0) and true canopy."""
+#: Which pose a prescription is made with: the INS pose at the actual arrival (the twin), or the
+#: one the live prescriber would have, extrapolated from the newest two INS samples at the time
+#: the prescription is due (``lead_s`` before the arrival).
+POSE_ARRIVAL = "arrival"
+POSE_PREDICTED = "predicted"
+POSES = (POSE_ARRIVAL, POSE_PREDICTED)
 
-    model: str
-    distance_m: float
-    sprayed: NDArray[np.bool_]
-    canopy: NDArray[np.bool_]
+
+def predicted_pose(
+    timeline: InsTimeline, t_arrive_s: float, lead_s: float, *, window: int = PREDICT_WINDOW
+) -> tuple[Pose, float] | None:
+    """The pose at ``t_arrive_s`` as the live prescriber predicts it ``lead_s`` before, from the
+    newest ``window`` INS samples then (:func:`canopycorr.prescription.predict_pose`), and the
+    newest sample's time; None with fewer than two samples by then."""
+    k = int(np.searchsorted(timeline.t_s, t_arrive_s - lead_s, side="right"))
+    if k < 2:
+        return None
+    rows = slice(max(k - window, 0), k)
+    rot = attitude_to_matrix(timeline.roll_deg[rows], timeline.pitch_deg[rows], timeline.yaw_deg[rows])
+    pose = predict_pose(timeline.t_s[rows], rot, timeline.position_enu[rows], t_arrive_s, window=window)
+    return pose, float(timeline.t_s[k - 1])
 
 
 class PrescriptionStage:
-    """A :class:`~replay.stages.BandStage` collecting the prescriptions of a whole drive."""
+    """A :class:`~replay.stages.BandStage` collecting the prescriptions of a whole drive.
 
-    def __init__(self, config: PrescriptionConfig, truth: TruthWindow | None = None) -> None:
+    ``pose``: :data:`POSE_ARRIVAL` (the offline twin) or :data:`POSE_PREDICTED` (what the live
+    prescriber would send, without its delivery latencies).
+    """
+
+    def __init__(
+        self, config: PrescriptionConfig, truth: TruthWindow | None = None, *, pose: str = POSE_ARRIVAL
+    ) -> None:
+        if pose not in POSES:
+            raise ReplayInputError(f"prescription pose must be one of {', '.join(POSES)}, got {pose!r}")
         self.config = config
-        lowest = min(s.z_min_m for s in config.sections)
-        self._slices = SliceAccumulator(
-            config.slice_m, min_z_m=lowest - config.mount_height_m - CANOPY_MARGIN_M
-        )
+        self.pose = pose
+        # Every band point is kept: on the simulated slopes rigid moves points by up to 1.4 m in
+        # height at 7.32 m, so no cut below the sections is safe for every model and distance.
+        self._slices = SliceAccumulator(config.slice_m)
         self._truth = truth
-        self.prescriptions: list[Prescription] = []
-        self.true_density: dict[tuple[float, float], FloatArray] = {}  # (row_start_m, distance)
-        self.cells: list[SprayCell] = []
+        self._blocks: list[PrescriptionBlock] = []  # a slice each, merged every MERGE_SLICES
         self.slices = 0
         self.arrivals_outside = 0  # (slice, distance) pairs whose arrival the INS does not cover
         self._notes: Counter[str] = Counter()
@@ -94,43 +115,85 @@ class PrescriptionStage:
     def _slice(self, cloud: SliceCloud, timeline: InsTimeline) -> None:
         self.slices += 1
         cfg = self.config
-        arrivals: dict[float, float] = {}
-        for d in cfg.distances_m:
+        arrivals = self._arrivals(cloud, timeline)
+        made = [
+            prescribe_slice(cloud, d, model, pose, arrivals[d], cfg, pose_time_s=pose_time)
+            for d, (pose, pose_time) in self._poses(arrivals, timeline).items()
+            for model in cfg.models
+        ]
+        if not made:
+            return
+        true = None
+        if self._truth is not None:
+            truth = true_section_densities(self._truth, cloud, timeline, sorted(arrivals), cfg)
+            if isinstance(truth, str):
+                self._notes[truth] += 1
+            else:
+                nan = np.full(len(cfg.sections), np.nan)
+                true = np.array([truth.get(p.distance_m, nan) for p in made])
+        self._blocks.append(PrescriptionBlock.of(made, true))
+        if len(self._blocks) >= MERGE_SLICES:
+            self._blocks = [PrescriptionBlock.concat(self._blocks)]
+
+    @property
+    def block(self) -> PrescriptionBlock:
+        """Every prescription so far, as one block of arrays."""
+        self._blocks = [PrescriptionBlock.concat(self._blocks)]
+        return self._blocks[0]
+
+    @property
+    def prescriptions(self) -> list[Prescription]:
+        """Every prescription so far, as records."""
+        return self.block.records()
+
+    def _poses(self, arrivals: dict[float, float], timeline: InsTimeline) -> dict[float, tuple[Pose, float]]:
+        """The pose of each arrival and the time of the newest INS sample it came from."""
+        if not arrivals:
+            return {}
+        if self.pose == POSE_ARRIVAL:
+            times = np.array(list(arrivals.values()))
+            rotations, positions = timeline.poses_at(times)
+            # interpolated between the samples around the arrival: the newer of them is its source
+            newest = timeline.t_s[np.minimum(np.searchsorted(timeline.t_s, times), len(timeline.t_s) - 1)]
+            return {
+                d: (Pose(t, rotations[k], positions[k]), float(newest[k]))
+                for k, (d, t) in enumerate(arrivals.items())
+            }
+        out = {}
+        for d, t in arrivals.items():
+            got = predicted_pose(timeline, t, self.config.lead_s)
+            if got is None:
+                self._notes["slice-nozzle arrivals too early to predict (fewer than two INS samples)"] += 1
+            else:
+                out[d] = got
+        return out
+
+    def _arrivals(self, cloud: SliceCloud, timeline: InsTimeline) -> dict[float, float]:
+        """Each nozzle's arrival at the slice's start (device time) where the INS covers it."""
+        out: dict[float, float] = {}
+        for d in self.config.distances_m:
             try:
-                t_arrive = float(timeline.time_at_distance(cloud.row_start_m + d))
-                pose = timeline.pose_at(t_arrive)
+                t = float(timeline.time_at_distance(cloud.row_start_m + d))
             except CanopycorrError:
                 self.arrivals_outside += 1
                 self._notes[f"slice-nozzle arrivals outside the INS coverage (d = {d:g} m)"] += 1
                 continue
-            arrivals[d] = t_arrive
-            for model in cfg.models:
-                self.prescriptions.append(prescribe_slice(cloud, d, model, pose, t_arrive, cfg))
-        if self._truth is None or not arrivals:
-            return
-        truth = true_section_densities(self._truth, cloud, timeline, sorted(arrivals), cfg)
-        if isinstance(truth, str):
-            self._notes[truth] += 1
-            return
-        threshold = cfg.table.canopy_threshold_pts_m2
-        for p in self.prescriptions[-len(arrivals) * len(cfg.models) :]:
-            dens = truth.get(p.distance_m)
-            if dens is None:
-                continue
-            self.true_density[(cloud.row_start_m, p.distance_m)] = dens
-            sprayed = np.array([s.rate_pct > 0 for s in p.sections])
-            self.cells.append(SprayCell(p.model, p.distance_m, sprayed, dens >= threshold))
+            out[d] = t
+        return out
 
     def scores(self) -> list[dict[str, object]]:
         """Per model and distance: the spray score against the truth (simulated drives)."""
+        b = self.block
+        scored = ~np.isnan(b.true_density_pts_m2).any(axis=1) if len(b) else np.zeros(0, bool)
+        threshold = self.config.table.canopy_threshold_pts_m2
         out: list[dict[str, object]] = []
         for model in self.config.models:
             for d in self.config.distances_m:
-                cells = [c for c in self.cells if c.model == model and c.distance_m == d]
-                if not cells:
+                rows = scored & (b.model == model) & (b.distance_m == d)
+                if not rows.any():
                     continue
-                s = spray_score(np.stack([c.sprayed for c in cells]), np.stack([c.canopy for c in cells]))
-                out.append(score_entry(model, d, s, len(cells)))
+                s = spray_score(b.rate_pct[rows] > 0, b.true_density_pts_m2[rows] >= threshold)
+                out.append(score_entry(model, d, s, int(rows.sum())))
         return out
 
 
@@ -151,4 +214,12 @@ def score_entry(model: str, distance_m: float, s: SprayScore, slices: int) -> di
     }
 
 
-__all__ = ["CANOPY_MARGIN_M", "PrescriptionStage", "SprayCell", "mount_height", "score_entry"]
+__all__ = [
+    "POSES",
+    "POSE_ARRIVAL",
+    "POSE_PREDICTED",
+    "PrescriptionStage",
+    "mount_height",
+    "predicted_pose",
+    "score_entry",
+]

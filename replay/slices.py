@@ -5,7 +5,8 @@ A band point's along-row coordinate is the track distance at its time plus its b
 scan's points in a slice become one :class:`SlicePart` (the points in base_link with the scan's
 sensing pose), so a correction can carry them to the nozzle later. A slice is complete once the
 sensor is :data:`REACH_M` past its end: no later scan reaches that far back (a VLP-16 on its side
-sees at most about 1.2 m along the row either side of its scan plane within the band). Only the
+sees at most about 1.2 m along the row either side of its scan plane within the band; on the
+simulated drives the farthest back was 1.10 m). Only the
 slices not yet complete are buffered: a few metres of points.
 """
 
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,8 +26,9 @@ from replay.band import BandScan
 
 FloatArray = NDArray[np.float64]
 
-#: How far (m) behind the sensor a later scan may still add points to a slice.
-REACH_M = 2.0
+#: How far (m) behind the sensor a later scan may still add points to a slice: the band's
+#: farthest point at the VLP-16's 15 deg elevation, tan(15 deg) x 4.5 m = 1.21 m, with a margin.
+REACH_M = 1.5
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,6 +63,14 @@ class SliceCloud:
     @property
     def n_points(self) -> int:
         return sum(p.points_body.shape[0] for p in self.parts)
+
+    @cached_property
+    def sense_poses(self) -> tuple[FloatArray, FloatArray]:
+        """The parts' sensing poses stacked: rotations (m, 3, 3) and positions (m, 3)."""
+        if not self.parts:
+            return np.zeros((0, 3, 3)), np.zeros((0, 3))
+        rotations = np.stack([p.pose_sense.rotation for p in self.parts])
+        return rotations, np.stack([p.pose_sense.translation for p in self.parts])
 
 
 class SliceAccumulator:
@@ -105,7 +116,12 @@ class SliceAccumulator:
         return self._complete_below(self._index(np.array([head - self.reach_m]))[0])
 
     def _sort_in(
-        self, pose: Pose, points: FloatArray, along: FloatArray, times: FloatArray, raw: FloatArray | None
+        self,
+        pose: Pose,
+        points: FloatArray,
+        along: FloatArray,
+        times: FloatArray,
+        raw: FloatArray | None,
     ) -> None:
         idx = self._index(along)
         self.points_in += idx.size

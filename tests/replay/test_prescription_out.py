@@ -124,5 +124,111 @@ def test_run_replay_hands_every_band_scan_to_its_stages(sim_cache: Path) -> None
     out = run_replay(drive, ReplayConfig(workers=0), stages=(seen, stage))
     assert seen.finished == 1 and len(seen.bands) > 0.9 * out.stats.scans
     assert seen.bands == sorted(seen.bands)
-    assert stage.prescriptions and not stage.cells  # no truth given: prescriptions, no scores
+    assert stage.prescriptions and not stage.scores()  # no truth given: prescriptions, no scores
     assert np.isfinite([p.t_arrive_s for p in stage.prescriptions]).all()
+
+
+def test_the_documented_columns_are_the_tables() -> None:
+    """docs/prescription.md's column table is the one in replay/prescription_out.py, row for row."""
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "prescription.md").read_text()
+    table = doc.split("| column | type | unit | meaning |", 1)[1].split("\n\n", 1)[0]
+    rows = [line.split("|") for line in table.splitlines() if line.startswith("| `")]
+    listed = {r[1].strip().strip("`"): (r[3].strip(), r[4].strip()) for r in rows}
+    assert list(listed) == list(PRESCRIPTION_COLUMNS)
+    for c in PRESCRIPTION_TABLE:
+        assert listed[c.name] == (c.unit or "-", c.meaning), c.name
+
+
+def test_mount_height_comes_from_the_simulation_record(sim_cache: Path) -> None:
+    from dataclasses import replace
+
+    from replay.prescription_stage import mount_height
+    from replay.source import DriveSource
+
+    info = DriveSource.open(sim_drive(sim_cache, "site1")).info
+    assert mount_height(info) == pytest.approx(1.70)
+    assert mount_height(replace(info, metadata={})) == 1.70  # no record: the default
+
+
+def test_a_score_without_cells_is_null_in_the_summary() -> None:
+    from canopycorr.prescription import spray_score
+    from replay.prescription_stage import score_entry
+
+    entry = score_entry("rigid", 2.44, spray_score(np.zeros((3, 6), bool), np.zeros((3, 6), bool)), 3)
+    assert entry["spray_on_canopy_pct"] is None and entry["spray_on_air_pct"] is None
+    assert json.loads(json.dumps(entry)) == entry
+
+
+def test_predicted_poses_are_what_live_would_send(sim_cache: Path) -> None:
+    """The predicted twin: each pose from the two INS samples before the prescription is due,
+    within a few mm and hundredths of a degree of the pose at the arrival on the simulated drive."""
+    from replay.cli import PRESCRIPTION_POSES
+    from replay.prescription_stage import POSE_PREDICTED, POSES, predicted_pose
+
+    assert PRESCRIPTION_POSES == POSES
+    from replay.ins import build_timeline
+    from replay.source import DriveSource
+
+    ins = DriveSource.open(sim_drive(sim_cache, "site1")).times().ins
+    assert ins is not None
+    timeline = build_timeline(ins)
+    t = float(timeline.time_at_distance(5.0))
+    got = predicted_pose(timeline, t, 0.1)
+    assert got is not None
+    pose, newest = got
+    assert newest <= t - 0.1 < newest + 0.021  # the newest 50 Hz sample before the pose is due
+    actual = timeline.pose_at(t)
+    assert np.linalg.norm(pose.translation - actual.translation) < 0.01
+    angle = np.degrees(np.arccos(np.clip((np.trace(pose.rotation.T @ actual.rotation) - 1) / 2, -1, 1)))
+    assert angle < 0.2
+    assert predicted_pose(timeline, timeline.t_start + 0.01, 0.1) is None
+    with pytest.raises(Exception, match="prescription pose"):
+        PrescriptionStage(PrescriptionConfig(), pose="bogus")
+    assert POSE_PREDICTED in POSES
+
+
+def test_prescription_options_without_the_output_are_refused(
+    sim_cache: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import argparse
+
+    from replay.cli import EXIT_BAD_INPUT, PRESCRIPTION_OPTIONS
+    from replay.prescription_options import add_prescription_options
+
+    p = argparse.ArgumentParser()
+    add_prescription_options(p)
+    assert tuple(a.option_strings[0] for a in p._actions if a.dest != "help") == PRESCRIPTION_OPTIONS
+    drive = str(sim_drive(sim_cache, "site1"))
+    assert (
+        main(["replay", drive, "--rate-table", "10:50", "--prescription-pose", "predicted"]) == EXIT_BAD_INPUT
+    )
+    err = capsys.readouterr().err
+    assert "--rate-table, --prescription-pose: only with --prescription-out" in err
+
+
+def test_a_block_holds_the_prescriptions_as_they_were() -> None:
+    from canopycorr.prescription import Prescription, SectionRate
+    from replay.prescription_out import PrescriptionBlock, prescription_table
+
+    secs = (SectionRate(0.5, 1.0, 30.0, 1200.0), SectionRate(1.0, 1.5, 0.0, 10.0))
+    other = (SectionRate(0.5, 1.0, 0.0, 10.0), SectionRate(1.0, 1.5, 30.0, 1200.0))
+    made = [
+        Prescription(1.0, 1.25, 2.44, "none", 10.5, 10.48, secs),
+        Prescription(1.0, 1.25, 2.44, "rigid", 10.5, 10.48, other),
+    ]
+    block = PrescriptionBlock.of(made, np.array([[1500.0, 0.0], [1500.0, 0.0]]))
+    assert block.records()[1].sections[0].rate_pct == 0.0
+    both = PrescriptionBlock.concat([block, PrescriptionBlock.of(made[:1])])
+    assert len(both) == 3 and both.records()[:2] == block.records() and both.records()[2] == made[0]
+    table = both.table()
+    assert table.height == 6 and table["true_density_pts_m2"].null_count() == 2
+    plain = prescription_table(made)
+    assert plain["true_density_pts_m2"].null_count() == 4
+    assert prescriptions_of(plain) == sorted(made, key=lambda p: p.model)
+    assert prescription_table([]).height == 0
+
+
+def test_pose_times_are_ins_samples_around_the_arrival(site3_prescribed: tuple[Path, dict[str, Any]]) -> None:
+    table, _ = read_prescriptions(site3_prescribed[0])
+    lag = (table["pose_time_ns"] - table["t_arrive_ns"]).to_numpy()
+    assert lag.min() >= 0 and lag.max() <= 20_000_000  # the 50 Hz sample at or after the arrival
