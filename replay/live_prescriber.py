@@ -10,8 +10,9 @@ when to close its valves) and every nozzle distance ``d``:
    clock (device time + the lower envelope of the INS's ``receive - device``);
 3. at the due time the job takes the newest INS samples (straight from the recorder's loop, not
    behind the queue), predicts the arrival again and the pose at it
-   (:func:`canopycorr.prescription.predict_pose`, from the newest sample and the one
-   :data:`PREDICT_SPAN_S` before: 1 cm position steps over 20 ms would be 0.5 m/s of noise),
+   (:func:`canopycorr.prescription.predict_pose`, velocities fitted over the newest
+   :data:`~canopycorr.prescription.PREDICT_WINDOW` samples: 1 cm position steps over 20 ms alone
+   would be 0.5 m/s of noise),
    computes the prescription (:func:`replay.prescribe.prescribe_slice`), stamps ``sent_ns``,
    sends the datagram and hands the record to the recording session (``/prescription``).
 
@@ -31,7 +32,7 @@ import numpy as np
 
 from canopycorr.correction import MODEL_RIGID, Pose
 from canopycorr.frames import attitude_to_matrix
-from canopycorr.prescription import Prescription, predict_pose
+from canopycorr.prescription import PREDICT_WINDOW, Prescription, predict_pose
 from canopycorr.timeline import InsTimeline
 from recorder import logformat as lf
 from replay.band import BandScan
@@ -39,13 +40,10 @@ from replay.live_feed import LiveFeed
 from replay.live_timeline import LiveTimeline
 from replay.prescribe import PrescriptionConfig, prescribe_slice
 from replay.prescription_sender import SendScheduler, UdpSender, datagram
-from replay.prescription_stage import CANOPY_MARGIN_M
 from replay.slices import SliceAccumulator, SliceCloud, SlicePart
 
 #: Sent this long (s) before the lead is due, for the wake-up and the work of sending.
 SEND_MARGIN_S = 0.050
-#: The pose is extrapolated from the newest INS sample and the one this long (s) before it.
-PREDICT_SPAN_S = 0.2
 #: A job looks at the newest samples half way to its predicted due time, again and again until
 #: the due time is within this long (s); then it waits for it exactly (within
 #: :data:`WAKE_TOLERANCE_S`), predicts once more and sends.
@@ -62,10 +60,11 @@ RETRY_S = 0.02
 #: With no INS sample for this long (s, five samples at 50 Hz) no prescription is sent: it waits
 #: for the INS (a pose older than this is no pose to spray by).
 INS_SILENT_S = 0.1
-#: Live, a slice is complete once the sensor is this far (m) past its end. Band points reach at
-#: most about 0.8 m behind the earliest point of their scan (simulated site3); the offline twin
-#: waits 2 m, so live slices hold the same points while the nozzle at 2.44 m still has ~0.9 s.
-LIVE_REACH_M = 1.0
+#: Live, a slice is complete once the sensor is this far (m) past its end. A later scan reached
+#: at most 1.10 m back on the simulated drives; the offline twin waits 1.5 m
+#: (:data:`replay.slices.REACH_M`); live the nozzle at 2.44 m then still has 1 m (0.8 s) to go.
+#: A point that comes too late for its slice is counted (``points_late``), not used.
+LIVE_REACH_M = 1.2
 _NS = 1_000_000_000
 
 
@@ -122,9 +121,7 @@ class LivePrescriber:
         self.scheduler = scheduler
         self.sender = sender
         self.submit = submit
-        lowest = min(s.z_min_m for s in config.sections)  # the offline twin's canopy cut
-        floor = lowest - config.mount_height_m - CANOPY_MARGIN_M
-        self.accumulator = SliceAccumulator(config.slice_m, reach_m=reach_m, min_z_m=floor)
+        self.accumulator = SliceAccumulator(config.slice_m, reach_m=reach_m)
         self.counts = LiveCounts(config.lead_s)
         self._odometer: Odometer | None = None
         self._next_index: int | None = None
@@ -175,32 +172,20 @@ class LivePrescriber:
         return self.host_ns(t_arrive) - round((self.config.lead_s + SEND_MARGIN_S) * _NS)
 
     def newest_samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """The newest INS sample and the one :data:`PREDICT_SPAN_S` before: times (s), rotations,
-        ENU positions (None before two samples or an ENU origin)."""
-        items = self.feed.latest
+        """The newest :data:`~canopycorr.prescription.PREDICT_WINDOW` INS samples: times (s),
+        rotations, ENU positions (None before two samples or an ENU origin)."""
+        items = self.feed.latest[-PREDICT_WINDOW:]
         origin = self.timeline.origin
         if len(items) < 2 or origin is None:
             return None
-        newest = items[-1].solution
-        t1 = newest.device_time_ns / _NS
-        older = items[0].solution
-        for item in reversed(items[:-1]):
-            older = item.solution
-            if t1 - item.solution.device_time_ns / _NS >= PREDICT_SPAN_S:
-                break
-        sols = (older, newest)
+        sols = [item.solution for item in items]
         t = np.array([s.device_time_ns / _NS for s in sols])
-        if not t[1] > t[0]:
+        if np.any(np.diff(t) <= 0):
             return None
-        rot = attitude_to_matrix(
-            [s.roll_deg for s in sols], [s.pitch_deg for s in sols], [s.yaw_deg for s in sols]
-        )
-        pos = origin.to_enu(
-            np.array([s.latitude_deg for s in sols]),
-            np.array([s.longitude_deg for s in sols]),
-            np.array([s.altitude_m for s in sols]),
-        )
-        return t, rot, pos
+        att = np.array([(s.roll_deg, s.pitch_deg, s.yaw_deg) for s in sols])
+        geo = np.array([(s.latitude_deg, s.longitude_deg, s.altitude_m) for s in sols])
+        rot = attitude_to_matrix(att[:, 0], att[:, 1], att[:, 2])
+        return t, rot, origin.to_enu(geo[:, 0], geo[:, 1], geo[:, 2])
 
     def arrival_s(self, target_m: float, t_new: float, p_new: np.ndarray) -> float | None:
         """Device time the track distance reaches ``target_m``, from the newest sample (None: standing)."""
@@ -232,7 +217,7 @@ class LivePrescriber:
             wait_until = due + round(POSE_WAIT_S * _NS)
             if now - self.host_ns(float(t[-1])) > POSE_FRESH_S * _NS and now < wait_until:
                 return min(wait_until, now + round(POSE_POLL_S * _NS))  # the next INS sample is near
-            pose = predict_pose(t, rot, pos, t_arrive)
+            pose = predict_pose(t, rot, pos, t_arrive, window=PREDICT_WINDOW)
             presc = prescribe_slice(
                 cloud, distance_m, self.model, pose, t_arrive, self.config, pose_time_s=float(t[-1])
             )
