@@ -1,7 +1,8 @@
 """Live correction latency: ``canopycorr simulate`` streams at 1x into ``canopycorr record --correct
 --prescription udp://127.0.0.1:PORT``, a loopback receiver here takes the prescriptions.
 
-Run once on an idle host and once with both cores held by busy loops from the first packet on.
+Run on an idle host, then with both cores held by busy loops from the first packet on, with the
+engine in a thread of the recorder (the default) and in a process of its own.
 Per run: prescriptions per distance, ``lead_ms`` and ``pose_age_ms`` p50/p99/max, the share with
 ``lead_ms >= 50`` and ``pose_age_ms <= 50``, the late ones (lead under the configured 100 ms),
 ``/prescription`` in the file against the datagrams received, the file's completeness (every
@@ -9,8 +10,8 @@ packet and solution the simulator sent is in it) and the match with the offline 
 recorded file. Targets: pose age p99 <= 50 ms, every prescription >= 100 ms before its arrival,
 the file complete.
 
-    python -m benchmarks live_correct                 # 30 s of site3, seed 3, idle and busy
-    python -m benchmarks.bench_live_correct --duration 12 --busy 2
+    python -m benchmarks live_correct          # 30 s of site3, seed 3: idle, busy, busy in a process
+    python -m benchmarks.bench_live_correct --duration 12 --runs 2:thread
 """
 
 from __future__ import annotations
@@ -56,10 +57,10 @@ def _file_counts(path: Path) -> dict[str, int]:
     }
 
 
-def run_once(site: str, seed: int, duration: float, busy: int, tmp: Path) -> bool:
+def run_once(site: str, seed: int, duration: float, busy: int, tmp: Path, engine: str = "thread") -> bool:
     """One streamed drive into ``record --correct``; prints the figures; True when on target."""
     load = os.getloadavg()[0]  # the host is shared: say how busy it was before this run
-    out = tmp / f"live-busy{busy}.mcap"
+    out = tmp / f"live-busy{busy}-{engine}.mcap"
     ports = {k: _free_port() for k in KINDS}
     receiver = PrescriptionReceiver()
     distances = [str(d) for d in DISTANCES]
@@ -74,6 +75,8 @@ def run_once(site: str, seed: int, duration: float, busy: int, tmp: Path) -> boo
             *distances,
             "--prescription",
             receiver.url,
+            "--correct-engine",
+            engine,
         ],
         ["--site", site, "--duration", str(duration), "--seed", str(seed), "--rate", "1"],
         duration_s=duration,
@@ -95,7 +98,10 @@ def run_once(site: str, seed: int, duration: float, busy: int, tmp: Path) -> boo
     late = sum(v < 100.0 for v in lead)
     complete = bool(sent) and all(in_file.get(k) == n for k, n in sent.items())
     match = compare_with_twin(got, out, PrescriptionConfig(distances_m=DISTANCES, models=("rigid",)))
-    print(f"--- {duration:g} s of {site} at 1x, {busy} busy loop(s); load average {load:.1f} before ---")
+    print(
+        f"--- {duration:g} s of {site} at 1x, {busy} busy loop(s), engine in a {engine}; "
+        f"load average {load:.1f} before ---"
+    )
     behind = [line.strip() for line in lines if "behind real time" in line]
     paced = re.search(r"in ([\d.]+) s \(drive ([\d.]+) s", sim_out)
     print(
@@ -133,11 +139,15 @@ def main() -> None:
     p.add_argument("--seed", type=int, default=3)
     p.add_argument("--duration", type=float, default=30.0)
     p.add_argument(
-        "--busy", type=int, nargs="*", default=[0, 2], help="busy loops per run (default: 0 then 2)"
+        "--runs",
+        nargs="*",
+        default=["0:thread", "2:thread", "2:process"],
+        help="BUSY:ENGINE per run: busy loops, where the engine runs (default 0:thread 2:thread 2:process)",
     )
     a = p.parse_args()
+    runs = [(int(r.split(":")[0]), r.split(":")[1] if ":" in r else "thread") for r in a.runs]
     with tempfile.TemporaryDirectory() as tmp:
-        results = [run_once(a.site, a.seed, a.duration, n, Path(tmp)) for n in a.busy]
+        results = [run_once(a.site, a.seed, a.duration, n, Path(tmp), engine) for n, engine in runs]
     print(f"live_correct: {sum(results)} of {len(results)} runs on target")
 
 

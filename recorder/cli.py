@@ -160,7 +160,7 @@ def cmd_record(a: argparse.Namespace) -> int:
     if view is not None:
         session.add_observer(view)
     if correction is not None:
-        correction.attach(session.clock.now_ns, session.submit)
+        correction.attach(session.clock, session.submit)
         session.add_observer(correction)
     STOP.closing(f"{cfg.out} (the MCAP summary; the file stays recoverable with info --repair)")
     STOP.on_stop(session.stop)  # wakes the writer loop at once; at once too if a signal came already

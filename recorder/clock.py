@@ -38,6 +38,18 @@ class HostClock:
     def now_ns(self) -> int:
         return self._anchor_wall_ns + (time.monotonic_ns() - self._anchor_mono_ns)
 
+    @property
+    def anchors(self) -> tuple[int, int]:
+        """(wall, monotonic) ns at the anchor: the same clock rebuilt in another process
+        (:meth:`from_anchors`; the monotonic clock is the system's)."""
+        return self._anchor_wall_ns, self._anchor_mono_ns
+
+    @classmethod
+    def from_anchors(cls, wall_ns: int, mono_ns: int) -> HostClock:
+        clock = cls()
+        clock._anchor_wall_ns, clock._anchor_mono_ns = int(wall_ns), int(mono_ns)
+        return clock
+
     def drift_from_wall_ns(self) -> int:
         """How far the wall clock has moved from this clock since the anchor (NTP slews and steps)."""
         return time.time_ns() - self.now_ns()

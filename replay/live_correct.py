@@ -8,11 +8,13 @@ correction data); one thread (``live-correction``) runs :func:`replay.engine.run
 (``prescription-sender``) sends each prescription at its due time and hands it back to the session
 (``RecordingSession.submit``), which writes it as ``/prescription``.
 
-Why a thread and not a process: the engine's work per rotation is a few milliseconds of numpy
-and velodyne-decoder; a thread shares the packets and the newest INS samples without copying or
-a second decode, and ``python -m benchmarks live_correct`` finds the file complete with both cores
-busy (benchmarks/README.md). At the end (the session's ``on_end``) the engine finishes the last
-slices and every prescription still waiting is sent at once, before the file is closed.
+The engine runs in a thread of the recorder's process; ``--correct-engine process`` runs it in a
+process of its own (:mod:`replay.live_process`, which runs this same class there on a feed
+filled through a pipe). Why a thread by default: with both cores busy neither loses anything
+from the file and their latencies are alike (benchmarks/README.md), and a thread needs no start
+of a second interpreter, no copying of the packets and no pipe. At the end (the session's
+``on_end``) the engine finishes the last slices before the file is closed; what is not yet due
+is not sent.
 """
 
 from __future__ import annotations
@@ -21,16 +23,18 @@ import argparse
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import Any
 
 from canopycorr.correction import DEFAULT_MODEL
 from recorder import logformat as lf
+from recorder.clock import HostClock
 from recorder.sources.session import RecordConfig
 from replay.config import ReplayConfig
 from replay.engine import run_replay
 from replay.errors import ReplayInputError
 from replay.live_feed import LiveFeed
 from replay.live_options import distances_of
-from replay.live_prescriber import LivePrescriber, percentiles
+from replay.live_prescriber import LiveCounts, LivePrescriber, percentiles
 from replay.live_source import LiveSource
 from replay.live_timeline import LiveTimeline
 from replay.prescribe import PrescriptionConfig
@@ -40,28 +44,91 @@ from replay.prescription_stage import mount_height
 
 #: Seconds the end waits for the engine to finish the last scans.
 END_TIMEOUT_S = 20.0
+ENGINE_THREAD = "thread"
+ENGINE_PROCESS = "process"
+#: Where the engine runs: a thread of the recorder's (the default) or a process of its own.
+ENGINES = (ENGINE_THREAD, ENGINE_PROCESS)
 
 
 @dataclass(frozen=True)
 class CorrectSettings:
-    """What ``record --correct`` asked for: the prescriptions, their model, where to send them."""
+    """What ``record --correct`` asked for: the prescriptions, their model, where to send them,
+    where the engine runs."""
 
     prescription: PrescriptionConfig
     model: str
     target: str | None = None
+    engine: str = ENGINE_THREAD
+
+
+@dataclass(frozen=True)
+class LiveReport:
+    """How a live correction went (sent from a correction process to the recorder at its end)."""
+
+    model: str
+    counts: LiveCounts
+    points_late: int = 0
+    dropped: int = 0
+    max_backlog: int = 0
+    peak_backlog: int = 0
+    scans_uncovered: int = 0
+    scans: int = 0
+    send_errors: int = 0
+    last_send_error: str | None = None
+    failed_prescription: str | None = None
+    error: str | None = None
+
+
+def report_lines(r: LiveReport) -> list[str]:
+    """The record command's lines: counts per distance, lead and pose age, late ones, what was lost."""
+    c = r.counts
+    per = ", ".join(f"{d:g} m: {n}" for d, n in sorted(c.sent.items())) or "none"
+    lead, age = percentiles(c.lead_ms), percentiles(c.pose_age_ms)
+    lines = [
+        f"live correction ({r.model}): {c.total} prescriptions ({per}; {c.empty} empty), "
+        f"{c.late} late (lead < {1e3 * c.lead_s:g} ms), {c.unsent} not yet due at the end (not sent)",
+        f"  lead_ms p50/p99/max {lead[0]:.1f}/{lead[1]:.1f}/{lead[2]:.1f}, "
+        f"pose_age_ms p50/p99/max {age[0]:.1f}/{age[1]:.1f}/{age[2]:.1f}; {r.scans} scans",
+    ]
+    lost = []
+    if r.points_late:
+        lost.append(f"{r.points_late} canopy points came after their slice was complete (not used)")
+    if r.dropped:
+        lost.append(f"{r.dropped} items dropped behind a backlog of {r.max_backlog}")
+    if r.scans_uncovered:
+        lost.append(f"{r.scans_uncovered} scans the INS never covered")
+    lost.append(f"engine backlog peak {r.peak_backlog} items")
+    if r.send_errors:
+        lost.append(f"{r.send_errors} datagrams not sent ({r.last_send_error})")
+    if r.failed_prescription:
+        lost.append(f"a prescription failed: {r.failed_prescription}")
+    if r.error:
+        lost.append(f"error: {r.error}")
+    return [*lines, "  " + "; ".join(lost)]
+
+
+def check_record(settings: CorrectSettings, record: RecordConfig) -> None:
+    """The target and the streams a live correction needs, one line each."""
+    if settings.target is not None:
+        parse_target(settings.target)
+    if record.lidar is None or record.ins is None:
+        raise ReplayInputError("record --correct needs both --lidar and --ins")
+    if settings.engine not in ENGINES:
+        raise ReplayInputError(
+            f"--correct-engine must be one of {', '.join(ENGINES)}, got {settings.engine!r}"
+        )
 
 
 class LiveCorrection:
-    """The live correction as a session observer (see the module docstring)."""
+    """The live correction as a session observer, its engine in a thread (see the module docstring)."""
 
     label = "live correction"
 
-    def __init__(self, settings: CorrectSettings, record: RecordConfig) -> None:
-        if settings.target is not None:
-            parse_target(settings.target)
-        if record.lidar is None or record.ins is None:
-            raise ReplayInputError("record --correct needs both --lidar and --ins")
-        self.feed = LiveFeed()
+    def __init__(
+        self, settings: CorrectSettings, record: RecordConfig, *, feed: LiveFeed | None = None
+    ) -> None:
+        check_record(settings, record)
+        self.feed = feed if feed is not None else LiveFeed()
         self.timeline = LiveTimeline(max_gap_s=ReplayConfig().ins_max_gap_s)
         self.source = LiveSource(self.feed, record, timeline=self.timeline)
         height = mount_height(self.source.info)  # as the offline twin takes it from the drive
@@ -75,18 +142,18 @@ class LiveCorrection:
         self.scheduler: SendScheduler | None = None
         self.prescriber: LivePrescriber | None = None
         self.error: str | None = None
-        self.stats_note = ""
+        self.scans = 0
         self._thread: threading.Thread | None = None
 
-    def attach(self, clock: Callable[[], int], submit: Callable[[lf.PrescriptionMsg], None]) -> None:
+    def attach(self, clock: HostClock, submit: Callable[[lf.PrescriptionMsg], None]) -> None:
         """Start on the session's host clock, writing each prescription through ``submit``."""
-        self.scheduler = SendScheduler(clock)
+        self.scheduler = SendScheduler(clock.now_ns)
         self.prescriber = LivePrescriber(
             self.settings.prescription,
             self.settings.model,
             self.feed,
             self.timeline,
-            clock,
+            clock.now_ns,
             self.scheduler,
             sender=self.sender,
             submit=submit,
@@ -103,8 +170,7 @@ class LiveCorrection:
             trees=False,
         )
         try:
-            out = run_replay(self.source, config, stages=[self.prescriber])
-            self.stats_note = f"{out.stats.scans} scans"
+            self.scans = run_replay(self.source, config, stages=[self.prescriber]).stats.scans
         except Exception as exc:  # said in the report; the recording goes on
             self.error = f"{type(exc).__name__}: {exc}"
             self.source.stop()
@@ -133,49 +199,35 @@ class LiveCorrection:
         if self.prescriber is None:
             return ""
         c = self.prescriber.counts
-        text = f"presc {c.total} late {c.late}"
         backlog = self.feed.backlog
-        return text + (f" lag {backlog}" if backlog > 50 else "")
+        return f"presc {c.total} late {c.late}" + (f" lag {backlog}" if backlog > 50 else "")
+
+    def report(self) -> LiveReport:
+        p = self.prescriber
+        fd, src, tx = self.feed, self.source, self.sender
+        return LiveReport(
+            model=self.settings.model,
+            counts=p.counts if p is not None else LiveCounts(self.settings.prescription.lead_s),
+            points_late=p.accumulator.points_late if p is not None else 0,
+            dropped=fd.dropped,
+            max_backlog=fd.max_backlog,
+            peak_backlog=fd.peak_backlog,
+            scans_uncovered=src.scans_uncovered,
+            scans=self.scans,
+            send_errors=tx.errors if tx is not None else 0,
+            last_send_error=tx.last_error if tx is not None else None,
+            failed_prescription=self.scheduler.error if self.scheduler is not None else None,
+            error=self.error,
+        )
 
     def summary(self) -> list[str]:
-        """The report's lines: counts per distance, lead and pose age, late ones, what was lost."""
-        lines = []
-        if self.prescriber is not None:
-            c = self.prescriber.counts
-            per = ", ".join(f"{d:g} m: {n}" for d, n in sorted(c.sent.items())) or "none"
-            lead = percentiles(c.lead_ms)
-            age = percentiles(c.pose_age_ms)
-            lines.append(
-                f"live correction ({self.settings.model}): {c.total} prescriptions ({per}; {c.empty} empty), "
-                f"{c.late} late (lead < {1e3 * c.lead_s:g} ms), {c.unsent} not yet due at the end (not sent)"
-            )
-            lines.append(
-                f"  lead_ms p50/p99/max {lead[0]:.1f}/{lead[1]:.1f}/{lead[2]:.1f}, "
-                f"pose_age_ms p50/p99/max {age[0]:.1f}/{age[1]:.1f}/{age[2]:.1f}"
-            )
-            acc = self.prescriber.accumulator
-            if acc.points_late:
-                lines.append(f"  {acc.points_late} canopy points came after their slice was sent (dropped)")
-        fd, src = self.feed, self.source
-        lost = []
-        if fd.dropped:
-            lost.append(f"{fd.dropped} items dropped behind a backlog of {fd.max_backlog}")
-        if src.scans_uncovered:
-            lost.append(f"{src.scans_uncovered} scans the INS never covered")
-        if lost:
-            lines.append("  " + "; ".join(lost))
-        lines.append(f"  engine backlog peak {fd.peak_backlog} items; {self.stats_note or 'no scans'}")
-        if self.sender is not None and self.sender.errors:
-            lines.append(f"  {self.sender.errors} datagrams not sent ({self.sender.last_error})")
-        if self.scheduler is not None and self.scheduler.error:
-            lines.append(f"  a prescription failed: {self.scheduler.error}")
-        if self.error:
-            lines.append(f"  error: {self.error}")
-        return lines
+        return report_lines(self.report())
 
 
-def live_correction_from_args(args: argparse.Namespace, record: RecordConfig) -> LiveCorrection:
-    """The correction ``record --correct ...`` asks for (options checked here, one line each)."""
+def live_correction_from_args(args: argparse.Namespace, record: RecordConfig) -> Any:
+    """The correction ``record --correct ...`` asks for (options checked here, one line each):
+    a :class:`LiveCorrection` or, with ``--correct-engine process``, a
+    :class:`~replay.live_process.LiveCorrectionProcess`."""
     if not getattr(args, "correct", False):
         raise ReplayInputError("the live correction needs --correct")
     target = getattr(args, "prescription", None)
@@ -184,7 +236,21 @@ def live_correction_from_args(args: argparse.Namespace, record: RecordConfig) ->
     model = getattr(args, "model", DEFAULT_MODEL)
     config = prescription_config_from_args(args, distances_m=distances_of(args), models=[model])
     ReplayConfig(distances_m=config.distances_m)  # the replay's own distance checks (one line each)
-    return LiveCorrection(CorrectSettings(replace(config, models=(model,)), model, target), record)
+    engine = getattr(args, "correct_engine", ENGINE_THREAD)
+    settings = CorrectSettings(replace(config, models=(model,)), model, target, engine)
+    if engine == ENGINE_PROCESS:
+        from replay.live_process import LiveCorrectionProcess
+
+        return LiveCorrectionProcess(settings, record)
+    return LiveCorrection(settings, record)
 
 
-__all__ = ["CorrectSettings", "LiveCorrection", "live_correction_from_args"]
+__all__ = [
+    "ENGINES",
+    "CorrectSettings",
+    "LiveCorrection",
+    "LiveReport",
+    "check_record",
+    "live_correction_from_args",
+    "report_lines",
+]

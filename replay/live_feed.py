@@ -9,7 +9,7 @@ loop right after each item is written, it only groups and hands on references:
 - INS solutions get the week of a bare GPS ms-of-week from the VLP-16's ``$GPRMC`` date, as the
   writer does; until the first PPS-locked position packet (at most :data:`ANCHOR_WAIT_S` of
   receive time) they are held, so an early sample on the host's week cannot run ahead of the rest;
-- everything goes, in order, into one unbounded queue (``SimpleQueue.put``: never blocks, never
+- rotations and solutions go, in order, into one unbounded queue (``SimpleQueue.put``: never blocks, never
   drops correction data); if the consumer falls behind, the backlog and its peak are counted
   and reported, and past :data:`MAX_BACKLOG` items new ones are dropped and counted (memory bound);
 - the newest INS solutions are also kept in :attr:`LiveFeed.latest` (a tuple swapped whole), for
@@ -31,7 +31,7 @@ from recorder.sources.observer import StatusSnapshot
 
 #: Receive time (s) INS solutions are held waiting for a PPS-locked position packet's GPS date.
 ANCHOR_WAIT_S = 2.0
-#: Items (rotations, INS solutions, position packets) the consumer may lag before new ones drop.
+#: Items (rotations, INS solutions) the consumer may lag before new ones drop.
 MAX_BACKLOG = 20_000
 #: Newest INS solutions kept for the sender.
 LATEST = 16
@@ -55,12 +55,6 @@ class RotationItem:
 class InsItem:
     receive_ns: int
     solution: InsSolution
-
-
-@dataclass(frozen=True)
-class PositionItem:
-    receive_ns: int
-    payload: bytes
 
 
 END = object()
@@ -130,10 +124,9 @@ class LiveFeed:
 
     def on_position_packet(self, receive_ns: int, payload: bytes) -> None:
         _state, gps_ns = position_device_time(payload)
-        if gps_ns is not None:
+        if gps_ns is not None:  # rotations carry it on; the packet itself is not handed on
             self._gps_minus_rx = gps_ns - receive_ns
             self._release_held()
-        self._put(PositionItem(receive_ns, payload))
 
     def on_ins_solution(self, receive_ns: int, solution: InsSolution) -> None:
         if self._gps_minus_rx is not None and solution.gps_ms_of_week >= 0:
@@ -164,6 +157,17 @@ class LiveFeed:
             self.host_minus_device_ns = offset
         self.latest = (*self.latest[-(LATEST - 1) :], item)
         self._put(item)
+
+    def accept(self, item: object) -> None:
+        """An item another feed already grouped and resolved (a live correction in a process of
+        its own: :mod:`replay.live_process`), handed on as this feed's own."""
+        if isinstance(item, InsItem):
+            self._hand_on(item)
+        elif item is END:
+            self.ended = True
+            self._queue.put(END)
+        else:
+            self._put(item)
 
     def on_status(self, snapshot: StatusSnapshot) -> None:
         """Nothing: the correction needs no once-a-second state."""

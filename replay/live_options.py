@@ -47,6 +47,12 @@ def add_correct_options(parser: argparse.ArgumentParser) -> None:
         metavar="udp://HOST:PORT",
         help="send each prescription as one JSON datagram here (always written to /prescription)",
     )
+    g.add_argument(
+        "--correct-engine",
+        choices=("thread", "process"),
+        default="thread",
+        help="where the live engine runs: a thread of the recorder's, or a process of its own",
+    )
     add_prescription_options(g)
 
 

@@ -43,7 +43,7 @@ from replay.prescription_sender import SendScheduler, UdpSender, datagram
 from replay.slices import SliceAccumulator, SliceCloud, SlicePart
 
 #: Sent this long (s) before the lead is due, for the wake-up and the work of sending.
-SEND_MARGIN_S = 0.050
+SEND_MARGIN_S = 0.070
 #: A job looks at the newest samples half way to its predicted due time, again and again until
 #: the due time is within this long (s); then it waits for it exactly (within
 #: :data:`WAKE_TOLERANCE_S`), predicts once more and sends.
@@ -52,7 +52,7 @@ WAKE_TOLERANCE_S = 0.001
 #: At the due time a pose older than :data:`POSE_FRESH_S` waits for the next INS sample (50 Hz),
 #: polling every :data:`POSE_POLL_S`, at most :data:`POSE_WAIT_S` (within the send margin).
 POSE_FRESH_S = 0.015
-POSE_WAIT_S = 0.025
+POSE_WAIT_S = 0.045
 POSE_POLL_S = 0.002
 #: Below this speed (m/s) no arrival is predicted: the job looks again after :data:`RETRY_S`.
 MIN_SPEED_MPS = 0.1

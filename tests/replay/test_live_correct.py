@@ -33,7 +33,7 @@ def test_live_prescriptions_arrive_in_time_are_in_the_file_and_match_the_offline
     record = loopback_config(out)
     correction = LiveCorrection(CorrectSettings(config, "rigid", receiver.url), record)
     session = RecordingSession(record)
-    correction.attach(session.clock.now_ns, session.submit)
+    correction.attach(session.clock, session.submit)
     session.add_observer(correction)
     try:
         sent = record_streamed_drive(session, SITE, SECONDS, SEED).sent_lidar
