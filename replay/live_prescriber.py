@@ -50,10 +50,11 @@ SEND_MARGIN_S = 0.070
 PREPARE_S = 0.050
 WAKE_TOLERANCE_S = 0.001
 #: At the due time a pose older than :data:`POSE_FRESH_S` waits for the next INS sample (50 Hz),
-#: polling every :data:`POSE_POLL_S`, at most :data:`POSE_WAIT_S` (within the send margin).
+#: polling every :data:`POSE_POLL_S`, at most :data:`POSE_WAIT_S`: the send margin less what the
+#: work of sending may take, so the lead is still kept.
 POSE_FRESH_S = 0.015
-POSE_WAIT_S = 0.045
 POSE_POLL_S = 0.002
+POSE_WAIT_S = SEND_MARGIN_S - 0.015
 #: Below this speed (m/s) no arrival is predicted: the job looks again after :data:`RETRY_S`.
 MIN_SPEED_MPS = 0.1
 RETRY_S = 0.02

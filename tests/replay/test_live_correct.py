@@ -125,3 +125,26 @@ def test_bad_correction_options_end_in_one_line(tmp_path, capsys, args, message)
     err = capsys.readouterr().err.strip()
     assert code == 2 and err.startswith("canopycorr record: ") and message in err
     assert len(err.splitlines()) == 1 and not (tmp_path / "d.mcap").exists()
+
+
+def test_the_engine_in_a_process_of_its_own_sends_and_files_the_same_way(tmp_path):
+    from replay.live_process import LiveCorrectionProcess
+
+    out = tmp_path / "live.mcap"
+    receiver = PrescriptionReceiver()
+    record = loopback_config(out)
+    config = PrescriptionConfig(distances_m=(2.44,), models=("rigid",))
+    correction = LiveCorrectionProcess(CorrectSettings(config, "rigid", receiver.url, "process"), record)
+    session = RecordingSession(record)
+    correction.attach(session.clock, session.submit)
+    session.add_observer(correction)
+    try:
+        sent = record_streamed_drive(session, SITE, 6.0, SEED).sent_lidar
+    finally:
+        correction.close()
+    got = receiver.close()
+    assert correction.error is None and correction.report is not None, correction.summary()
+    assert correction.report.counts.total == len(got) == correction.received >= 10
+    assert len(recorded_prescriptions(out)) == len(got) == session.prescriptions_written
+    assert session.lidar is not None and session.lidar.received == sent == session.written("lidar")
+    assert np.mean([m.lead_ms >= 50.0 for m in got]) >= 0.9
