@@ -161,7 +161,7 @@ def _live_view(args: argparse.Namespace) -> Any:
 
 def _live_correct(args: argparse.Namespace, record: Any) -> Any:
     """``record --correct``'s live correction (replay.live_correct, loaded only when asked for)."""
-    from replay.live_correct import live_correction_from_args
+    from replay.live_start import live_correction_from_args
 
     return live_correction_from_args(args, record)
 

@@ -19,11 +19,9 @@ is not sent.
 
 from __future__ import annotations
 
-import argparse
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Any
 
 from canopycorr.correction import DEFAULT_MODEL
 from recorder import logformat as lf
@@ -33,12 +31,10 @@ from replay.config import ReplayConfig
 from replay.engine import run_replay
 from replay.errors import ReplayInputError
 from replay.live_feed import LiveFeed
-from replay.live_options import distances_of
 from replay.live_prescriber import LiveCounts, LivePrescriber, percentiles
 from replay.live_source import LiveSource
 from replay.live_timeline import LiveTimeline
 from replay.prescribe import PrescriptionConfig
-from replay.prescription_options import prescription_config_from_args
 from replay.prescription_sender import SendScheduler, UdpSender, parse_target
 from replay.prescription_stage import mount_height
 
@@ -224,33 +220,11 @@ class LiveCorrection:
         return report_lines(self.report())
 
 
-def live_correction_from_args(args: argparse.Namespace, record: RecordConfig) -> Any:
-    """The correction ``record --correct ...`` asks for (options checked here, one line each):
-    a :class:`LiveCorrection` or, with ``--correct-engine process``, a
-    :class:`~replay.live_process.LiveCorrectionProcess`."""
-    if not getattr(args, "correct", False):
-        raise ReplayInputError("the live correction needs --correct")
-    target = getattr(args, "prescription", None)
-    if target is not None:
-        parse_target(target)
-    model = getattr(args, "model", DEFAULT_MODEL)
-    config = prescription_config_from_args(args, distances_m=distances_of(args), models=[model])
-    ReplayConfig(distances_m=config.distances_m)  # the replay's own distance checks (one line each)
-    engine = getattr(args, "correct_engine", ENGINE_THREAD)
-    settings = CorrectSettings(replace(config, models=(model,)), model, target, engine)
-    if engine == ENGINE_PROCESS:
-        from replay.live_process import LiveCorrectionProcess
-
-        return LiveCorrectionProcess(settings, record)
-    return LiveCorrection(settings, record)
-
-
 __all__ = [
     "ENGINES",
     "CorrectSettings",
     "LiveCorrection",
     "LiveReport",
     "check_record",
-    "live_correction_from_args",
     "report_lines",
 ]
