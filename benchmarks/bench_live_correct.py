@@ -2,7 +2,7 @@
 --prescription udp://127.0.0.1:PORT``, a loopback receiver here takes the prescriptions.
 
 Run on an idle host, then with both cores held by busy loops from the first packet on, with the
-engine in a thread of the recorder (the default) and in a process of its own.
+engine in a process of its own (the default) and in a thread of the recorder's.
 Per run: prescriptions per distance, ``lead_ms`` and ``pose_age_ms`` p50/p99/max, the share with
 ``lead_ms >= 50`` and ``pose_age_ms <= 50``, the late ones (lead under the configured 100 ms),
 ``/prescription`` in the file against the datagrams received, the file's completeness (every
@@ -11,7 +11,7 @@ recorded file. Targets: pose age p99 <= 50 ms, every prescription >= 100 ms befo
 the file complete.
 
     python -m benchmarks live_correct          # 30 s of site3, seed 3: idle, busy, busy in a process
-    python -m benchmarks.bench_live_correct --duration 12 --runs 2:thread
+    python -m benchmarks.bench_live_correct --duration 12 --runs 2:process
 """
 
 from __future__ import annotations
@@ -57,7 +57,7 @@ def _file_counts(path: Path) -> dict[str, int]:
     }
 
 
-def run_once(site: str, seed: int, duration: float, busy: int, tmp: Path, engine: str = "thread") -> bool:
+def run_once(site: str, seed: int, duration: float, busy: int, tmp: Path, engine: str = "process") -> bool:
     """One streamed drive into ``record --correct``; prints the figures; True when on target."""
     load = os.getloadavg()[0]  # the host is shared: say how busy it was before this run
     out = tmp / f"live-busy{busy}-{engine}.mcap"
@@ -141,11 +141,11 @@ def main() -> None:
     p.add_argument(
         "--runs",
         nargs="*",
-        default=["0:thread", "2:thread", "2:process"],
-        help="BUSY:ENGINE per run: busy loops, where the engine runs (default 0:thread 2:thread 2:process)",
+        default=["0:process", "2:process", "2:thread"],
+        help="BUSY:ENGINE per run: busy loops, where the engine runs (default 0:process 2:process 2:thread)",
     )
     a = p.parse_args()
-    runs = [(int(r.split(":")[0]), r.split(":")[1] if ":" in r else "thread") for r in a.runs]
+    runs = [(int(r.split(":")[0]), r.split(":")[1] if ":" in r else "process") for r in a.runs]
     with tempfile.TemporaryDirectory() as tmp:
         results = [run_once(a.site, a.seed, a.duration, n, Path(tmp), engine) for n, engine in runs]
     print(f"live_correct: {sum(results)} of {len(results)} runs on target")

@@ -8,11 +8,13 @@ correction data); one thread (``live-correction``) runs :func:`replay.engine.run
 (``prescription-sender``) sends each prescription at its due time and hands it back to the session
 (``RecordingSession.submit``), which writes it as ``/prescription``.
 
-The engine runs in a thread of the recorder's process; ``--correct-engine process`` runs it in a
-process of its own (:mod:`replay.live_process`, which runs this same class there on a feed
-filled through a pipe). Why a thread by default: with both cores busy neither loses anything
-from the file and their latencies are alike (benchmarks/README.md), and a thread needs no start
-of a second interpreter, no copying of the packets and no pipe. At the end (the session's
+Where the engine runs: by default in a process of its own (:mod:`replay.live_process`, which runs
+this same class there on a feed filled through a pipe), with ``--correct-engine thread`` in a
+thread here. Measured with both cores held by busy loops (``python -m benchmarks live_correct``,
+benchmarks/README.md), neither loses anything from the file, but in a thread the engine shares
+the recorder's interpreter lock with its receive and writer threads and fell seconds behind
+(77 % of the prescriptions in time), in a process of its own it kept up (97 %).
+At the end (the session's
 ``on_end``) the engine finishes the last slices before the file is closed; what is not yet due
 is not sent.
 """
@@ -40,10 +42,10 @@ from replay.prescription_stage import mount_height
 
 #: Seconds the end waits for the engine to finish the last scans.
 END_TIMEOUT_S = 20.0
-ENGINE_THREAD = "thread"
 ENGINE_PROCESS = "process"
-#: Where the engine runs: a thread of the recorder's (the default) or a process of its own.
-ENGINES = (ENGINE_THREAD, ENGINE_PROCESS)
+ENGINE_THREAD = "thread"
+#: Where the engine runs: a process of its own (the default) or a thread of the recorder's.
+ENGINES = (ENGINE_PROCESS, ENGINE_THREAD)
 
 
 @dataclass(frozen=True)
@@ -54,7 +56,7 @@ class CorrectSettings:
     prescription: PrescriptionConfig
     model: str
     target: str | None = None
-    engine: str = ENGINE_THREAD
+    engine: str = ENGINE_PROCESS
 
 
 @dataclass(frozen=True)

@@ -49,9 +49,9 @@ def add_correct_options(parser: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--correct-engine",
-        choices=("thread", "process"),
-        default="thread",
-        help="where the live engine runs: a thread of the recorder's, or a process of its own",
+        choices=("process", "thread"),
+        default="process",
+        help="where the live engine runs: a process of its own, or a thread of the recorder's",
     )
     add_prescription_options(g)
 

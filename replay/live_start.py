@@ -21,8 +21,8 @@ from replay.prescription_sender import parse_target
 
 def live_correction_from_args(args: argparse.Namespace, record: RecordConfig) -> Any:
     """The correction ``record --correct ...`` asks for (options checked here, one line each):
-    a :class:`LiveCorrection` or, with ``--correct-engine process``, a
-    :class:`~replay.live_process.LiveCorrectionProcess`."""
+    a :class:`~replay.live_process.LiveCorrectionProcess` or, with ``--correct-engine thread``,
+    a :class:`LiveCorrection`."""
     if not getattr(args, "correct", False):
         raise ReplayInputError("the live correction needs --correct")
     target = getattr(args, "prescription", None)
@@ -31,11 +31,11 @@ def live_correction_from_args(args: argparse.Namespace, record: RecordConfig) ->
     model = getattr(args, "model", DEFAULT_MODEL)
     config = prescription_config_from_args(args, distances_m=distances_of(args), models=[model])
     ReplayConfig(distances_m=config.distances_m)  # the replay's own distance checks (one line each)
-    engine = getattr(args, "correct_engine", ENGINE_THREAD)
+    engine = getattr(args, "correct_engine", ENGINE_PROCESS)
     settings = CorrectSettings(replace(config, models=(model,)), model, target, engine)
-    if engine == ENGINE_PROCESS:
-        return LiveCorrectionProcess(settings, record)
-    return LiveCorrection(settings, record)
+    if engine == ENGINE_THREAD:
+        return LiveCorrection(settings, record)
+    return LiveCorrectionProcess(settings, record)
 
 
 __all__ = ["live_correction_from_args"]

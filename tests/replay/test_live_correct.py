@@ -18,6 +18,7 @@ from recorder.sources.session import RecordingSession
 from replay import cli
 from replay.live_check import PrescriptionReceiver, compare_with_twin, recorded_prescriptions
 from replay.live_correct import CorrectSettings, LiveCorrection
+from replay.live_process import LiveCorrectionProcess
 from replay.prescribe import PrescriptionConfig
 
 SITE, SEED = "site3", 3
@@ -31,7 +32,7 @@ def test_live_prescriptions_arrive_in_time_are_in_the_file_and_match_the_offline
     receiver = PrescriptionReceiver()
     config = PrescriptionConfig(distances_m=DISTANCES, models=("rigid",))
     record = loopback_config(out)
-    correction = LiveCorrection(CorrectSettings(config, "rigid", receiver.url), record)
+    correction = LiveCorrectionProcess(CorrectSettings(config, "rigid", receiver.url), record)  # the default
     session = RecordingSession(record)
     correction.attach(session.clock, session.submit)
     session.add_observer(correction)
@@ -40,7 +41,8 @@ def test_live_prescriptions_arrive_in_time_are_in_the_file_and_match_the_offline
     finally:
         correction.close()
     got = receiver.close()
-    assert correction.error is None, correction.summary()
+    report = correction.report
+    assert correction.error is None and report is not None and report.error is None, correction.summary()
 
     # every field, host-clock integers, sane values
     raw = [json.loads(d) for _, d in receiver.datagrams]
@@ -127,14 +129,12 @@ def test_bad_correction_options_end_in_one_line(tmp_path, capsys, args, message)
     assert len(err.splitlines()) == 1 and not (tmp_path / "d.mcap").exists()
 
 
-def test_the_engine_in_a_process_of_its_own_sends_and_files_the_same_way(tmp_path):
-    from replay.live_process import LiveCorrectionProcess
-
+def test_the_engine_in_a_thread_of_the_recorder_sends_and_files_the_same_way(tmp_path):
     out = tmp_path / "live.mcap"
     receiver = PrescriptionReceiver()
     record = loopback_config(out)
     config = PrescriptionConfig(distances_m=(2.44,), models=("rigid",))
-    correction = LiveCorrectionProcess(CorrectSettings(config, "rigid", receiver.url, "process"), record)
+    correction = LiveCorrection(CorrectSettings(config, "rigid", receiver.url, "thread"), record)
     session = RecordingSession(record)
     correction.attach(session.clock, session.submit)
     session.add_observer(correction)
@@ -143,8 +143,8 @@ def test_the_engine_in_a_process_of_its_own_sends_and_files_the_same_way(tmp_pat
     finally:
         correction.close()
     got = receiver.close()
-    assert correction.error is None and correction.report is not None, correction.summary()
-    assert correction.report.counts.total == len(got) == correction.received >= 10
+    assert correction.error is None and correction.prescriber is not None, correction.summary()
+    assert correction.prescriber.counts.total == len(got) >= 10
     assert len(recorded_prescriptions(out)) == len(got) == session.prescriptions_written
     assert session.lidar is not None and session.lidar.received == sent == session.written("lidar")
     assert np.mean([m.lead_ms >= 50.0 for m in got]) >= 0.9
