@@ -13,7 +13,7 @@ this same class there on a feed filled through a pipe), with ``--correct-engine 
 thread here. Measured with both cores held by busy loops (``python -m benchmarks live_correct``,
 benchmarks/README.md), neither loses anything from the file, but in a thread the engine shares
 the recorder's interpreter lock with its receive and writer threads and fell seconds behind
-(77 % of the prescriptions in time), in a process of its own it kept up (97 %).
+(77-91 % of the prescriptions in time), in a process of its own it fell behind less (96-97 %).
 At the end (the session's
 ``on_end``) the engine finishes the last slices before the file is closed; what is not yet due
 is not sent.
