@@ -148,3 +148,25 @@ def test_the_engine_in_a_thread_of_the_recorder_sends_and_files_the_same_way(tmp
     assert len(recorded_prescriptions(out)) == len(got) == session.prescriptions_written
     assert session.lidar is not None and session.lidar.received == sent == session.written("lidar")
     assert np.mean([m.lead_ms >= 50.0 for m in got]) >= 0.9
+
+
+def test_the_live_models_are_the_prescription_models():
+    from canopycorr.correction import DEFAULT_MODEL
+    from canopycorr.prescription import PRESCRIPTION_MODELS
+    from replay.live_options import DEFAULT_LIVE_DISTANCES_M, LIVE_MODELS
+
+    assert set(LIVE_MODELS) == set(PRESCRIPTION_MODELS)
+    args = cli.build_parser(["record"]).parse_args(["record", "--out", "d.mcap", "--correct"])
+    assert args.model == DEFAULT_MODEL and args.correct_engine == "process"
+    assert tuple(x for group in args.distances for x in group) == DEFAULT_LIVE_DISTANCES_M
+
+
+def test_record_correct_with_nothing_arriving_closes_cleanly_and_says_so(tmp_path, capsys):
+    out = tmp_path / "d.mcap"
+    receiver = PrescriptionReceiver()
+    args = ["--lidar", "udp://127.0.0.1:0", "--ins", "udp://127.0.0.1:0", "--duration", "1", "--quiet"]
+    code = cli.main(["record", "--out", str(out), *args, "--correct", "--prescription", receiver.url])
+    text = capsys.readouterr().out
+    assert code == 0 and "live correction (rigid): 0 prescriptions" in text, text
+    assert "/prescription: 0 written" in text
+    assert receiver.close() == [] and recorded_prescriptions(out) == []
