@@ -107,6 +107,7 @@ def cmd_record(a: argparse.Namespace) -> int:
     that comes before the file exists is remembered, and the session then closes at once, so a
     stop at any moment leaves a cleanly closed file (or none, when the session never started).
     """
+    from recorder import logformat as lf
     from recorder.sources.endpoints import EndpointError, parse_endpoint
     from recorder.sources.session import RecordConfig, RecordingSession, default_status_stream
 
@@ -160,6 +161,7 @@ def cmd_record(a: argparse.Namespace) -> int:
     if view is not None:
         session.add_observer(view)
     if correction is not None:
+        session.writer.add_metadata(lf.METADATA_PRESCRIPTION, correction.metadata())
         correction.attach(session.clock, session.submit)
         session.add_observer(correction)
     STOP.closing(f"{cfg.out} (the MCAP summary; the file stays recoverable with info --repair)")

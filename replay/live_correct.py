@@ -21,6 +21,7 @@ is not sent.
 
 from __future__ import annotations
 
+import json
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -103,6 +104,26 @@ def report_lines(r: LiveReport) -> list[str]:
     if r.error:
         lost.append(f"error: {r.error}")
     return [*lines, "  " + "; ".join(lost)]
+
+
+def settings_record(settings: CorrectSettings) -> dict[str, str]:
+    """The ``canopycorr.prescription`` metadata record of a live correction's settings."""
+    cfg = settings.prescription
+    values = {
+        "model": settings.model,
+        "distances_m": list(cfg.distances_m),
+        "slice_m": cfg.slice_m,
+        "sections_m": [[s.z_min_m, s.z_max_m] for s in cfg.sections],
+        "rate_table": {
+            "density_pts_m2": list(cfg.table.density_pts_m2),
+            "rate_pct": list(cfg.table.rate_pct),
+        },
+        "lead_s": cfg.lead_s,
+        "mount_height_m": cfg.mount_height_m,
+        "engine": settings.engine,
+        "target": settings.target,
+    }
+    return {lf.KEY_SETTINGS: json.dumps(values)}
 
 
 def check_record(settings: CorrectSettings, record: RecordConfig) -> None:
@@ -220,6 +241,10 @@ class LiveCorrection:
 
     def summary(self) -> list[str]:
         return report_lines(self.report())
+
+    def metadata(self) -> dict[str, str]:
+        """The drive's ``canopycorr.prescription`` record of these settings."""
+        return settings_record(self.settings)
 
 
 __all__ = [

@@ -29,6 +29,7 @@ from replay.live_correct import (
     LiveReport,
     check_record,
     report_lines,
+    settings_record,
 )
 from replay.live_feed import END, LiveFeed
 from replay.live_prescriber import LiveCounts
@@ -151,6 +152,10 @@ class LiveCorrectionProcess:
         if self._proc is not None and self._proc.is_alive():
             self._proc.terminate()
             self._proc.join(5)
+
+    def metadata(self) -> dict[str, str]:
+        """The drive's ``canopycorr.prescription`` record of these settings."""
+        return settings_record(self.settings)
 
     def status_part(self) -> str:
         backlog = self.feed.backlog
