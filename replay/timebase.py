@@ -26,6 +26,7 @@ from recorder.devicetime import (
     lidar_time_base,
     position_anchors,
 )
+from recorder.fieldstatus import warning_summary
 from replay.errors import NoInsError, ReplayInputError
 from replay.ins import InsSamples, read_ins
 from replay.messages import DriveFile, DriveLike, drive_file
@@ -43,18 +44,24 @@ class DriveTimes:
     notes: tuple[str, ...] = field(default_factory=tuple)
 
 
-def read_anchors(drive: DriveFile) -> PositionAnchors:
-    """GPS anchors from the drive's position packets."""
+def read_anchors(drive: DriveFile) -> tuple[PositionAnchors, tuple[str, ...]]:
+    """GPS anchors from the drive's position packets, and in the same pass what a live
+    recording's status line warned about (``/recorder/status``, each warning once)."""
+    seconds: list[tuple[str, ...]] = []
 
     def packets() -> Iterator[tuple[int, bytes]]:
-        for raw in drive.messages([lf.TOPIC_VELODYNE_POSITION]):
+        for raw in drive.messages([lf.TOPIC_VELODYNE_POSITION, lf.TOPIC_RECORDER_STATUS]):
             try:
+                if raw.topic == lf.TOPIC_RECORDER_STATUS:
+                    seconds.append(lf.decode_recorder_status(raw.data).warnings)
+                    continue
                 pkt = lf.decode_raw_packet(raw.data)
             except lf.LogFormatError:
                 continue
             yield pkt.receive_ns, pkt.data
 
-    return position_anchors(packets())
+    anchors = position_anchors(packets())
+    return anchors, warning_summary(seconds)
 
 
 def read_data_stamps(drive: DriveFile) -> tuple[np.ndarray, np.ndarray]:
@@ -77,7 +84,7 @@ def drive_times(drive: DriveLike, *, recover: bool = False) -> DriveTimes:
     """Resolve the drive's device times (see the module docstring); ``recover`` is used only
     when ``drive`` is a path."""
     f = drive_file(drive, recover)
-    anchors = read_anchors(f)
+    anchors, warned = read_anchors(f)
     notes: list[str] = []
     ins: InsSamples | None
     lidar_range: tuple[int, int] | None
@@ -108,6 +115,8 @@ def drive_times(drive: DriveLike, *, recover: bool = False) -> DriveTimes:
                 f"(offset {base.free_offset_ns / _NS:+.3f} s; delivery spread "
                 f"{base.uncertainty_s * 1e3:.2f} ms, plus the links' unknown fixed latencies)"
             )
+    if warned:
+        notes.append(f"the recorder warned while recording: {'; '.join(warned)}")
     if ins is None:
         notes.append(NO_INS_NOTE)
     elif lidar_range is not None:
