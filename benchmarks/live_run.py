@@ -12,7 +12,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from recorder.sim.stream import follow_stderr
+from recorder.sim.stream import follow_stderr, follow_stdout
 
 BUSY_LOOP = "while True: pass"
 KINDS = ("lidar", "position", "ins")
@@ -56,6 +56,9 @@ def stream_into_recorder(
     started = threading.Event()
     reader = threading.Thread(target=follow_stderr, args=(sim, lines, started), daemon=True)
     reader.start()
+    out: list[str] = []
+    out_reader = threading.Thread(target=follow_stdout, args=(sim, out), daemon=True)
+    out_reader.start()
     loops: list[subprocess.Popen[bytes]] = []
     sim_out = rec_out = ""
     try:
@@ -63,8 +66,10 @@ def stream_into_recorder(
             meanwhile()
         started.wait(timeout=600)
         loops = [subprocess.Popen([sys.executable, "-c", BUSY_LOOP]) for _ in range(busy)]
-        sim_out = sim.communicate(timeout=duration_s + 120)[0]
+        sim.wait(timeout=duration_s + 120)
         reader.join(timeout=10)
+        out_reader.join(timeout=10)
+        sim_out = "".join(out)
         time.sleep(1.0)
     finally:
         for b in loops:

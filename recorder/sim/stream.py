@@ -193,3 +193,10 @@ def follow_stderr(proc: subprocess.Popen[str], lines: list[str], started: thread
         if START_LINE in line:
             started.set()
     started.set()
+
+
+def follow_stdout(proc: subprocess.Popen[str], lines: list[str]) -> None:
+    """Collect a process's stdout into ``lines``, beside :func:`follow_stderr` (``communicate()``
+    would close the stderr that one is reading)."""
+    assert proc.stdout is not None
+    lines.extend(proc.stdout)

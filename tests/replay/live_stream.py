@@ -13,7 +13,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from recorder.sim.stream import follow_stderr
+from recorder.sim.stream import follow_stderr, follow_stdout
 from recorder.sources.endpoints import parse_endpoint
 from recorder.sources.session import RecordConfig
 
@@ -34,8 +34,10 @@ class StreamingSimulator:
 
     process: subprocess.Popen[str]
     err_lines: list[str] = field(default_factory=list)
+    out_lines: list[str] = field(default_factory=list)
     started: threading.Event = field(default_factory=threading.Event)
     reader: threading.Thread | None = None
+    out_reader: threading.Thread | None = None
 
     @classmethod
     def start(cls, session: object, site: str, seconds: float, seed: int) -> StreamingSimulator:
@@ -54,14 +56,17 @@ class StreamingSimulator:
             target=follow_stderr, args=(proc, sim.err_lines, sim.started), daemon=True
         )
         sim.reader.start()
+        sim.out_reader = threading.Thread(target=follow_stdout, args=(proc, sim.out_lines), daemon=True)
+        sim.out_reader.start()
         return sim
 
     def finish(self, timeout_s: float) -> str:
         """Wait for the simulator; its stdout (the sent counts and the pacing line)."""
-        out = self.process.communicate(timeout=timeout_s)[0]
-        if self.reader is not None:
-            self.reader.join(timeout=10)
-        return out
+        self.process.wait(timeout=timeout_s)
+        for reader in (self.reader, self.out_reader):
+            if reader is not None:
+                reader.join(timeout=10)
+        return "".join(self.out_lines)
 
     @property
     def stderr(self) -> str:
