@@ -202,7 +202,9 @@ def test_kill_9_of_a_live_recording_keeps_everything_up_to_the_last_flush(
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sent_at: list[float] = []
     start = time.monotonic()
-    while time.monotonic() - start < 3.0:  # about 750 packets/s
+    # About 750 packets/s for 3 s; on a loaded host the sender itself is slower, so it also goes on
+    # until 1,200 packets are out (bounded at 60 s): the count below is about the recorder, not it.
+    while (len(sent_at) < 1200 or time.monotonic() - start < 3.0) and time.monotonic() - start < 60.0:
         k = len(sent_at)
         s.sendto(data[k % len(data)], ("127.0.0.1", port))
         sent_at.append(time.monotonic())
