@@ -34,6 +34,11 @@ class PrescriptionFiles:
         where = f" -> {self.paths[0]} and {self.paths[1]}" if self.paths is not None else ""
         lines = [f"prescriptions: {self.prescriptions} for {self.slices} slices, {self.rows} rows{where}"]
         lines += [f"  prescription note: {n}" for n in self.notes]
+        if self.prescriptions == 0:
+            lines.append(
+                "  prescription note: none made: slices need band points on the INS track "
+                "(a drive without INS, or a window without the row, gives none)"
+            )
         for s in self.spray:
             on_canopy, on_air = s["spray_on_canopy_pct"], s["spray_on_air_pct"]
             lines.append(

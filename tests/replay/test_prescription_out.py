@@ -232,3 +232,14 @@ def test_pose_times_are_ins_samples_around_the_arrival(site3_prescribed: tuple[P
     table, _ = read_prescriptions(site3_prescribed[0])
     lag = (table["pose_time_ns"] - table["t_arrive_ns"]).to_numpy()
     assert lag.min() >= 0 and lag.max() <= 20_000_000  # the 50 Hz sample at or after the arrival
+
+
+def test_a_run_without_prescriptions_says_why() -> None:
+    from replay.prescription_run import PrescriptionFiles
+
+    empty = PrescriptionFiles(rows=0, slices=0, prescriptions=0, spray=(), notes=(), paths=None)
+    lines = empty.report()
+    assert lines[0] == "prescriptions: 0 for 0 slices, 0 rows"
+    assert "a drive without INS" in lines[1]
+    made = PrescriptionFiles(rows=6, slices=1, prescriptions=1, spray=(), notes=(), paths=None)
+    assert made.report() == ["prescriptions: 1 for 1 slices, 6 rows"]
