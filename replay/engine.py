@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, replace
 from multiprocessing import forkserver
 from pathlib import Path
@@ -190,6 +190,7 @@ def run_replay(
     n_scans = n_points = 0
     worker_peak = worker_cpu = 0.0
     worker_rss: tuple[float, ...] = ()
+    scans: Iterator[Scan] | None = None
     try:
         if timeline is not None and not in_process:
             pool = TreePool(TreeSetup(timeline, pconf), config.workers, context())
@@ -234,6 +235,12 @@ def run_replay(
             worker_peak, worker_cpu = pool.peak_mb, pool.cpu_s
             worker_rss = max(pool.reports, key=lambda r: r.jobs).rss_mb if pool.reports else ()
     finally:
+        # A stopped replay ends the decoding now (its process, its shared memory), not when the
+        # suspended generator is collected: an exiting process never collects it.
+        close_scans = getattr(scans, "close", None)
+        if close_scans is not None:
+            with STOP.shielded("the decoding process"):
+                close_scans()
         if pool is not None:
             with STOP.shielded("the tree worker processes"):
                 pool.close()
