@@ -55,6 +55,18 @@ def _replay(args: argparse.Namespace) -> int:
     from replay.errors import ReplayInputError
 
     config = replay_config(args)
+    prescription = None  # the options checked before any process starts
+    given = [o for o in PRESCRIPTION_OPTIONS if getattr(args, o.lstrip("-").replace("-", "_")) is not None]
+    if args.prescription_pose != PRESCRIPTION_POSES[0]:
+        given.append("--prescription-pose")
+    if given and args.prescription_out is None:
+        raise ReplayInputError(
+            f"{', '.join(given)}: only with --prescription-out (how prescriptions are made)"
+        )
+    if args.prescription_out is not None:
+        prescription = prescription_config_from_args(
+            args, distances_m=config.distances_m, models=config.models
+        )
     if config.workers:
         from replay.process_context import start_fork_server
 
@@ -67,18 +79,6 @@ def _replay(args: argparse.Namespace) -> int:
         os.environ.setdefault("RUST_LOG", "off")
     outputs = (args.rrd, args.connect, args.results, args.summary, args.prescription_out)
     silent = not args.spawn and all(o is None for o in outputs)
-    prescription = None
-    given = [o for o in PRESCRIPTION_OPTIONS if getattr(args, o.lstrip("-").replace("-", "_")) is not None]
-    if args.prescription_pose != PRESCRIPTION_POSES[0]:
-        given.append("--prescription-pose")
-    if given and args.prescription_out is None:
-        raise ReplayInputError(
-            f"{', '.join(given)}: only with --prescription-out (how prescriptions are made)"
-        )
-    if args.prescription_out is not None:
-        prescription = prescription_config_from_args(
-            args, distances_m=config.distances_m, models=config.models
-        )
     files = replay_drive(
         Path(args.drive),
         config,
