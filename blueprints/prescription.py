@@ -25,7 +25,7 @@ SHIPPED_PRESCRIPTION_BLUEPRINT = Path(__file__).with_name("prescription.rbl")
 def spray_map_view(distance_m: float) -> rrb.Spatial2DView:
     """One distance's spray map: its strips (true canopy, per model rate and against the truth)."""
     return rrb.Spatial2DView(
-        name=f"Spray map {distance_m:.2f} m (rate; vs truth)",
+        name=f"Spray map {distance_m:.2f} m (rates; vs truth on simulated drives)",
         origin=paths.prescription_map(distance_m),
         contents="$origin/**",
     )
