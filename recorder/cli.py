@@ -17,6 +17,7 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any, NoReturn
 
+from recorder.blas_threads import one_blas_thread
 from recorder.stopping import STOP, Interrupted
 
 # The parser's choices, here so that building it imports nothing heavy (the modules that own them
@@ -80,8 +81,10 @@ def run_command(args: argparse.Namespace) -> int:
 
     ``record`` closes its file itself on a stop signal (callbacks); every other command unwinds
     (:class:`~recorder.stopping.Interrupted`), removing its temporaries, and exits 130 on SIGINT,
-    143 on SIGTERM with one line.
+    143 on SIGTERM with one line. Before the command loads numpy, BLAS is held to one thread a
+    process (:mod:`recorder.blas_threads`).
     """
+    one_blas_thread()
     command = args.command
     try:
         if command != "record":
