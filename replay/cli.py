@@ -56,9 +56,12 @@ def _replay(args: argparse.Namespace) -> int:
         from replay.process_context import start_fork_server
 
         start_fork_server()  # the workers' imports, on the other core while this one imports
+    from recorder.startup import imports_frozen
     from replay.errors import ReplayInputError
 
-    config = replay_config(args)
+    with imports_frozen():  # the replay's modules (Rerun's come later, after the decoding starts)
+        config = replay_config(args)
+        import replay.run  # noqa: F401
     prescription = None  # the options checked before any process starts
     given = [o for o in PRESCRIPTION_OPTIONS if getattr(args, o.lstrip("-").replace("-", "_")) is not None]
     if args.prescription_pose != PRESCRIPTION_POSES[0]:

@@ -19,9 +19,10 @@ import time
 from multiprocessing.context import BaseContext
 from typing import Any
 
-#: The fork server's imports: the tree worker's modules (the pipeline, the truth scoring) and the
-#: decoding process's (the reader, velodyne-decoder), not the engine or Rerun, which neither uses.
-PRELOAD = ("replay.tree_worker", "replay.decode_worker")
+#: The fork server's imports (:mod:`replay.worker_imports`): the tree worker's modules (the
+#: pipeline, the truth scoring) and the decoding process's (the reader, velodyne-decoder), not the
+#: engine or Rerun, which neither uses; frozen, so that no worker collects what it inherits.
+PRELOAD = ("replay.worker_imports",)
 _POLL_S = 0.5
 
 

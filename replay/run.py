@@ -12,6 +12,7 @@ from tqdm import tqdm
 
 from canopycorr.correction import MODEL_NAMES
 from recorder.atomic import OutputError, atomic_outputs
+from recorder.startup import imports_frozen
 from recorder.stopping import STOP
 from replay.drive_id import drive_identity
 from replay.engine import ReplayConfig, ReplayOutput, TreeOutcome, decode_ahead, default_workers, run_replay
@@ -151,8 +152,9 @@ def _replay_logged(
 ) -> ReplayOutput:
     """The replay with its Rerun sink (to ``rrd_temp``, a viewer, or none) and progress bar; a
     prescription stage's spray maps go to the recording once, at the end."""
-    from replay.rerun_log import RecordingWriteError, RerunLogger, open_recording
-    from replay.rerun_prescription import log_prescriptions
+    with imports_frozen():  # Rerun's modules, loaded while the decoding process starts
+        from replay.rerun_log import RecordingWriteError, RerunLogger, open_recording
+        from replay.rerun_prescription import log_prescriptions
 
     presc = next((s for s in stages if isinstance(s, PrescriptionStage)), None)
     logger = None

@@ -1,0 +1,44 @@
+"""A command's start-up imports, made with the garbage collector paused and then frozen.
+
+A replay's processes import numpy, scipy, Rerun, polars, the readers and the pipeline first: some
+100,000 objects that live as long as the process. Collecting while they are made frees nothing
+(about 0.08 s of CPU a process), and every full collection after would scan them all again (about
+0.05 s each). :func:`imports_frozen` pauses the collector for such a block of imports, then moves
+what exists into the permanent generation (``gc.freeze``), which collections skip. In a server that
+forks (the replay's fork server, :mod:`replay.worker_imports`) this is the pattern Python documents:
+the children's collections do not touch, and so do not copy, the pages of what they inherited.
+"""
+
+from __future__ import annotations
+
+import atexit
+import contextlib
+import gc
+from collections.abc import Iterator
+
+
+@contextlib.contextmanager
+def imports_frozen() -> Iterator[None]:
+    """Run a block of start-up imports with the collector paused, then freeze what exists.
+
+    What is frozen goes back to the collector at exit (an ``atexit`` handler), so that an
+    interpreter that shuts down the normal way still frees it: extension modules check at
+    shutdown that their objects were (nanobind's "leaked instances" warnings otherwise)."""
+    global _unfreeze_at_exit
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.freeze()
+        if enabled:
+            gc.enable()
+        if not _unfreeze_at_exit:
+            atexit.register(gc.unfreeze)
+            _unfreeze_at_exit = True
+
+
+_unfreeze_at_exit = False
+
+
+__all__ = ["imports_frozen"]
