@@ -19,12 +19,7 @@ from collections.abc import Iterator
 
 @contextlib.contextmanager
 def imports_frozen() -> Iterator[None]:
-    """Run a block of start-up imports with the collector paused, then freeze what exists.
-
-    What is frozen goes back to the collector at exit (an ``atexit`` handler), so that an
-    interpreter that shuts down the normal way still frees it: extension modules check at
-    shutdown that their objects were (nanobind's "leaked instances" warnings otherwise)."""
-    global _unfreeze_at_exit
+    """Run a block of start-up imports with the collector paused, then freeze what exists."""
     enabled = gc.isenabled()
     gc.disable()
     try:
@@ -33,12 +28,12 @@ def imports_frozen() -> Iterator[None]:
         gc.freeze()
         if enabled:
             gc.enable()
-        if not _unfreeze_at_exit:
-            atexit.register(gc.unfreeze)
-            _unfreeze_at_exit = True
 
 
-_unfreeze_at_exit = False
+# What is frozen goes back to the collector at exit, so that an interpreter that shuts down the
+# normal way still frees it: extension modules check at shutdown that their objects were freed
+# (nanobind's "leaked instances" warnings otherwise). A no-op when nothing is frozen.
+atexit.register(gc.unfreeze)
 
 
 __all__ = ["imports_frozen"]

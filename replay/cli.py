@@ -61,7 +61,7 @@ def _replay(args: argparse.Namespace) -> int:
 
     with imports_frozen():  # the replay's modules (Rerun's come later, after the decoding starts)
         config = replay_config(args)
-        import replay.run  # noqa: F401
+        from replay.run import replay_drive
     prescription = None  # the options checked before any process starts
     given = [o for o in PRESCRIPTION_OPTIONS if getattr(args, o.lstrip("-").replace("-", "_")) is not None]
     if args.prescription_pose != PRESCRIPTION_POSES[0]:
@@ -76,8 +76,6 @@ def _replay(args: argparse.Namespace) -> int:
         )
     if config.workers:
         config = decode_apart(config)
-    from replay.run import replay_drive
-
     if args.rrd is not None:
         # The SDK's own log lines about a failing file sink would repeat the one-line error.
         os.environ.setdefault("RUST_LOG", "off")
