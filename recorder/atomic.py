@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -52,6 +53,27 @@ def _remove_all_live() -> None:
 
 
 STOP.before_abandon.append(_remove_all_live)
+
+
+def write_back(path: str | os.PathLike[str]) -> None:
+    """Start writing ``path``'s data to disk now, on a thread of its own (an ``fdatasync``), so
+    that the fsync of the commit that follows finds most of it there already.
+
+    For an output that another thread writes as the run goes (the Rerun SDK's file sink): a short
+    replay writes its recording faster than the system's own write-back starts (after about 30 s),
+    so without this all of it would wait for the disk at the commit, the run's last step, with
+    nothing else to do. An error here is left to the commit's fsync, which reports it.
+    """
+
+    def sync() -> None:
+        with contextlib.suppress(OSError):
+            fd = os.open(path, os.O_RDONLY)
+            try:
+                os.fdatasync(fd)
+            finally:
+                os.close(fd)
+
+    threading.Thread(target=sync, name="write-back", daemon=True).start()
 
 
 def _commit(temps: list[Path], targets: list[Path]) -> None:

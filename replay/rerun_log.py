@@ -32,6 +32,7 @@ from canopycorr.correction import MODEL_NAMES
 from canopycorr.density import DensityMap
 from canopycorr.pipeline import TreeResult
 from canopycorr.timeline import InsTimeline
+from recorder.atomic import write_back
 from replay.drive_info import DriveFacts
 from replay.engine import ReplayConfig, TreeOutcome
 from replay.errors import ReplayError
@@ -180,9 +181,13 @@ class RerunLogger:
         on_end: Callable[[rr.RecordingStream, list[TreeOutcome]], None] | None = None,
         *,
         raw: str = DEFAULT_RAW,
+        file: Path | None = None,
     ) -> None:
         self.rec = rec
         self.raw = raw
+        # The .rrd the recording is written to, if any: sent on to disk at each flush and as the
+        # recording ends, so that its commit does not wait for all of it (recorder.atomic.write_back).
+        self._file = file
         self._scan_step, self._point_step = raw_steps(raw)  # 0: no raw scans
         self._n_scans = 0
         self._n_decoded_points = 0
@@ -313,6 +318,7 @@ class RerunLogger:
             # replay would otherwise queue the backlog in memory, growing with the drive.
             flush(self.rec)
             self._since_flush = 0
+            self._write_back()
 
     def tree(self, row_position_m: float, outcomes: list[TreeOutcome], timeline: InsTimeline) -> None:
         if not outcomes:
@@ -457,6 +463,7 @@ class RerunLogger:
 
     def end(self, outcomes: list[TreeOutcome]) -> None:
         rec = self.rec
+        self._write_back()  # what is written so far, while the last views are made
         self._send_tree_columns()
         for path, rows in sorted(self._series.items()):
             uniq = dict(rows)  # the "none" series gets one value per model: keep one per time
@@ -472,6 +479,10 @@ class RerunLogger:
         if self._on_end is not None:
             self._on_end(rec, outcomes)
         flush(rec)
+
+    def _write_back(self) -> None:
+        if self._file is not None:
+            write_back(self._file)
 
     def close(self) -> None:
         """Flush and end the recording (disconnected even when the flush failed)."""

@@ -170,6 +170,7 @@ def _replay_logged(
             ),
             on_end=on_recording_end,
             raw=raw,
+            file=rrd_temp,
         )
     bar = None
     if progress:

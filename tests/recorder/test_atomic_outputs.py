@@ -6,11 +6,13 @@ import os
 import subprocess
 import sys
 import textwrap
+import threading
+import time
 from pathlib import Path
 
 import pytest
 
-from recorder.atomic import OutputError, atomic_outputs, temporary_path, write_text
+from recorder.atomic import OutputError, atomic_outputs, temporary_path, write_back, write_text
 from recorder.cli import main
 from recorder.writer import DriveWriter
 
@@ -102,3 +104,42 @@ def test_an_import_onto_a_full_disk_fails_naming_the_file(tmp_path, rust_vlp16_p
         f"canopycorr import: {out}: not written completely (File too large)"
     ]
     assert list(tmp_path.iterdir()) == []
+
+
+def _synced_paths(monkeypatch: pytest.MonkeyPatch) -> list[str]:
+    """Record the file each fdatasync is called on (its path, read back from /proc)."""
+    synced: list[str] = []
+    real = os.fdatasync
+
+    def fdatasync(fd: int) -> None:
+        synced.append(os.readlink(f"/proc/self/fd/{fd}"))
+        real(fd)
+
+    monkeypatch.setattr(os, "fdatasync", fdatasync)
+    return synced
+
+
+def _wait_for(condition, timeout_s: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+    return True
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/fd"), reason="reads the synced file's name in /proc")
+def test_write_back_syncs_the_file_on_a_thread_and_leaves_it_as_it_was(tmp_path, monkeypatch):
+    synced = _synced_paths(monkeypatch)
+    out = tmp_path / "r.rrd"
+    out.write_bytes(b"recording" * 1000)
+    write_back(out)  # returns at once; the sync runs on its own thread
+    assert _wait_for(lambda: synced == [str(out)]), synced
+    assert out.read_bytes() == b"recording" * 1000
+
+
+def test_write_back_of_a_file_that_is_gone_raises_nothing(tmp_path):
+    # The commit's own fsync is what reports a problem; the early write-back only saves it time.
+    before = threading.active_count()
+    write_back(tmp_path / "never-written.rrd")
+    assert _wait_for(lambda: threading.active_count() <= before)
