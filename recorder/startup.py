@@ -14,18 +14,25 @@ from __future__ import annotations
 import atexit
 import contextlib
 import gc
+import sys
 from collections.abc import Iterator
 
 
 @contextlib.contextmanager
 def imports_frozen() -> Iterator[None]:
-    """Run a block of start-up imports with the collector paused, then freeze what exists."""
+    """Run a block of start-up imports with the collector paused, then freeze what exists.
+
+    Only when the block imported a module: a process that runs the block again (a batch worker
+    replays drive after drive) finds its modules loaded, and freezing then would only keep what
+    the earlier drives left for the collector alive for good."""
+    modules = len(sys.modules)
     enabled = gc.isenabled()
     gc.disable()
     try:
         yield
     finally:
-        gc.freeze()
+        if len(sys.modules) > modules:
+            gc.freeze()
         if enabled:
             gc.enable()
 

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import gc
+import importlib
 import subprocess
 import sys
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
@@ -25,14 +27,36 @@ def _collector_as_found() -> Iterator[None]:
             gc.disable()
 
 
-def test_the_block_runs_paused_and_what_it_made_is_frozen() -> None:
+def _new_module(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, name: str) -> str:
+    """A module no process has imported yet, on the path."""
+    (tmp_path / f"{name}.py").write_text("VALUE = 1\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    return name
+
+
+def test_the_block_runs_paused_and_what_it_made_is_frozen(tmp_path, monkeypatch) -> None:
+    name = _new_module(tmp_path, monkeypatch, "startup_probe_first")
     gc.enable()
     gc.unfreeze()
     with imports_frozen():
         assert not gc.isenabled()
+        importlib.import_module(name)
         made = [[i] for i in range(1000)]  # containers the collector tracks
     assert gc.isenabled()
     assert gc.get_freeze_count() >= len(made)
+
+
+def test_a_block_that_imports_nothing_new_freezes_nothing() -> None:
+    # A batch worker runs the replay again and again: what earlier drives left must stay
+    # collectable, so the second time round (its modules loaded) nothing is frozen.
+    gc.enable()
+    gc.unfreeze()
+    with imports_frozen():
+        import recorder.startup  # noqa: F401  (loaded already)
+
+        left = [[i] for i in range(1000)]
+    assert gc.isenabled()
+    assert gc.get_freeze_count() == 0 and left
 
 
 def test_a_paused_collector_stays_paused() -> None:
