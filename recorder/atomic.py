@@ -16,7 +16,7 @@ from __future__ import annotations
 import contextlib
 import os
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from recorder.errors import RecorderError
@@ -55,25 +55,33 @@ def _remove_all_live() -> None:
 STOP.before_abandon.append(_remove_all_live)
 
 
-def write_back(path: str | os.PathLike[str]) -> None:
+def write_back(path: str | os.PathLike[str]) -> threading.Thread:
     """Start writing ``path``'s data to disk now, on a thread of its own (an ``fdatasync``), so
     that the fsync of the commit that follows finds most of it there already.
 
     For an output that another thread writes as the run goes (the Rerun SDK's file sink): a short
     replay writes its recording faster than the system's own write-back starts (after about 30 s),
     so without this all of it would wait for the disk at the commit, the run's last step, with
-    nothing else to do. An error here is left to the commit's fsync, which reports it.
+    nothing else to do. An error here is left to the commit's fsync, which reports it. Returns
+    the thread (nothing need wait for it).
     """
 
     def sync() -> None:
         with contextlib.suppress(OSError):
-            fd = os.open(path, os.O_RDONLY)
-            try:
-                os.fdatasync(fd)
-            finally:
-                os.close(fd)
+            _sync_file(path, os.fdatasync)
 
-    threading.Thread(target=sync, name="write-back", daemon=True).start()
+    thread = threading.Thread(target=sync, name="write-back", daemon=True)
+    thread.start()
+    return thread
+
+
+def _sync_file(path: str | os.PathLike[str], sync: Callable[[int], None] = os.fsync) -> None:
+    """``sync`` (fsync, fdatasync) the file at ``path``: its data on disk."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        sync(fd)
+    finally:
+        os.close(fd)
 
 
 def _commit(temps: list[Path], targets: list[Path]) -> None:
@@ -81,11 +89,7 @@ def _commit(temps: list[Path], targets: list[Path]) -> None:
         if not tmp.exists():
             raise OutputError(f"{target}: nothing was written")
         try:
-            fd = os.open(tmp, os.O_RDONLY)
-            try:
-                os.fsync(fd)  # the data on disk before the name points at it
-            finally:
-                os.close(fd)
+            _sync_file(tmp)  # the data on disk before the name points at it
         except OSError as e:
             raise OutputError(describe_os_error(e, target)) from None
     for tmp, target in zip(temps, targets, strict=True):

@@ -7,7 +7,6 @@ import subprocess
 import sys
 import textwrap
 import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -119,27 +118,21 @@ def _synced_paths(monkeypatch: pytest.MonkeyPatch) -> list[str]:
     return synced
 
 
-def _wait_for(condition, timeout_s: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.01)
-    return True
-
-
 @pytest.mark.skipif(not os.path.isdir("/proc/self/fd"), reason="reads the synced file's name in /proc")
 def test_write_back_syncs_the_file_on_a_thread_and_leaves_it_as_it_was(tmp_path, monkeypatch):
     synced = _synced_paths(monkeypatch)
     out = tmp_path / "r.rrd"
     out.write_bytes(b"recording" * 1000)
-    write_back(out)  # returns at once; the sync runs on its own thread
-    assert _wait_for(lambda: synced == [str(out)]), synced
+    thread = write_back(out)  # returns at once; the sync runs on its own thread
+    thread.join(timeout=10)
+    assert not thread.is_alive() and synced == [str(out)], synced
     assert out.read_bytes() == b"recording" * 1000
 
 
-def test_write_back_of_a_file_that_is_gone_raises_nothing(tmp_path):
+def test_write_back_of_a_file_that_is_gone_raises_nothing(tmp_path, monkeypatch):
     # The commit's own fsync is what reports a problem; the early write-back only saves it time.
-    before = threading.active_count()
-    write_back(tmp_path / "never-written.rrd")
-    assert _wait_for(lambda: threading.active_count() <= before)
+    raised: list[object] = []
+    monkeypatch.setattr(threading, "excepthook", raised.append)
+    thread = write_back(tmp_path / "never-written.rrd")
+    thread.join(timeout=10)
+    assert not thread.is_alive() and raised == []
