@@ -15,7 +15,11 @@ $(STAMP): pyproject.toml requirements.lock
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
 	touch $(STAMP)
 
+# An editable install leaves the project's own modules uncompiled, and where the environment sets
+# PYTHONDONTWRITEBYTECODE every process would compile them again (about 1 s of CPU a replay, over
+# its processes). Compiled here, as pip compiles an installed package; fresh files are skipped.
 setup: $(STAMP)
+	$(BIN)/python -m compileall -q canopycorr recorder replay blueprints benchmarks
 
 demo: setup
 	$(BIN)/canopycorr demo --out $(OUT)

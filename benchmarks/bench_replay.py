@@ -228,6 +228,9 @@ def main(argv: list[str] | None = None) -> None:
         print(json.dumps(result))
         return
 
+    from benchmarks.bytecode import compile_project
+
+    print(compile_project())
     long_drive = ensure_drive(args.site, args.minutes)
     short_drive = ensure_drive(args.site, args.short_minutes)
     span = _drive_seconds(long_drive)

@@ -164,7 +164,9 @@ def main(argv: list[str] | None = None) -> None:
         return
 
     from benchmarks.bench_replay import ensure_drive
+    from benchmarks.bytecode import compile_project
 
+    print(compile_project())
     drives = {s: ensure_drive(args.site, s / 60.0) for s in DRIVES_S}
     help_s = sorted(_wall([*canopycorr(), "--help"]) for _ in range(5))
     print(f"canopycorr --help: median {statistics.median(help_s):.2f} s (min {help_s[0]:.2f} s, 5 runs)")
