@@ -166,10 +166,13 @@ def tree_class_ids(tree_id: int, n_points: int) -> NDArray[np.uint16]:
 def density_points(m: DensityMap) -> tuple[NDArray[np.float32], NDArray[np.uint8]]:
     """The occupied cells of a density map as 2D points in metres (x right, z up drawn as -z: 2D
     views point y down) and their colours on the fixed scale (:func:`density_colors`)."""
-    xc, zc = m.grid.cell_centers()
-    occupied = m.counts > 0
-    xy = np.column_stack([xc[occupied], -zc[occupied]]).astype(np.float32)
-    return xy, density_colors(m.counts[occupied])
+    g = m.grid
+    iz, ix = np.nonzero(m.counts)  # the occupied cells in row order, as a mask over the grid
+    # The centres of those cells only: DensityGrid.cell_centers' values, without the whole grid.
+    x = (g.index_origin[0] + ix + 0.5) * g.cell_size[0]
+    z = (g.index_origin[1] + iz + 0.5) * g.cell_size[1]
+    xy = np.column_stack([x, -z]).astype(np.float32)
+    return xy, density_colors(m.counts[iz, ix])
 
 
 class RerunLogger:
@@ -334,6 +337,8 @@ class RerunLogger:
         # Buffered like the maps and outlines: one send_columns per entity every TREE_BLOCK trees
         # costs about half the CPU of seven rr.log calls a tree.
         when = (first.t_ref_s, row_position_m)
+        # The map before correction is one per tree (every result shares it): drawn once.
+        before = density_points(first.density_before)
         self._cloud(paths.TREES_SCANNED, SCANNED_COLOR, when, world_T_body.apply(first.scanned_points), ids)
         for o, r in zip(outcomes, results, strict=True):
             # A prediction holds the scan's points, moved: the same class ids.
@@ -342,9 +347,10 @@ class RerunLogger:
                 paths.tree_corrected(r.model, r.distance_m), CORRECTED_COLORS[r.model], when, corrected, ids
             )
             if r.model == first.model:  # before correction: the same for every model
-                self._density[paths.density_before(r.distance_m)].append(
-                    (*when, *density_points(r.density_before))
+                drawn = (
+                    before if r.density_before is first.density_before else density_points(r.density_before)
                 )
+                self._density[paths.density_before(r.distance_m)].append((*when, *drawn))
                 if o.true_points is not None:
                     self._cloud(
                         paths.tree_true(r.distance_m),

@@ -53,8 +53,15 @@ INTENSITY_LUT = ramp(_INTENSITY, np.sqrt(np.arange(256) / 255.0))
 
 
 def density_colors(counts: ArrayLike) -> NDArray[np.uint8]:
-    """Viridis colour of each count on the fixed scale 0..:data:`DENSITY_MAX` points per cell."""
-    return ramp(_VIRIDIS, np.asarray(counts, dtype=np.float64) / DENSITY_MAX)
+    """Viridis colour of each count on the fixed scale 0..:data:`DENSITY_MAX` points per cell
+    (whole counts from a lookup table of the same colours: one gather per map)."""
+    c = np.asarray(counts)
+    if c.dtype.kind in "iu":
+        return _DENSITY_LUT[np.clip(c, 0, DENSITY_MAX)]
+    return ramp(_VIRIDIS, c.astype(np.float64) / DENSITY_MAX)
+
+
+_DENSITY_LUT = ramp(_VIRIDIS, np.arange(DENSITY_MAX + 1, dtype=np.float64) / DENSITY_MAX)
 
 
 def offtarget_colors(pct: ArrayLike) -> NDArray[np.uint8]:
