@@ -23,17 +23,22 @@ from collections import deque
 from collections.abc import Iterator
 from multiprocessing.context import BaseContext
 from multiprocessing.shared_memory import SharedMemory
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from recorder import logformat as lf
 from recorder.devicetime import LidarTimeBase
 from recorder.stopping import STOP
 from replay.errors import ReplayInputError
-from replay.lidar import Scan, iter_scans
+from replay.indexed import ChunkRows, iter_indexed_with_rows
+from replay.lidar import LidarDecoder, Scan, iter_scans
 from replay.messages import DriveFile, DriveLike, drive_file
 from replay.process_context import context, release_queues, watch_parent
 from replay.timebase import DriveTimes, drive_times
+from replay.truth_stream import chunk_poses
+from replay.truth_window import TruthFeed
 
 SLOTS = 6
 SLOT_POINTS = 160_000  # > a dual-return rotation at 300 RPM (about 116k points)
@@ -75,6 +80,41 @@ def _hand_over(scan: Scan, shm: SharedMemory, free: Any, ready: Any, *, block: b
     return True
 
 
+def scans_and_truth(
+    drive: DriveFile, *, model: str | None = None, time_base: LidarTimeBase | None = None
+) -> Iterator[Scan | lf.PoseArrays] | None:
+    """The whole drive's rotations, as :func:`replay.lidar.iter_scans` decodes them, and its
+    truth poses, as :func:`replay.truth_stream.iter_truth` yields them, from one read of each
+    chunk: a chunk's truth comes before its rotations. None without message indexes."""
+    if drive.recover or drive.summary is None:
+        return None
+    items = iter_indexed_with_rows(
+        drive.path, [lf.TOPIC_VELODYNE_PACKETS], [lf.TOPIC_TRUTH_POSE], summary=drive.summary
+    )
+    if items is None:
+        return None
+    return _scans_and_truth(drive.path, items, LidarDecoder(model, time_base))
+
+
+def _scans_and_truth(
+    path: Path, items: Iterator[tuple[str, int, bytes] | ChunkRows], decoder: LidarDecoder
+) -> Iterator[Scan | lf.PoseArrays]:
+    index = 0
+    for item in items:
+        if isinstance(item, ChunkRows):
+            poses = chunk_poses(path, item)
+            if poses is not None:
+                yield poses
+            continue
+        _, log_time, data = item
+        try:
+            msg = lf.decode_velodyne_scan(data)
+        except lf.LogFormatError as exc:  # as iter_scans says it
+            raise ReplayInputError(f"{path}: LiDAR message at log time {log_time} ns: {exc}") from exc
+        yield decoder.decode(index, msg, log_time)
+        index += 1
+
+
 def _produce(
     shm_name: str,
     free: Any,
@@ -83,6 +123,7 @@ def _produce(
     kwargs: dict[str, Any],
     parent_pid: int,
     with_times: bool,
+    with_truth: bool = False,
 ) -> None:
     # Ctrl-C reaches the whole process group: the main process stops this one (and ends it when
     # the scans are closed), so it never dies with a traceback of its own half-way through a put.
@@ -90,6 +131,18 @@ def _produce(
     watch_parent(parent_pid)
     shm = SharedMemory(name=shm_name)
     pending: deque[Scan] = deque()
+    truth: deque[lf.PoseArrays] = deque()  # truth batches not yet handed on (the queue was full)
+
+    def send_truth() -> None:
+        """Hand on what truth the queue takes now, ahead of the scans held: never waiting, so
+        the decoding goes on ahead while the main process is busy elsewhere."""
+        while truth:
+            try:
+                ready.put_nowait(("truth", truth[0]))
+            except queue.Full:
+                return
+            truth.popleft()
+
     try:
         if with_times:
             try:
@@ -100,7 +153,17 @@ def _produce(
             ready.put(("times", times))
             kwargs = {**kwargs, "time_base": times.lidar}
         held = 0
-        for scan in iter_scans(drive, **kwargs):
+        items: Iterator[Scan | lf.PoseArrays] | None = None
+        if with_truth:
+            items = scans_and_truth(drive, model=kwargs["model"], time_base=kwargs["time_base"])
+            if items is None:
+                ready.put(("truth", None))  # none handed on: the main process reads it itself
+        for scan in iter_scans(drive, **kwargs) if items is None else items:
+            if isinstance(scan, lf.PoseArrays):
+                truth.append(scan)
+                send_truth()
+                continue
+            send_truth()
             pending.append(scan)
             held += scan.points.shape[0] * _BYTES_PER_POINT
             # Hand over what the free slots take now; hold the rest up to AHEAD_BYTES.
@@ -111,7 +174,10 @@ def _produce(
                     break
                 held -= pending.popleft().points.shape[0] * _BYTES_PER_POINT
         while pending:
+            send_truth()
             _hand_over(pending.popleft(), shm, free, ready, block=True)
+        while truth:
+            ready.put(("truth", truth.popleft()))
         ready.put(("end", None))
     except (ValueError, OSError) as exc:  # every reader error is a ValueError naming the problem
         while pending:  # the scans decoded before it come first, as they would one by one
@@ -156,10 +222,14 @@ class Decoding:
         model: str | None = None,
         time_base: LidarTimeBase | None = None,
         with_times: bool = False,
+        with_truth: bool = False,
         ctx: BaseContext | None = None,
     ) -> None:
         ctx = ctx or context()
         self._with_times = with_times
+        # The truth poses of the chunks it reads, handed on (the whole drive only: no window).
+        self._truth = TruthFeed() if with_truth and start_ns is None and end_ns is None else None
+        self._truth_taken = False
         self._times: DriveTimes | None = None
         self._times_read = not with_times
         self._shm = SharedMemory(create=True, size=SLOTS * SLOT_POINTS * _BYTES_PER_POINT)
@@ -185,7 +255,8 @@ class Decoding:
         for slot in range(SLOTS):
             self._free.put(slot)
         kwargs = {"start_ns": start_ns, "end_ns": end_ns, "model": model, "time_base": time_base}
-        args = (self._shm.name, self._free, self._ready, drive, kwargs, os.getpid(), with_times)
+        forward = self._truth is not None
+        args = (self._shm.name, self._free, self._ready, drive, kwargs, os.getpid(), with_times, forward)
         self._proc = ctx.Process(target=_produce, args=args, daemon=True)  # type: ignore[attr-defined]
         self._closed = False
         self._start_error: BaseException | None = None
@@ -204,6 +275,14 @@ class Decoding:
         self._starter.join()
         if self._start_error is not None:
             raise ReplayInputError(f"the decoding process did not start ({self._start_error})")
+
+    def take_truth_feed(self) -> TruthFeed | None:
+        """The feed of truth poses this process hands on, to its one reader (None: it forwards
+        none, or the feed is taken already)."""
+        if self._truth is None or self._truth_taken:
+            return None
+        self._truth_taken = True
+        return self._truth
 
     def times(self) -> DriveTimes | None:
         """The device times the process resolved (None: it could not; resolve them here)."""
@@ -235,9 +314,17 @@ class Decoding:
                     yield scan
                 elif kind == "scan":
                     yield payload
+                elif kind == "truth":
+                    if self._truth is not None:
+                        if payload is None:
+                            self._truth.abandon()
+                        else:
+                            self._truth.add(payload)
                 elif kind == "error":
                     raise ReplayInputError(payload)
                 else:
+                    if self._truth is not None:
+                        self._truth.end()
                     break
         finally:
             self.close()
@@ -247,6 +334,8 @@ class Decoding:
         if self._closed:
             return
         self._closed = True
+        if self._truth is not None:
+            self._truth.abandon()  # a no-op once the drive's end has come
         with STOP.shielded("the decoding process"):
             try:
                 self._starter.join()

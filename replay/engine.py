@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, replace
 from multiprocessing import forkserver
@@ -41,7 +42,7 @@ from replay.lidar import Scan, is_decoder_model
 from replay.memory import release_free_memory
 from replay.source import DriveSource, ScanSource
 from replay.stages import BandStage
-from replay.tree_stage import TreeJob, TreeOutcome, light, run_tree, score_tree, with_truth
+from replay.tree_stage import TreeJob, TreeOutcome, light, run_tree, score_tree, truth_ready, with_truth
 from replay.tree_worker import TreePool, TreeSetup
 
 #: Freed heap memory goes back to the system every this many rotations (about 13 s of drive):
@@ -188,11 +189,16 @@ def run_replay(
         handle(job.row_position_m, res)
         in_main += not isinstance(res, str)  # a processed tree, not a skipped one
 
-    def dispatch(jobs: Iterable[TreeJob]) -> None:
-        """To the pool; while its queue is full this process runs the tree itself, so no core
-        waits and no more processes than cores compete."""
-        for job in jobs:
-            job = with_truth(job, truth, pconf)
+    waiting: deque[TreeJob] = deque()  # found, in row order, their stretch of truth not yet read
+
+    def dispatch(jobs: Iterable[TreeJob], *, final: bool = False) -> None:
+        """To the pool, each once its stretch of truth has arrived (a window fed by the decoding
+        has it a few seconds of drive after the tree is found); while the pool's queue is full
+        this process runs the tree itself, so no core waits and no more processes than cores
+        compete. ``final``: the drive has been read, every stretch is there (or in the file)."""
+        waiting.extend(jobs)
+        while waiting and (final or truth_ready(waiting[0], truth, pconf)):
+            job = with_truth(waiting.popleft(), truth, pconf)
             if pool is None or not pool.offer(job):
                 run_here(job)
 
@@ -205,7 +211,8 @@ def run_replay(
             # Shielded: a stop signal is raised once the pool is held here, so the finally ends it.
             with STOP.shielded("the tree worker processes"):
                 pool = TreePool(TreeSetup(timeline, pconf), config.workers, context())
-        truth = source.truth_window()  # read once, here, for every tree (None: no truth)
+        # Read once, here, for every tree (None: no truth); fed by the decoding where it can be.
+        truth = source.truth_window(fed=True)
         scans = source.scans(
             start_ns=start_ns,
             end_ns=end_ns,
@@ -228,6 +235,8 @@ def run_replay(
                         dispatch(tracker.add(*band))
                     for stage in stages:
                         stage.add(band[0], timeline)
+                elif waiting:
+                    dispatch(())
                 if pool is not None:
                     for position, res in pool.ready():
                         handle(position, res)
@@ -235,7 +244,7 @@ def run_replay(
                 progress(n_scans, scan.points.shape[0])
         if timeline is not None:
             if config.trees:
-                dispatch(tracker.finish())
+                dispatch(tracker.finish(), final=True)
             for stage in stages:
                 stage.finish(timeline)
         if pool is not None:

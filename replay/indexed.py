@@ -26,6 +26,7 @@ from collections.abc import Iterable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 from mcap.data_stream import ReadDataStream
@@ -57,7 +58,8 @@ def iter_indexed(
     if found is None:
         return None
     chunk_indexes, wanted, expected = found
-    return _counted(Path(path), _iter(Path(path), chunk_indexes, wanted), wanted, expected)
+    messages = cast("Iterator[tuple[str, int, bytes, int]]", _iter(Path(path), chunk_indexes, wanted))
+    return _counted(Path(path), messages, wanted, expected)
 
 
 def _indexed_summary(
@@ -126,8 +128,13 @@ def _counted(
 
 
 def _iter(
-    path: Path, chunk_indexes: list[ChunkIndex], wanted: dict[int, str]
-) -> Iterator[tuple[str, int, bytes, int]]:
+    path: Path, chunk_indexes: list[ChunkIndex], wanted: dict[int, str], as_rows: set[int] | None = None
+) -> Iterator[tuple[str, int, bytes, int] | ChunkRows]:
+    """Each chunk's messages of the wanted channels in (log time, offset) order; the channels in
+    ``as_rows`` as one :class:`ChunkRows` a chunk instead, before its messages (see
+    :func:`iter_indexed_with_rows`)."""
+    row_cids = as_rows or set()
+    row_topics = {cid: wanted[cid] for cid in row_cids}
     with path.open("rb") as f:
         for ci in chunk_indexes:
             offsets = {cid: off for cid, off in ci.message_index_offsets.items() if cid in wanted}
@@ -136,13 +143,20 @@ def _iter(
             at = ci.chunk_start_offset
             try:
                 entries: list[tuple[int, int, int]] = []
+                row_indexes: dict[int, NDArray[np.void]] = {}
                 for cid, off in offsets.items():
                     f.seek(off + 1 + 8)  # skip the MessageIndex record's opcode and length
                     index = MessageIndex.read(ReadDataStream(f))
-                    entries.extend((t, o, cid) for t, o in index.records)
+                    if cid in row_cids:
+                        row_indexes[cid] = np.array(index.records, dtype=_INDEX_ENTRY).reshape(-1)
+                    else:
+                        entries.extend((t, o, cid) for t, o in index.records)
                 f.seek(at + 1 + 8)
                 chunk = Chunk.read(ReadDataStream(f))
-                data = memoryview(_decompress(chunk, path, at))
+                raw = _decompress(chunk, path, at)
+                if row_indexes:
+                    yield _chunk_rows(path, raw, row_indexes, row_topics, at)
+                data = memoryview(raw)
                 entries.sort()
                 out = []
                 for log_time, offset, cid in entries:
@@ -162,6 +176,43 @@ def _iter(
                     f"({type(exc).__name__}: {exc}); use --recover to skip it"
                 ) from None
             yield from out
+
+
+def iter_indexed_with_rows(
+    path: str | Path, topics: Iterable[str], row_topics: Iterable[str], *, summary: Summary | None = None
+) -> Iterator[tuple[str, int, bytes] | ChunkRows] | None:
+    """:func:`iter_indexed` of ``topics`` and, from the same decompressed chunks, the
+    ``row_topics`` as :func:`iter_indexed_rows` gives them: each chunk's rows (when it holds any of
+    those topics) come before its messages. One read of each chunk serves both, so a reader of
+    the big topic hands on a small one without decompressing the file twice. The same checks;
+    None when the file has no summary or no message indexes."""
+    messages, rows = list(topics), list(row_topics)
+    found = _indexed_summary(path, [*messages, *rows], summary)
+    if found is None:
+        return None
+    chunk_indexes, wanted, expected = found
+    as_rows = {cid for cid, topic in wanted.items() if topic in set(rows)}
+    return _with_rows_counted(Path(path), _iter(Path(path), chunk_indexes, wanted, as_rows), wanted, expected)
+
+
+def _with_rows_counted(
+    path: Path,
+    items: Iterator[tuple[str, int, bytes, int] | ChunkRows],
+    wanted: dict[int, str],
+    expected: dict[int, int] | None,
+) -> Iterator[tuple[str, int, bytes] | ChunkRows]:
+    by_topic = {topic: cid for cid, topic in wanted.items()}
+    got: dict[int, int] = {}
+    for item in items:
+        if isinstance(item, ChunkRows):
+            for topic, n in item.counts.items():
+                got[by_topic[topic]] = got.get(by_topic[topic], 0) + n
+            yield item
+            continue
+        topic, t, data, cid = item
+        got[cid] = got.get(cid, 0) + 1
+        yield topic, t, data
+    _check_counts(path, got, wanted, expected)
 
 
 @dataclass(frozen=True, eq=False)

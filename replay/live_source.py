@@ -86,7 +86,7 @@ class LiveSource:
     def window_ns(self, window: TimeRange) -> tuple[int | None, int | None]:
         return None, None
 
-    def truth_window(self) -> TruthWindow | None:
+    def truth_window(self, *, fed: bool = False) -> TruthWindow | None:
         return None
 
     def lidar_count(self) -> int | None:

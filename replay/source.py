@@ -72,7 +72,7 @@ class ScanSource(Protocol):
         in_worker: bool = False,
     ) -> Iterator[Scan]: ...
 
-    def truth_window(self) -> TruthWindow | None: ...
+    def truth_window(self, *, fed: bool = False) -> TruthWindow | None: ...
 
     def lidar_count(self) -> int | None: ...
 
@@ -146,8 +146,12 @@ class DriveSource:
         the same window and model, in a worker, continues it; anything else ends it."""
         self.close_ahead()
         # Shielded: a stop signal is raised once the decoding is held here, so close_ahead ends it.
+        # The whole drive decoded: the process hands on the truth of the chunks it reads, too.
+        truth = start_ns is None and end_ns is None and self.simulated
         with STOP.shielded("the decoding process"):
-            decoding = Decoding(self.file, start_ns=start_ns, end_ns=end_ns, model=model, with_times=True)
+            decoding = Decoding(
+                self.file, start_ns=start_ns, end_ns=end_ns, model=model, with_times=True, with_truth=truth
+            )
             self._ahead = ((start_ns, end_ns, model), decoding)
 
     def close_ahead(self) -> None:
@@ -184,9 +188,15 @@ class DriveSource:
             return iter_scans(self.file, start_ns=start_ns, end_ns=end_ns, model=model, time_base=time_base)
         return scans_in_worker(self.file, start_ns=start_ns, end_ns=end_ns, model=model, time_base=time_base)
 
-    def truth_window(self) -> TruthWindow | None:
-        """A fresh lazy window over the truth poses; None on a drive without truth."""
-        return TruthWindow(self.file) if self.simulated else None
+    def truth_window(self, *, fed: bool = False) -> TruthWindow | None:
+        """A fresh lazy window over the truth poses; None on a drive without truth. ``fed``: the
+        engine's window, which takes the poses the decoding started ahead hands on (when it does;
+        its first caller only), so the file is not read for them a second time."""
+        if not self.simulated:
+            return None
+        ahead = self._ahead[1] if self._ahead is not None else None
+        feed = ahead.take_truth_feed() if fed and ahead is not None else None
+        return TruthWindow(self.file, feed=feed)
 
     def scan_timeline(self, built: InsTimeline | None) -> InsTimeline | None:
         """The timeline built from all the drive's INS samples, for every scan."""

@@ -159,6 +159,14 @@ def run_tree(
     return out
 
 
+def truth_ready(job: TreeJob, truth: TruthWindow | None, config: PipelineConfig) -> bool:
+    """Whether :func:`with_truth` can cut the job's stretch now (a window fed as the drive is
+    read may not have it yet; without a window or a feed, always)."""
+    if truth is None:
+        return True
+    return truth.ready_for(job.t_first_s(), job.frame.t_ref_s, max(config.distances_m))
+
+
 def with_truth(job: TreeJob, truth: TruthWindow | None, config: PipelineConfig) -> TreeJob:
     """The job carrying its stretch of the truth track (unchanged without a truth window)."""
     if truth is None:
@@ -214,4 +222,13 @@ def _reachable(frame: TreeFrame, timeline: InsTimeline, config: PipelineConfig) 
     )
 
 
-__all__ = ["TreeJob", "TreeOutcome", "TreeSummary", "light", "run_tree", "score_tree", "with_truth"]
+__all__ = [
+    "TreeJob",
+    "TreeOutcome",
+    "TreeSummary",
+    "light",
+    "run_tree",
+    "score_tree",
+    "truth_ready",
+    "with_truth",
+]

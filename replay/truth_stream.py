@@ -17,6 +17,7 @@ from scipy.spatial.transform import Rotation
 
 from recorder import logformat as lf
 from replay.errors import ReplayInputError
+from replay.indexed import ChunkRows
 from replay.messages import DriveFile, DriveLike, drive_file
 
 FloatArray = NDArray[np.float64]
@@ -50,15 +51,28 @@ def iter_truth(drive: DriveLike, *, recover: bool = False) -> Iterator[lf.PoseAr
         yield from _iter_truth_messages(f)
         return
     for chunk in chunks:
-        parts = [(g, _decode_poses(path, g.log_time_ns, g.rows)) for g in chunk.groups]
-        if not parts:
-            continue
-        order = np.argsort(np.concatenate([g.order for g, _ in parts]), kind="stable")
-        yield lf.PoseArrays(
-            np.concatenate([a.stamp_ns for _, a in parts])[order],
-            np.concatenate([a.translation for _, a in parts])[order],
-            np.concatenate([a.quaternion_xyzw for _, a in parts])[order],
-        )
+        poses = chunk_poses(path, chunk)
+        if poses is not None:
+            yield poses
+
+
+def chunk_poses(path: str | Path, chunk: ChunkRows) -> lf.PoseArrays | None:
+    """One chunk's truth poses in log-time order, as :func:`iter_truth` yields them (None: the
+    chunk holds none). Groups of other topics in the chunk are left alone, so a reader that reads
+    the chunk for its own topics hands on the truth without decompressing the chunk again."""
+    parts = [
+        (g, _decode_poses(path, g.log_time_ns, g.rows))
+        for g in chunk.groups
+        if g.topic == lf.TOPIC_TRUTH_POSE
+    ]
+    if not parts:
+        return None
+    order = np.argsort(np.concatenate([g.order for g, _ in parts]), kind="stable")
+    return lf.PoseArrays(
+        np.concatenate([a.stamp_ns for _, a in parts])[order],
+        np.concatenate([a.translation for _, a in parts])[order],
+        np.concatenate([a.quaternion_xyzw for _, a in parts])[order],
+    )
 
 
 def _iter_truth_messages(drive: DriveFile) -> Iterator[lf.PoseArrays]:
