@@ -223,7 +223,9 @@ def test_a_slice_too_close_is_sent_at_once_and_counted_late(stream):
 def test_the_empty_slices_between_two_full_ones_are_sent_too_and_those_not_due_at_the_end_are_not(stream):
     sent: list[lf.PrescriptionMsg] = []
     p, sched = prescriber(stream, sent)
-    first = math.floor((stream.distance_at(time.time_ns() + 300_000_000) - 2.44) / 0.25)
+    # Due about 0.9 s from now: time enough for the three schedules below on a loaded machine (with
+    # 0.3 s, a hiccup of the suite's other workers made the first one late once).
+    first = math.floor((stream.distance_at(time.time_ns() + 1_000_000_000) - 2.44) / 0.25)
     p._schedule(SliceCloud(first, first * 0.25, (first + 1) * 0.25, ()))
     p._schedule(SliceCloud(first + 3, (first + 3) * 0.25, (first + 4) * 0.25, ()))
     p._schedule(SliceCloud(first + 40, (first + 40) * 0.25, (first + 41) * 0.25, ()))  # 8 s away
