@@ -80,16 +80,29 @@ def _hand_over(scan: Scan, shm: SharedMemory, free: Any, ready: Any, *, block: b
     return True
 
 
+#: Seconds of drive the truth is handed on ahead of the rotations decoded with it: a tree is
+#: scored against the truth until its farthest nozzle passes it, 7.3 m (plus a margin) after its
+#: scan, while the tree is found a few tree spacings after it. 12 s covers that down to about
+#: 0.7 m/s; slower, a tree waits for its truth a little longer. The chunks read ahead meanwhile
+#: hold their rotations' packets, about 1 MB a second of drive.
+TRUTH_AHEAD_S = 12.0
+
+
 def scans_and_truth(
     drive: DriveFile, *, model: str | None = None, time_base: LidarTimeBase | None = None
 ) -> Iterator[Scan | lf.PoseArrays] | None:
     """The whole drive's rotations, as :func:`replay.lidar.iter_scans` decodes them, and its
     truth poses, as :func:`replay.truth_stream.iter_truth` yields them, from one read of each
-    chunk: a chunk's truth comes before its rotations. None without message indexes."""
+    chunk: a chunk's truth comes :data:`TRUTH_AHEAD_S` before its rotations. None without message
+    indexes."""
     if drive.recover or drive.summary is None:
         return None
     items = iter_indexed_with_rows(
-        drive.path, [lf.TOPIC_VELODYNE_PACKETS], [lf.TOPIC_TRUTH_POSE], summary=drive.summary
+        drive.path,
+        [lf.TOPIC_VELODYNE_PACKETS],
+        [lf.TOPIC_TRUTH_POSE],
+        ahead_s=TRUTH_AHEAD_S,
+        summary=drive.summary,
     )
     if items is None:
         return None
@@ -123,7 +136,7 @@ def _produce(
     kwargs: dict[str, Any],
     parent_pid: int,
     with_times: bool,
-    with_truth: bool = False,
+    truth_out: Any = None,
 ) -> None:
     # Ctrl-C reaches the whole process group: the main process stops this one (and ends it when
     # the scans are closed), so it never dies with a traceback of its own half-way through a put.
@@ -131,18 +144,6 @@ def _produce(
     watch_parent(parent_pid)
     shm = SharedMemory(name=shm_name)
     pending: deque[Scan] = deque()
-    truth: deque[lf.PoseArrays] = deque()  # truth batches not yet handed on (the queue was full)
-
-    def send_truth() -> None:
-        """Hand on what truth the queue takes now, ahead of the scans held: never waiting, so
-        the decoding goes on ahead while the main process is busy elsewhere."""
-        while truth:
-            try:
-                ready.put_nowait(("truth", truth[0]))
-            except queue.Full:
-                return
-            truth.popleft()
-
     try:
         if with_times:
             try:
@@ -154,16 +155,16 @@ def _produce(
             kwargs = {**kwargs, "time_base": times.lidar}
         held = 0
         items: Iterator[Scan | lf.PoseArrays] | None = None
-        if with_truth:
+        if truth_out is not None:
             items = scans_and_truth(drive, model=kwargs["model"], time_base=kwargs["time_base"])
             if items is None:
-                ready.put(("truth", None))  # none handed on: the main process reads it itself
+                truth_out.put(("none", None))  # none handed on: the main process reads it itself
         for scan in iter_scans(drive, **kwargs) if items is None else items:
             if isinstance(scan, lf.PoseArrays):
-                truth.append(scan)
-                send_truth()
+                # A queue of its own, never full: the truth goes on as soon as it is read, ahead of
+                # the scans held (waiting for slots, it would trail them).
+                truth_out.put(("truth", scan))
                 continue
-            send_truth()
             pending.append(scan)
             held += scan.points.shape[0] * _BYTES_PER_POINT
             # Hand over what the free slots take now; hold the rest up to AHEAD_BYTES.
@@ -173,11 +174,10 @@ def _produce(
                 elif not _hand_over(pending[0], shm, free, ready, block=False):
                     break
                 held -= pending.popleft().points.shape[0] * _BYTES_PER_POINT
+        if items is not None:
+            truth_out.put(("end", None))
         while pending:
-            send_truth()
             _hand_over(pending.popleft(), shm, free, ready, block=True)
-        while truth:
-            ready.put(("truth", truth.popleft()))
         ready.put(("end", None))
     except (ValueError, OSError) as exc:  # every reader error is a ValueError naming the problem
         while pending:  # the scans decoded before it come first, as they would one by one
@@ -255,8 +255,17 @@ class Decoding:
         for slot in range(SLOTS):
             self._free.put(slot)
         kwargs = {"start_ns": start_ns, "end_ns": end_ns, "model": model, "time_base": time_base}
-        forward = self._truth is not None
-        args = (self._shm.name, self._free, self._ready, drive, kwargs, os.getpid(), with_times, forward)
+        self._truth_in = ctx.Queue() if self._truth is not None else None
+        args = (
+            self._shm.name,
+            self._free,
+            self._ready,
+            drive,
+            kwargs,
+            os.getpid(),
+            with_times,
+            self._truth_in,
+        )
         self._proc = ctx.Process(target=_produce, args=args, daemon=True)  # type: ignore[attr-defined]
         self._closed = False
         self._start_error: BaseException | None = None
@@ -283,6 +292,26 @@ class Decoding:
             return None
         self._truth_taken = True
         return self._truth
+
+    def _take_truth(self, *, until_end: bool = False) -> None:
+        """Move the truth batches that have arrived onto the feed; ``until_end``: all of them,
+        waiting for the last (the scans have ended, so the truth has been read)."""
+        q, feed = self._truth_in, self._truth
+        if q is None or feed is None or feed.ended or feed.abandoned:
+            return
+        while True:
+            try:
+                kind, batch = _next(q, self._proc) if until_end else q.get_nowait()
+            except queue.Empty:
+                return
+            if kind == "truth":
+                feed.add(batch)
+            elif kind == "end":
+                feed.end()
+                return
+            else:  # "none": nothing is handed on
+                feed.abandon()
+                return
 
     def times(self) -> DriveTimes | None:
         """The device times the process resolved (None: it could not; resolve them here)."""
@@ -314,18 +343,12 @@ class Decoding:
                     yield scan
                 elif kind == "scan":
                     yield payload
-                elif kind == "truth":
-                    if self._truth is not None:
-                        if payload is None:
-                            self._truth.abandon()
-                        else:
-                            self._truth.add(payload)
                 elif kind == "error":
                     raise ReplayInputError(payload)
                 else:
-                    if self._truth is not None:
-                        self._truth.end()
+                    self._take_truth(until_end=True)
                     break
+                self._take_truth()
         finally:
             self.close()
 
@@ -346,7 +369,12 @@ class Decoding:
             finally:
                 self._shm.close()
                 self._shm.unlink()
-                release_queues(self._free, self._ready)  # nothing reads or writes them any more
+                queues = (
+                    (self._free, self._ready)
+                    if self._truth_in is None
+                    else (self._free, self._ready, self._truth_in)
+                )
+                release_queues(*queues)  # nothing reads or writes them any more
 
 
 def scans_in_worker(

@@ -26,7 +26,7 @@ from collections.abc import Iterable, Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import cast
+from typing import BinaryIO
 
 import numpy as np
 from mcap.data_stream import ReadDataStream
@@ -58,8 +58,7 @@ def iter_indexed(
     if found is None:
         return None
     chunk_indexes, wanted, expected = found
-    messages = cast("Iterator[tuple[str, int, bytes, int]]", _iter(Path(path), chunk_indexes, wanted))
-    return _counted(Path(path), messages, wanted, expected)
+    return _counted(Path(path), _iter(Path(path), chunk_indexes, wanted), wanted, expected)
 
 
 def _indexed_summary(
@@ -128,71 +127,118 @@ def _counted(
 
 
 def _iter(
-    path: Path, chunk_indexes: list[ChunkIndex], wanted: dict[int, str], as_rows: set[int] | None = None
-) -> Iterator[tuple[str, int, bytes, int] | ChunkRows]:
-    """Each chunk's messages of the wanted channels in (log time, offset) order; the channels in
-    ``as_rows`` as one :class:`ChunkRows` a chunk instead, before its messages (see
-    :func:`iter_indexed_with_rows`)."""
-    row_cids = as_rows or set()
-    row_topics = {cid: wanted[cid] for cid in row_cids}
+    path: Path, chunk_indexes: list[ChunkIndex], wanted: dict[int, str]
+) -> Iterator[tuple[str, int, bytes, int]]:
     with path.open("rb") as f:
         for ci in chunk_indexes:
-            offsets = {cid: off for cid, off in ci.message_index_offsets.items() if cid in wanted}
-            if not offsets:
-                continue
-            at = ci.chunk_start_offset
-            try:
-                entries: list[tuple[int, int, int]] = []
-                row_indexes: dict[int, NDArray[np.void]] = {}
-                for cid, off in offsets.items():
-                    f.seek(off + 1 + 8)  # skip the MessageIndex record's opcode and length
-                    index = MessageIndex.read(ReadDataStream(f))
-                    if cid in row_cids:
-                        row_indexes[cid] = np.array(index.records, dtype=_INDEX_ENTRY).reshape(-1)
-                    else:
-                        entries.extend((t, o, cid) for t, o in index.records)
-                f.seek(at + 1 + 8)
-                chunk = Chunk.read(ReadDataStream(f))
-                raw = _decompress(chunk, path, at)
-                if row_indexes:
-                    yield _chunk_rows(path, raw, row_indexes, row_topics, at)
-                data = memoryview(raw)
-                entries.sort()
-                out = []
-                for log_time, offset, cid in entries:
-                    opcode, length, channel_id, _seq, log, _pub = _HEAD.unpack_from(data, offset)
-                    end = offset + 9 + length
-                    if opcode != _OP_MESSAGE or channel_id != cid or log != log_time or end > len(data):
-                        raise DamagedDriveError(
-                            f"{path}: message index of channel {cid} points at offset {offset} wrongly "
-                            f"(chunk at offset {at}); use --recover to read the chunks themselves"
-                        )
-                    out.append((wanted[cid], log_time, bytes(data[offset + _HEAD.size : end]), cid))
-            except DamagedDriveError:
-                raise
-            except _DAMAGE as exc:
+            read = _read_chunk(path, f, ci, wanted, set())
+            if read is not None:
+                yield from read[1]
+
+
+#: Message tuples of one chunk: topic, log time, payload, channel id.
+_Messages = list[tuple[str, int, bytes, int]]
+
+
+def _read_chunk(
+    path: Path, f: BinaryIO, ci: ChunkIndex, wanted: dict[int, str], as_rows: set[int]
+) -> tuple[ChunkRows | None, _Messages] | None:
+    """One chunk's messages of the wanted channels in (log time, offset) order, and those of the
+    channels in ``as_rows`` as one :class:`ChunkRows` instead (None: it holds none of them); None
+    when the chunk holds no wanted channel."""
+    offsets = {cid: off for cid, off in ci.message_index_offsets.items() if cid in wanted}
+    if not offsets:
+        return None
+    at = ci.chunk_start_offset
+    try:
+        entries: list[tuple[int, int, int]] = []
+        row_indexes: dict[int, NDArray[np.void]] = {}
+        for cid, off in offsets.items():
+            f.seek(off + 1 + 8)  # skip the MessageIndex record's opcode and length
+            index = MessageIndex.read(ReadDataStream(f))
+            if cid in as_rows:
+                row_indexes[cid] = np.array(index.records, dtype=_INDEX_ENTRY).reshape(-1)
+            else:
+                entries.extend((t, o, cid) for t, o in index.records)
+        f.seek(at + 1 + 8)
+        chunk = Chunk.read(ReadDataStream(f))
+        raw = _decompress(chunk, path, at)
+        rows = None
+        if row_indexes:
+            rows = _chunk_rows(path, raw, row_indexes, {cid: wanted[cid] for cid in row_indexes}, at)
+        data = memoryview(raw)
+        entries.sort()
+        out: _Messages = []
+        for log_time, offset, cid in entries:
+            opcode, length, channel_id, _seq, log, _pub = _HEAD.unpack_from(data, offset)
+            end = offset + 9 + length
+            if opcode != _OP_MESSAGE or channel_id != cid or log != log_time or end > len(data):
                 raise DamagedDriveError(
-                    f"{path}: chunk at offset {at} or its message indexes are damaged "
-                    f"({type(exc).__name__}: {exc}); use --recover to skip it"
-                ) from None
-            yield from out
+                    f"{path}: message index of channel {cid} points at offset {offset} wrongly "
+                    f"(chunk at offset {at}); use --recover to read the chunks themselves"
+                )
+            out.append((wanted[cid], log_time, bytes(data[offset + _HEAD.size : end]), cid))
+    except DamagedDriveError:
+        raise
+    except _DAMAGE as exc:
+        raise DamagedDriveError(
+            f"{path}: chunk at offset {at} or its message indexes are damaged "
+            f"({type(exc).__name__}: {exc}); use --recover to skip it"
+        ) from None
+    return rows, out
+
+
+#: At most this many chunks are held read ahead for their rows (about 1 MB of messages each).
+MAX_CHUNKS_AHEAD = 64
+
+
+def _iter_rows_ahead(
+    path: Path, chunk_indexes: list[ChunkIndex], wanted: dict[int, str], as_rows: set[int], ahead_ns: int
+) -> Iterator[tuple[str, int, bytes, int] | ChunkRows]:
+    """Each chunk's rows as soon as it is read; its messages once the chunks read after it reach
+    ``ahead_ns`` of log time past its end (or :data:`MAX_CHUNKS_AHEAD` chunks are held)."""
+    held: deque[tuple[ChunkIndex, _Messages]] = deque()
+    with path.open("rb") as f:
+        for ci in chunk_indexes:
+            read = _read_chunk(path, f, ci, wanted, as_rows)
+            if read is None:
+                continue
+            rows, out = read
+            if rows is not None:
+                yield rows
+            held.append((ci, out))
+            while held and (
+                ci.message_start_time - held[0][0].message_end_time >= ahead_ns
+                or len(held) > MAX_CHUNKS_AHEAD
+            ):
+                yield from held.popleft()[1]
+        while held:
+            yield from held.popleft()[1]
 
 
 def iter_indexed_with_rows(
-    path: str | Path, topics: Iterable[str], row_topics: Iterable[str], *, summary: Summary | None = None
+    path: str | Path,
+    topics: Iterable[str],
+    row_topics: Iterable[str],
+    *,
+    ahead_s: float = 0.0,
+    summary: Summary | None = None,
 ) -> Iterator[tuple[str, int, bytes] | ChunkRows] | None:
     """:func:`iter_indexed` of ``topics`` and, from the same decompressed chunks, the
-    ``row_topics`` as :func:`iter_indexed_rows` gives them: each chunk's rows (when it holds any of
-    those topics) come before its messages. One read of each chunk serves both, so a reader of
-    the big topic hands on a small one without decompressing the file twice. The same checks;
-    None when the file has no summary or no message indexes."""
+    ``row_topics`` as :func:`iter_indexed_rows` gives them. One read of each chunk serves both, so
+    a reader of the big topic hands on a small one without decompressing the file twice. A
+    chunk's rows come as soon as it is read, ``ahead_s`` seconds of log time (at least) before
+    the messages read with them: so a reader that needs the small topic ahead of the big one has
+    it (its messages held meanwhile, a chunk's worth each). The same checks; None when the file
+    has no summary or no message indexes."""
     messages, rows = list(topics), list(row_topics)
     found = _indexed_summary(path, [*messages, *rows], summary)
     if found is None:
         return None
     chunk_indexes, wanted, expected = found
     as_rows = {cid for cid, topic in wanted.items() if topic in set(rows)}
-    return _with_rows_counted(Path(path), _iter(Path(path), chunk_indexes, wanted, as_rows), wanted, expected)
+    items = _iter_rows_ahead(Path(path), chunk_indexes, wanted, as_rows, round(ahead_s * 1e9))
+    return _with_rows_counted(Path(path), items, wanted, expected)
 
 
 def _with_rows_counted(

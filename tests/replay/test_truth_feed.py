@@ -68,6 +68,31 @@ def test_one_read_gives_the_messages_and_the_rows_of_each_reader(drive: Path) ->
     assert isinstance(items[0], ChunkRows)
 
 
+@pytest.mark.parametrize("ahead_s", [2.0, 5.0])
+def test_rows_come_ahead_of_the_messages_read_with_them(drive: Path, ahead_s: float) -> None:
+    f = DriveFile.open(drive)
+    items = iter_indexed_with_rows(
+        drive, [lf.TOPIC_VELODYNE_PACKETS], [lf.TOPIC_TRUTH_POSE], ahead_s=ahead_s, summary=f.summary
+    )
+    assert items is not None
+    items = list(items)
+    truth_ns = np.concatenate([g.log_time_ns for r in items if isinstance(r, ChunkRows) for g in r.groups])
+    last = int(truth_ns.max())
+    seen = -1
+    checked = 0
+    for item in items:
+        if isinstance(item, ChunkRows):
+            seen = max(seen, max(int(g.log_time_ns.max()) for g in item.groups))
+        elif item[1] + (ahead_s + 1.0) * 1e9 < last:  # not in the drive's last stretch, read out at the end
+            assert seen >= item[1] + ahead_s * 1e9
+            checked += 1
+    assert checked >= 10
+    # and the same messages in the same order as without reading ahead
+    alone = iter_indexed(drive, [lf.TOPIC_VELODYNE_PACKETS])
+    assert alone is not None
+    assert [m for m in items if not isinstance(m, ChunkRows)] == list(alone)
+
+
 def test_scans_and_truth_are_the_readers_own(drive: Path) -> None:
     f = DriveFile.open(drive)
     items = scans_and_truth(f)
