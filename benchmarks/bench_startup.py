@@ -9,7 +9,9 @@ turn, two processes timed from start to exit, start-up included:
 * the default replay: ``canopycorr replay D --model rigid --rrd X --results R --quiet``.
 
 Printed: each pair's times and ratio (targets: 120 s drive <= 2.0x, 20 s drive <= 2.5x), the
-median over the repetitions, with the load average before and after each pair;
+median over the repetitions and the ratio of the fastest of each (on a machine whose speed drifts
+between two processes a few seconds apart, the least disturbed runs), with the load average before
+and after each pair;
 ``canopycorr --help``'s wall time; and the 20 s replay's fixed
 costs: from process start to the first scan logged, and from the last scan logged to exit (the
 same command, run through this module so the logger notes when scans pass); and the 120 s
@@ -188,10 +190,12 @@ def main(argv: list[str] | None = None) -> None:
         ratios = sorted(r / d for d, r in pairs[s])
         decode = statistics.median(d for d, _ in pairs[s])
         replay = statistics.median(r for _, r in pairs[s])
+        fastest = min(r for _, r in pairs[s]) / min(d for d, _ in pairs[s])
         print(
             f"{s:g} s drive, whole processes: decode-only {decode:.2f} s, default replay {replay:.2f} s "
             f"(medians); ratio median {statistics.median(ratios):.2f}x, range {ratios[0]:.2f}-"
-            f"{ratios[-1]:.2f}x over {len(ratios)} runs (target <= {TARGETS[s]:g}x)"
+            f"{ratios[-1]:.2f}x over {len(ratios)} runs (target <= {TARGETS[s]:g}x); fastest replay "
+            f"against fastest decode-only {fastest:.2f}x (the least disturbed of each)"
         )
     with tempfile.TemporaryDirectory(prefix="canopycorr-bench-") as tmp:
         wall, procs = cpu_by_process(canopycorr() + replay_cmd(drives[DRIVES_S[-1]], Path(tmp)))
