@@ -297,21 +297,25 @@ class Decoding:
         """Move the truth batches that have arrived onto the feed; ``until_end``: all of them,
         waiting for the last (the scans have ended, so the truth has been read)."""
         q, feed = self._truth_in, self._truth
-        if q is None or feed is None or feed.ended or feed.abandoned:
+        if q is None or feed is None:
             return
+        live = not (feed.ended or feed.abandoned)
         while True:
             try:
-                kind, batch = _next(q, self._proc) if until_end else q.get_nowait()
+                kind, batch = _next(q, self._proc) if until_end and live else q.get_nowait()
             except queue.Empty:
                 return
+            if not live:  # given up on: still read, so that the process's queue never fills
+                continue
             if kind == "truth":
                 feed.add(batch)
+                live = not feed.abandoned
             elif kind == "end":
                 feed.end()
                 return
             else:  # "none": nothing is handed on
                 feed.abandon()
-                return
+                live = False
 
     def times(self) -> DriveTimes | None:
         """The device times the process resolved (None: it could not; resolve them here)."""

@@ -193,7 +193,7 @@ def run_replay(
 
     def dispatch(jobs: Iterable[TreeJob], *, final: bool = False) -> None:
         """To the pool, each once its stretch of truth has arrived (a window fed by the decoding
-        has it a few seconds of drive after the tree is found); while the pool's queue is full
+        has it, read ahead, by the time the tree is found); while the pool's queue is full
         this process runs the tree itself, so no core waits and no more processes than cores
         compete. ``final``: the drive has been read, every stretch is there (or in the file)."""
         waiting.extend(jobs)

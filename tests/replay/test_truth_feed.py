@@ -197,6 +197,24 @@ def test_the_decoding_hands_on_the_truth_of_the_whole_drive_only(drive: Path) ->
     assert not set(mp.active_children()) - others
 
 
+def test_a_feed_given_up_on_still_drains_the_decodings_queue(
+    drive: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Too much queued (a long stretch without trees): the feed gives up, and what the decoding
+    still hands on is read and dropped, so its queue never fills and every scan comes."""
+    monkeypatch.setattr(tw, "MAX_FED_POSES", 10)
+    others = set(mp.active_children())
+    decoding = Decoding(DriveFile.open(drive), with_times=True, with_truth=True)
+    feed = decoding.take_truth_feed()
+    assert feed is not None
+    try:
+        n = sum(1 for _ in decoding.scans())
+    finally:
+        decoding.close()
+    assert n == len(list(iter_scans(drive))) and feed.abandoned and feed.take() is None
+    assert not set(mp.active_children()) - others
+
+
 def test_a_decoding_ended_early_abandons_its_feed(drive: Path) -> None:
     decoding = Decoding(DriveFile.open(drive), with_times=True, with_truth=True)
     feed = decoding.take_truth_feed()
