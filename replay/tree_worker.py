@@ -5,7 +5,7 @@ The main process reads, decodes (or, in ``canopycorr replay``, receives from the
 trees; each tree then becomes a :class:`~replay.tree_stage.TreeJob` (its reference scan's points)
 and goes to a pool of worker processes, which run the pipeline (crop, ground, correction,
 density, boundaries, off-target) and, on simulated drives, score it against the stretch of the
-truth track the job carries (read once, in the main process: :mod:`replay.truth_window`). The per-tree
+truth track the job carries (held once, in the main process: :mod:`replay.truth_window`). The per-tree
 work is most of a replay's: with one worker per core beside the main process's, and the main
 process running a tree itself whenever the queue is full, every core is busy.
 
