@@ -1,6 +1,6 @@
 """Whole-process replay times against a decode-only process, and the replay's fixed costs.
 
-``python -m benchmarks.bench_startup [--repeat 3] [--site site3]``. Two simulated drives (20 s
+``python -m benchmarks.bench_startup [--repeat 5] [--site site3]``. Two simulated drives (20 s
 and 120 s, cached as in :mod:`benchmarks.bench_replay`); for each, in every repetition and in
 turn, two processes timed from start to exit, start-up included:
 
@@ -151,7 +151,7 @@ def _marked_replay(marks: Path, argv: list[str]) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeat", type=int, default=3, help="repetitions of each pair")
+    parser.add_argument("--repeat", type=int, default=5, help="repetitions of each pair")
     parser.add_argument("--site", default="site3")
     parser.add_argument("--variant", action="store_true", help="also time decoding in the main process")
     parser.add_argument("--pass", dest="marks", type=Path, help=argparse.SUPPRESS)
