@@ -113,17 +113,37 @@ def _check_counts(
             )
 
 
+class _Tally:
+    """The messages a pass finds per channel, checked against the statistics at its end."""
+
+    def __init__(self, path: Path, wanted: dict[int, str], expected: dict[int, int] | None) -> None:
+        self._path, self._wanted, self._expected = path, wanted, expected
+        self._by_topic = {topic: cid for cid, topic in wanted.items()}
+        self._got: dict[int, int] = {}
+
+    def message(self, cid: int) -> None:
+        self._got[cid] = self._got.get(cid, 0) + 1
+
+    def rows(self, chunk: ChunkRows) -> None:
+        for topic, n in chunk.counts.items():
+            cid = self._by_topic[topic]
+            self._got[cid] = self._got.get(cid, 0) + n
+
+    def check(self) -> None:
+        _check_counts(self._path, self._got, self._wanted, self._expected)
+
+
 def _counted(
     path: Path,
     messages: Iterator[tuple[str, int, bytes, int]],
     wanted: dict[int, str],
     expected: dict[int, int] | None,
 ) -> Iterator[tuple[str, int, bytes]]:
-    got: dict[int, int] = {}
+    tally = _Tally(path, wanted, expected)
     for topic, t, data, cid in messages:
-        got[cid] = got.get(cid, 0) + 1
+        tally.message(cid)
         yield topic, t, data
-    _check_counts(path, got, wanted, expected)
+    tally.check()
 
 
 def _iter(
@@ -247,18 +267,16 @@ def _with_rows_counted(
     wanted: dict[int, str],
     expected: dict[int, int] | None,
 ) -> Iterator[tuple[str, int, bytes] | ChunkRows]:
-    by_topic = {topic: cid for cid, topic in wanted.items()}
-    got: dict[int, int] = {}
+    tally = _Tally(path, wanted, expected)
     for item in items:
         if isinstance(item, ChunkRows):
-            for topic, n in item.counts.items():
-                got[by_topic[topic]] = got.get(by_topic[topic], 0) + n
+            tally.rows(item)
             yield item
             continue
         topic, t, data, cid = item
-        got[cid] = got.get(cid, 0) + 1
+        tally.message(cid)
         yield topic, t, data
-    _check_counts(path, got, wanted, expected)
+    tally.check()
 
 
 @dataclass(frozen=True, eq=False)
@@ -324,13 +342,11 @@ def iter_indexed_rows(
 def _rows_counted(
     path: Path, chunks: Iterator[ChunkRows], wanted: dict[int, str], expected: dict[int, int] | None
 ) -> Iterator[ChunkRows]:
-    by_topic = {topic: cid for cid, topic in wanted.items()}
-    got: dict[int, int] = {}
+    tally = _Tally(path, wanted, expected)
     for chunk in chunks:
-        for topic, n in chunk.counts.items():
-            got[by_topic[topic]] = got.get(by_topic[topic], 0) + n
+        tally.rows(chunk)
         yield chunk
-    _check_counts(path, got, wanted, expected)
+    tally.check()
 
 
 def _index_after_chunk(ci: ChunkIndex) -> bool:
