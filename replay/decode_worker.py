@@ -32,7 +32,7 @@ from recorder import logformat as lf
 from recorder.devicetime import LidarTimeBase
 from recorder.stopping import STOP
 from replay.errors import ReplayInputError
-from replay.indexed import ChunkRows, iter_indexed_with_rows
+from replay.indexed import ChunkRows
 from replay.lidar import LidarDecoder, Scan, iter_scans
 from replay.messages import DriveFile, DriveLike, drive_file
 from replay.process_context import context, release_queues, watch_parent
@@ -95,15 +95,7 @@ def scans_and_truth(
     truth poses, as :func:`replay.truth_stream.iter_truth` yields them, from one read of each
     chunk: a chunk's truth comes :data:`TRUTH_AHEAD_S` before its rotations. None without message
     indexes."""
-    if drive.recover or drive.summary is None:
-        return None
-    items = iter_indexed_with_rows(
-        drive.path,
-        [lf.TOPIC_VELODYNE_PACKETS],
-        [lf.TOPIC_TRUTH_POSE],
-        ahead_s=TRUTH_AHEAD_S,
-        summary=drive.summary,
-    )
+    items = drive.messages_and_rows([lf.TOPIC_VELODYNE_PACKETS], [lf.TOPIC_TRUTH_POSE], ahead_s=TRUTH_AHEAD_S)
     if items is None:
         return None
     return _scans_and_truth(drive.path, items, LidarDecoder(model, time_base))

@@ -21,7 +21,14 @@ from numpy.typing import NDArray
 from recorder import logformat as lf
 from recorder.reading import open_drive
 from replay.errors import ReplayInputError
-from replay.indexed import ChunkRows, TopicRows, iter_indexed, iter_indexed_rows, read_drive_summary
+from replay.indexed import (
+    ChunkRows,
+    TopicRows,
+    iter_indexed,
+    iter_indexed_rows,
+    iter_indexed_with_rows,
+    read_drive_summary,
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -52,6 +59,16 @@ class DriveFile:
         if self.recover or self.summary is None:
             return None
         return iter_indexed_rows(self.path, topics, summary=self.summary)
+
+    def messages_and_rows(
+        self, topics: list[str], row_topics: list[str], *, ahead_s: float = 0.0
+    ) -> Iterator[tuple[str, int, bytes] | ChunkRows] | None:
+        """One read of each chunk for both: the messages of ``topics`` and the rows of
+        ``row_topics``, these ``ahead_s`` ahead (:func:`replay.indexed.iter_indexed_with_rows`);
+        None without indexes or in recover mode."""
+        if self.recover or self.summary is None:
+            return None
+        return iter_indexed_with_rows(self.path, topics, row_topics, ahead_s=ahead_s, summary=self.summary)
 
     def message_count(self, topic: str) -> int | None:
         """Messages on ``topic`` from the summary statistics (None: no summary or statistics)."""

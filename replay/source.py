@@ -146,11 +146,15 @@ class DriveSource:
         the same window and model, in a worker, continues it; anything else ends it."""
         self.close_ahead()
         # Shielded: a stop signal is raised once the decoding is held here, so close_ahead ends it.
-        # The whole drive decoded: the process hands on the truth of the chunks it reads, too.
-        truth = start_ns is None and end_ns is None and self.simulated
+        # On a simulated drive the process hands on the truth of the chunks it reads, too.
         with STOP.shielded("the decoding process"):
             decoding = Decoding(
-                self.file, start_ns=start_ns, end_ns=end_ns, model=model, with_times=True, with_truth=truth
+                self.file,
+                start_ns=start_ns,
+                end_ns=end_ns,
+                model=model,
+                with_times=True,
+                with_truth=self.simulated,
             )
             self._ahead = ((start_ns, end_ns, model), decoding)
 
