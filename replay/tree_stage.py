@@ -159,20 +159,23 @@ def run_tree(
     return out
 
 
+def _stretch(job: TreeJob, config: PipelineConfig) -> tuple[float, float, float]:
+    """The job's stretch of truth as a window is asked for it: from its first point's time,
+    until the track is the farthest nozzle's distance past its reference time."""
+    return job.t_first_s(), job.frame.t_ref_s, max(config.distances_m)
+
+
 def truth_ready(job: TreeJob, truth: TruthWindow | None, config: PipelineConfig) -> bool:
     """Whether :func:`with_truth` can cut the job's stretch now (a window fed as the drive is
     read may not have it yet; without a window or a feed, always)."""
-    if truth is None:
-        return True
-    return truth.ready_for(job.t_first_s(), job.frame.t_ref_s, max(config.distances_m))
+    return truth is None or truth.ready_for(*_stretch(job, config))
 
 
 def with_truth(job: TreeJob, truth: TruthWindow | None, config: PipelineConfig) -> TreeJob:
     """The job carrying its stretch of the truth track (unchanged without a truth window)."""
     if truth is None:
         return job
-    span = truth.span(job.t_first_s(), job.frame.t_ref_s, max(config.distances_m))
-    return replace(job, truth=span)
+    return replace(job, truth=truth.span(*_stretch(job, config)))
 
 
 def score_tree(job: TreeJob, timeline: InsTimeline, config: PipelineConfig) -> list[TreeOutcome] | str:

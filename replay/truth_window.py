@@ -147,7 +147,7 @@ class TruthWindow:
         try:
             self._advance(t_first_s, t_ref_s, ahead_m)
         except _NotYet:  # asked before the feed had it (see ready_for): the file has it
-            self._detach_feed()
+            self._to_file()
             self._advance(t_first_s, t_ref_s, ahead_m)
         t, pos = self._t, self._pos
         lo = max(int(np.searchsorted(t, t_first_s - SPAN_BEFORE_S, side="right")) - 1, 0)
@@ -169,20 +169,18 @@ class TruthWindow:
     def _restart(self) -> None:
         """A pass from the beginning: the feed's on the first pass, the file's on any other."""
         self._fed = self.passes == 0 and self._feed is not None and not self._feed.abandoned
-        if not self._fed:
-            self._detach_feed(restart=False)
+        if not self._fed and self._feed is not None:
+            self._feed.abandon()  # its batches are no longer taken, so no longer kept
+            self._feed = None
         self._source = None if self._fed else iter_truth(self._drive)
         self._at_end, self._last_ns, self._dropped_to = False, -1, -np.inf
         self._t, self._rot, self._pos = np.zeros(0), np.zeros((0, 3, 3)), np.zeros((0, 3))
         self.passes += 1
 
-    def _detach_feed(self, *, restart: bool = True) -> None:
-        """Read the file from now on (the feed's batches are no longer taken or kept)."""
-        if self._feed is not None:
-            self._feed.abandon()
-            self._feed = None
-        if restart and self._fed:
-            self._restart()
+    def _to_file(self) -> None:
+        """Leave the feed for a pass through the file from its start (every pass after the
+        feed's first one is)."""
+        self._restart()
 
     def _next_batch(self) -> lf.PoseArrays | None:
         """The pass's next batch, None at the drive's end; :class:`_NotYet` from a feed that has
@@ -195,7 +193,7 @@ class TruthWindow:
         if batch is not None or self._feed.ended:
             return batch
         if self._feed.abandoned:  # gave up: the file from the start (this pass's poses again)
-            self._detach_feed()
+            self._to_file()
             return self._next_batch()
         raise _NotYet
 
