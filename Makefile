@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml requirements.lock
 	touch $(STAMP)
 
 # An editable install leaves the project's own modules uncompiled, and where the environment sets
-# PYTHONDONTWRITEBYTECODE every process would compile them again (about 1 s of CPU a replay, over
+# PYTHONDONTWRITEBYTECODE every process would compile them again (0.2-0.9 s of CPU a replay, over
 # its processes). Compiled here, as pip compiles an installed package; fresh files are skipped.
 setup: $(STAMP)
 	$(BIN)/python -m compileall -q canopycorr recorder replay blueprints benchmarks

@@ -2,7 +2,7 @@
 
 An installed package runs from the bytecode pip compiled at install; an editable install leaves
 the project's modules uncompiled, and where the environment sets ``PYTHONDONTWRITEBYTECODE`` every
-process compiles them again (about 1 s of CPU over a replay's processes). The start-up benchmarks
+process compiles them again (0.2-0.9 s of CPU over a replay's processes). The start-up benchmarks
 time what a user runs, so they compile first, as ``make setup`` does; files already fresh are
 skipped.
 """
