@@ -58,7 +58,7 @@ def iter_indexed(
     if found is None:
         return None
     chunk_indexes, wanted, expected = found
-    return _counted(Path(path), _iter(Path(path), chunk_indexes, wanted), wanted, expected)
+    return _iter(Path(path), chunk_indexes, _Tally(Path(path), wanted, expected), wanted)
 
 
 def _indexed_summary(
@@ -133,27 +133,16 @@ class _Tally:
         _check_counts(self._path, self._got, self._wanted, self._expected)
 
 
-def _counted(
-    path: Path,
-    messages: Iterator[tuple[str, int, bytes, int]],
-    wanted: dict[int, str],
-    expected: dict[int, int] | None,
-) -> Iterator[tuple[str, int, bytes]]:
-    tally = _Tally(path, wanted, expected)
-    for topic, t, data, cid in messages:
-        tally.message(cid)
-        yield topic, t, data
-    tally.check()
-
-
 def _iter(
-    path: Path, chunk_indexes: list[ChunkIndex], wanted: dict[int, str]
-) -> Iterator[tuple[str, int, bytes, int]]:
+    path: Path, chunk_indexes: list[ChunkIndex], tally: _Tally, wanted: dict[int, str]
+) -> Iterator[tuple[str, int, bytes]]:
     with path.open("rb") as f:
         for ci in chunk_indexes:
             read = _read_chunk(path, f, ci, wanted, set())
-            if read is not None:
-                yield from read[1]
+            for topic, t, data, cid in read[1] if read is not None else ():
+                tally.message(cid)
+                yield topic, t, data
+    tally.check()
 
 
 #: Message tuples of one chunk: topic, log time, payload, channel id.
@@ -213,27 +202,36 @@ MAX_CHUNKS_AHEAD = 64
 
 
 def _iter_rows_ahead(
-    path: Path, chunk_indexes: list[ChunkIndex], wanted: dict[int, str], as_rows: set[int], ahead_ns: int
-) -> Iterator[tuple[str, int, bytes, int] | ChunkRows]:
+    path: Path,
+    chunk_indexes: list[ChunkIndex],
+    tally: _Tally,
+    wanted: dict[int, str],
+    as_rows: set[int],
+    ahead_ns: int,
+) -> Iterator[tuple[str, int, bytes] | ChunkRows]:
     """Each chunk's rows as soon as it is read; its messages once the chunks read after it reach
     ``ahead_ns`` of log time past its end (or :data:`MAX_CHUNKS_AHEAD` chunks are held)."""
-    held: deque[tuple[ChunkIndex, _Messages]] = deque()
+    held: deque[tuple[int, _Messages]] = deque()  # (last log time, messages) of each chunk held
+
+    def release(out: _Messages) -> Iterator[tuple[str, int, bytes]]:
+        for topic, t, data, cid in out:
+            tally.message(cid)
+            yield topic, t, data
+
     with path.open("rb") as f:
         for ci in chunk_indexes:
             read = _read_chunk(path, f, ci, wanted, as_rows)
             if read is None:
                 continue
-            rows, out = read
-            if rows is not None:
-                yield rows
-            held.append((ci, out))
-            while held and (
-                ci.message_start_time - held[0][0].message_end_time >= ahead_ns
-                or len(held) > MAX_CHUNKS_AHEAD
-            ):
-                yield from held.popleft()[1]
-        while held:
-            yield from held.popleft()[1]
+            if read[0] is not None:
+                tally.rows(read[0])
+                yield read[0]
+            held.append((ci.message_end_time, read[1]))
+            while held and (ci.message_start_time - held[0][0] >= ahead_ns or len(held) > MAX_CHUNKS_AHEAD):
+                yield from release(held.popleft()[1])
+        for _, out in held:
+            yield from release(out)
+    tally.check()
 
 
 def iter_indexed_with_rows(
@@ -257,26 +255,8 @@ def iter_indexed_with_rows(
         return None
     chunk_indexes, wanted, expected = found
     as_rows = {cid for cid, topic in wanted.items() if topic in set(rows)}
-    items = _iter_rows_ahead(Path(path), chunk_indexes, wanted, as_rows, round(ahead_s * 1e9))
-    return _with_rows_counted(Path(path), items, wanted, expected)
-
-
-def _with_rows_counted(
-    path: Path,
-    items: Iterator[tuple[str, int, bytes, int] | ChunkRows],
-    wanted: dict[int, str],
-    expected: dict[int, int] | None,
-) -> Iterator[tuple[str, int, bytes] | ChunkRows]:
-    tally = _Tally(path, wanted, expected)
-    for item in items:
-        if isinstance(item, ChunkRows):
-            tally.rows(item)
-            yield item
-            continue
-        topic, t, data, cid = item
-        tally.message(cid)
-        yield topic, t, data
-    tally.check()
+    tally = _Tally(Path(path), wanted, expected)
+    return _iter_rows_ahead(Path(path), chunk_indexes, tally, wanted, as_rows, round(ahead_s * 1e9))
 
 
 @dataclass(frozen=True, eq=False)
