@@ -29,7 +29,6 @@ from scipy.spatial.transform import Rotation
 from blueprints import paths
 from blueprints.review import build_blueprint
 from canopycorr.correction import MODEL_NAMES
-from canopycorr.density import DensityMap
 from canopycorr.pipeline import TreeResult
 from canopycorr.timeline import InsTimeline
 from recorder.atomic import write_back
@@ -45,7 +44,7 @@ from replay.rerun_style import (
     SCANNED_COLOR,
     TRACK_COLOR,
     TRUE_COLOR,
-    density_colors,
+    density_points,
     legend_markdown,
     log_density_guides,
     series_color,
@@ -161,18 +160,6 @@ def tree_class_ids(tree_id: int, n_points: int) -> NDArray[np.uint16]:
     if not 0 <= tree_id <= MAX_TREE_ID:
         raise ValueError(f"tree id {tree_id} does not fit a Rerun class id (0..{MAX_TREE_ID})")
     return np.full(n_points, tree_id, dtype=np.uint16)
-
-
-def density_points(m: DensityMap) -> tuple[NDArray[np.float32], NDArray[np.uint8]]:
-    """The occupied cells of a density map as 2D points in metres (x right, z up drawn as -z: 2D
-    views point y down) and their colours on the fixed scale (:func:`density_colors`)."""
-    g = m.grid
-    iz, ix = np.nonzero(m.counts)  # the occupied cells in row order, as a mask over the grid
-    # The centres of those cells only: DensityGrid.cell_centers' values, without the whole grid.
-    x = (g.index_origin[0] + ix + 0.5) * g.cell_size[0]
-    z = (g.index_origin[1] + iz + 0.5) * g.cell_size[1]
-    xy = np.column_stack([x, -z]).astype(np.float32)
-    return xy, density_colors(m.counts[iz, ix])
 
 
 class RerunLogger:

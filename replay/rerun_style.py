@@ -7,12 +7,16 @@ written from the same constants the logging uses.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 import rerun as rr
 from numpy.typing import ArrayLike, NDArray
 
 from blueprints import paths
+
+if TYPE_CHECKING:
+    from canopycorr.density import DensityMap
 
 SCANNED_COLOR = (40, 200, 80)
 #: Each model's predictions in their own colour (3D points and 2D outlines), the scan in green.
@@ -62,6 +66,18 @@ def density_colors(counts: ArrayLike) -> NDArray[np.uint8]:
 
 
 _DENSITY_LUT = ramp(_VIRIDIS, np.arange(DENSITY_MAX + 1, dtype=np.float64) / DENSITY_MAX)
+
+
+def density_points(m: DensityMap) -> tuple[NDArray[np.float32], NDArray[np.uint8]]:
+    """The occupied cells of a density map as 2D points in metres (x right, z up drawn as -z: 2D
+    views point y down) and their colours on the fixed scale (:func:`density_colors`)."""
+    g = m.grid
+    iz, ix = np.nonzero(m.counts)  # the occupied cells in row order, as a mask over the grid
+    # The centres of those cells only: DensityGrid.cell_centers' values, without the whole grid.
+    x = (g.index_origin[0] + ix + 0.5) * g.cell_size[0]
+    z = (g.index_origin[1] + iz + 0.5) * g.cell_size[1]
+    xy = np.column_stack([x, -z]).astype(np.float32)
+    return xy, density_colors(m.counts[iz, ix])
 
 
 def offtarget_colors(pct: ArrayLike) -> NDArray[np.uint8]:

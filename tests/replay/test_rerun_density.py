@@ -7,8 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from canopycorr.density import DensityGrid, DensityMap
-from replay.rerun_log import density_points
-from replay.rerun_style import _VIRIDIS, DENSITY_MAX, density_colors, ramp
+from replay.rerun_style import _VIRIDIS, DENSITY_MAX, density_colors, density_points, ramp
 
 
 def test_whole_counts_take_the_ramps_colours_to_the_bit() -> None:
