@@ -36,7 +36,7 @@ from recorder import logformat as lf
 from recorder.records import InsSolution
 from recorder.sources.observer import StatusSnapshot
 from replay.errors import ReplayError
-from replay.rerun_log import attach_sink
+from replay.rerun_log import attach_sink, new_recording
 
 DEFAULT_VIEW_POINTS = 4000
 """Points of a rotation sent to the viewer (every k-th point); the file keeps them all."""
@@ -100,7 +100,7 @@ def open_live_recording(
     *, rrd: str | Path | None = None, spawn: bool = False, connect: str | None = None
 ) -> rr.RecordingStream:
     """A recording stream with the live layout as default, to a file, a spawned or a remote viewer."""
-    rec = rr.RecordingStream(paths.LIVE_APP_ID)
+    rec = new_recording(paths.LIVE_APP_ID)
     if not attach_sink(rec, build_live_blueprint(), rrd=rrd, spawn=spawn, connect=connect):
         raise LiveViewError("the live view needs --spawn, --connect URL or --view-rrd PATH")
     return rec

@@ -32,6 +32,7 @@ from canopycorr.correction import MODEL_NAMES
 from canopycorr.pipeline import TreeResult
 from canopycorr.timeline import InsTimeline
 from recorder.atomic import write_back
+from recorder.stopping import STOP
 from replay.drive_info import DriveFacts
 from replay.engine import ReplayConfig, TreeOutcome
 from replay.errors import ReplayError
@@ -106,6 +107,14 @@ def viewer_executable() -> Path:
     return Path(found)
 
 
+def new_recording(app_id: str, *, recording_id: str | None = None) -> rr.RecordingStream:
+    """The SDK's recording stream, made whole before a stop signal is raised: a stop landing
+    inside its constructor left a half-made stream, whose finaliser then printed a traceback
+    (``'RecordingStream' object has no attribute 'inner'``) after the stop's own line."""
+    with STOP.shielded("the recording"):
+        return rr.RecordingStream(app_id, recording_id=recording_id)
+
+
 def open_recording(
     *,
     rrd: str | Path | None = None,
@@ -118,7 +127,7 @@ def open_recording(
 ) -> rr.RecordingStream:
     """A recording stream with the review blueprint as default (with the spray maps when the
     replay computes ``prescriptions``), to a file, a spawned or a remote viewer."""
-    rec = rr.RecordingStream(paths.APP_ID, recording_id=recording_id or str(uuid.uuid4()))
+    rec = new_recording(paths.APP_ID, recording_id=recording_id or str(uuid.uuid4()))
     layout = build_blueprint(tuple(distances_m), tuple(models), prescriptions=prescriptions)
     attach_sink(rec, layout, rrd=rrd, spawn=spawn, connect=connect)
     return rec
